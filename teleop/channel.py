@@ -1,0 +1,254 @@
+"""Network impairment models: delay, jitter, loss, duplication, ordering, outages.
+
+These are the models the offline simulator applies to its in-memory channel and the
+netem proxy applies to live Zenoh traffic. Each is a frozen dataclass of parameters
+plus vectorised sampling functions that take an explicit ``numpy.random.Generator``:
+no hidden global state, and the same seed gives the same decisions.
+
+Times are seconds in the parameters; the simulator works in integer nanoseconds so
+that tick times and arrivals compare exactly (no floating-point ties).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+from scipy.special import ndtr
+
+from teleop.models import load_trace
+from teleop.stabilizers.base import Array
+
+IntArray = NDArray[np.int64]
+
+#: Arrival time of a message that never arrives (lost), ns.
+NEVER = np.iinfo(np.int64).max
+
+
+@dataclass(frozen=True)
+class JitterParams:
+    """Random delay variation added to the nominal delay.
+
+    The process is a stationary AR(1) Gaussian ``z`` with lag-1 autocorrelation
+    ``corr``, mapped to the wanted marginal, so the spread is exactly the configured
+    one whatever the correlation (unlike tc-netem's ``(1−ρ)U + ρ·last``):
+
+    * ``normal``: ``scale·z`` (``scale`` = standard deviation, s).
+    * ``uniform``: ``scale·(2Φ(z) − 1)``, uniform on ``±scale`` s.
+
+    Attributes:
+        dist: ``none``, ``uniform`` or ``normal``.
+        scale: Standard deviation (normal) or half-width (uniform), s.
+        corr: Lag-1 autocorrelation of the Gaussian process, in ``[0, 1)``.
+    """
+
+    dist: Literal["none", "uniform", "normal"] = "none"
+    scale: float = 0.0
+    corr: float = 0.0
+
+    def sample(self, n: int, rng: np.random.Generator) -> Array:
+        """``n`` consecutive jitter values, s."""
+        if self.dist == "none" or self.scale == 0.0 or n == 0:
+            return np.zeros(n)
+        eps = rng.standard_normal(n)
+        rho = self.corr
+        if rho > 0.0:
+            z0 = rng.standard_normal()
+            z = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], eps, zi=[rho * z0])[0]
+        else:
+            z = eps
+        if self.dist == "normal":
+            return self.scale * z
+        return self.scale * (2.0 * ndtr(z) - 1.0)
+
+
+@dataclass(frozen=True)
+class DelayParams:
+    """One-way delay ``d(t)`` of a message sent at time ``t`` (s), before jitter.
+
+    Kinds:
+
+    * ``constant``: ``d = D``.
+    * ``paper``: ``d = D + 0.1·D·cos(t)`` (paper Table I).
+    * ``sine``: ``d = D + A·sin(2π f t + φ)`` (Sec. V: ``D = 0.1, A = 0.02, f = 1/2π``).
+    * ``trace``: ``d`` interpolated from columns ``t, d`` of ``path``.
+
+    Jitter is added, and the result clipped at 0.
+
+    Attributes:
+        kind: One of the kinds above.
+        base: ``D``, s.
+        amplitude: ``A``, s (``sine``).
+        frequency: ``f``, Hz (``sine``).
+        phase: ``φ``, rad (``sine``).
+        path: Trace file (``trace``).
+        jitter: Random variation added on top.
+    """
+
+    kind: Literal["constant", "paper", "sine", "trace"] = "paper"
+    base: float = 0.0
+    amplitude: float = 0.0
+    frequency: float = 1.0 / (2.0 * math.pi)
+    phase: float = 0.0
+    path: str | None = None
+    jitter: JitterParams = JitterParams()
+
+    def nominal(self, t: Array) -> Array:
+        """Deterministic part of the delay at send times ``t`` (s), s."""
+        t = np.asarray(t, dtype=float)
+        if self.kind == "constant":
+            return np.full(t.shape, self.base)
+        if self.kind == "paper":
+            return self.base + 0.1 * self.base * np.cos(t)
+        if self.kind == "sine":
+            return self.base + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t + self.phase)
+        if self.kind == "trace":
+            data = load_trace(self.path)
+            return np.interp(t, data[:, 0], data[:, 1])
+        raise ValueError(f"unknown delay kind {self.kind!r}")
+
+    def sample(self, t: Array, rng: np.random.Generator) -> Array:
+        """Delays (s, ≥ 0) of messages sent at consecutive times ``t`` (s)."""
+        return np.maximum(self.nominal(t) + self.jitter.sample(len(t), rng), 0.0)
+
+    def upper_bound(self) -> float:
+        """A bound on the nominal delay (s), ignoring unbounded jitter tails."""
+        if self.kind == "trace":
+            return float(np.max(load_trace(self.path)[:, 1]))
+        return self.base + abs(self.amplitude) + 0.1 * abs(self.base)
+
+
+@dataclass(frozen=True)
+class LossParams:
+    """Message loss.
+
+    Kinds:
+
+    * ``none``.
+    * ``bernoulli``: each message lost with probability ``p``.
+    * ``gilbert_elliott``: tc-netem's ``gemodel p r 1-h 1-k``: per message the state
+      moves first (good→bad with ``p``, bad→good with ``r``), then one draw loses it
+      with ``loss_bad`` (``1−h``) in bad or ``loss_good`` (``1−k``) in good. Long-run
+      loss ``[p·loss_bad + r·loss_good]/(p + r)``; mean bad run ``1/r`` messages.
+
+    Attributes:
+        kind: One of the kinds above.
+        p: Loss probability (``bernoulli``) or P(good→bad).
+        r: P(bad→good).
+        loss_bad: Loss probability in the bad state (``1−h``).
+        loss_good: Loss probability in the good state (``1−k``).
+    """
+
+    kind: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
+    p: float = 0.0
+    r: float = 1.0
+    loss_bad: float = 1.0
+    loss_good: float = 0.0
+
+    def sample(self, n: int, rng: np.random.Generator) -> NDArray[np.bool_]:
+        """Loss decisions for ``n`` consecutive messages (True = lost)."""
+        if self.kind == "none" or n == 0:
+            return np.zeros(n, dtype=bool)
+        if self.kind == "bernoulli":
+            return rng.random(n) < self.p
+        bad = gilbert_elliott_states(n, self.p, self.r, rng)
+        return rng.random(n) < np.where(bad, self.loss_bad, self.loss_good)
+
+
+def gilbert_elliott_states(n: int, p: float, r: float, rng: np.random.Generator) -> NDArray[np.bool_]:
+    """Bad-state flags of a two-state Markov chain over ``n`` messages.
+
+    The chain starts good; before message ``i`` it moves good→bad with ``p`` and
+    bad→good with ``r``. Runs are drawn as geometric lengths, so the cost is per run.
+    """
+    out = np.zeros(n, dtype=bool)
+    i, bad = 0, False
+    while i < n:
+        q = r if bad else p
+        run = n - i if q <= 0.0 else int(rng.geometric(q)) - 1  # messages before the move
+        if bad:
+            out[i : i + run] = True
+        i += run
+        if i < n:
+            bad = not bad
+            out[i] = bad
+            i += 1
+    return out
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """One direction of the network.
+
+    Attributes:
+        delay: Delay model.
+        loss: Loss model.
+        duplicate: Probability that a delivered message is sent twice; the copy has
+            its own jitter draw.
+        order: ``timestamp`` releases each message at its own due time (reorders
+            when the delay falls faster than the send period, like netem's tfifo);
+            ``fifo`` never reorders (a message waits for the one before it, like TCP).
+        outages: ``(start, duration)`` pairs, s: messages due inside are dropped.
+    """
+
+    delay: DelayParams = DelayParams()
+    loss: LossParams = LossParams()
+    duplicate: float = 0.0
+    order: Literal["timestamp", "fifo"] = "timestamp"
+    outages: tuple[tuple[float, float], ...] = ()
+
+    def arrivals(self, t_send_ns: IntArray, rng: np.random.Generator) -> IntArray:
+        """Arrival times (ns) of messages sent at ``t_send_ns``: shape ``(n, 2)``.
+
+        Column 0 is the message, column 1 its duplicate; :data:`NEVER` where a copy
+        does not exist or is lost. Draw order (delays, losses, duplicates, copy
+        jitter) is fixed, so one seed gives one realisation.
+        """
+        n = len(t_send_ns)
+        t = t_send_ns * 1e-9
+        d = self.delay.sample(t, rng)
+        lost = self.loss.sample(n, rng)
+        dup = (rng.random(n) < self.duplicate) & ~lost
+        d_copy = np.maximum(self.delay.nominal(t) + self.delay.jitter.sample(n, rng), 0.0)
+        out = np.full((n, 2), NEVER, dtype=np.int64)
+        out[:, 0] = np.where(lost, NEVER, t_send_ns + np.round(d * 1e9).astype(np.int64))
+        out[:, 1] = np.where(dup, t_send_ns + np.round(d_copy * 1e9).astype(np.int64), NEVER)
+        if self.order == "fifo":
+            first = out[:, 0].copy()
+            delivered = first != NEVER
+            running = np.maximum.accumulate(np.where(delivered, first, np.iinfo(np.int64).min))
+            out[:, 0] = np.where(delivered, running, NEVER)
+            out[:, 1] = np.where(dup, np.maximum(out[:, 1], out[:, 0]), NEVER)
+        for start, duration in self.outages:
+            lo, hi = round(start * 1e9), round((start + duration) * 1e9)
+            out[(out >= lo) & (out < hi)] = NEVER
+        return out
+
+
+def freshest_index(arrival_ns: IntArray, recv_period_ns: int, n_recv: int, sender_first: bool) -> IntArray:
+    """For each receiver tick, the index of the freshest message it holds (−1: none).
+
+    Receiver tick ``k`` runs at ``k·recv_period_ns``. A message is usable at a tick
+    that is later than its arrival, or at the same instant if the sender's tick is
+    processed first (``sender_first``). The receiver keeps the highest sequence number
+    seen, so late, duplicated and reordered messages never replace a newer one.
+
+    Args:
+        arrival_ns: Arrival times from :meth:`LinkParams.arrivals`, shape ``(n, c)``.
+        recv_period_ns: Receiver period, ns.
+        n_recv: Number of receiver ticks.
+        sender_first: Tie rule (True: arrival == tick time counts).
+    """
+    seq = np.broadcast_to(np.arange(arrival_ns.shape[0])[:, None], arrival_ns.shape).ravel()
+    a = arrival_ns.ravel()
+    ok = a != NEVER
+    seq, a = seq[ok], a[ok]
+    k = -(-a // recv_period_ns) if sender_first else a // recv_period_ns + 1
+    keep = k < n_recv
+    cand = np.full(n_recv, -1, dtype=np.int64)
+    np.maximum.at(cand, k[keep], seq[keep])
+    return np.maximum.accumulate(cand)

@@ -1,0 +1,298 @@
+"""Configuration: typed dataclasses, YAML loading, ``--set key=value`` overrides.
+
+A configuration is built in three layers: the defaults below, then a YAML file,
+then ``--set`` overrides (dotted keys, values parsed as YAML). Every key is checked
+against the dataclass it lands in; any problem raises :class:`ConfigError` naming
+the key, and nothing is built from a half-valid configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from teleop.channel import DelayParams, JitterParams, LinkParams, LossParams
+from teleop.models import EnvironmentParams, ForceProfile, OperatorParams
+from teleop.stabilizers import REGISTRY
+from teleop.stabilizers.base import Options
+
+
+class ConfigError(ValueError):
+    """A configuration problem; ``str()`` names the key (and file) at fault."""
+
+
+@dataclass(frozen=True)
+class StabilizerConfig:
+    """Which stabilizer runs, and its options (see each stabilizer's ``Options``)."""
+
+    name: str = "tbps2"
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def build_options(self) -> Options:
+        """The stabilizer's options dataclass; raises :class:`ConfigError`."""
+        stab = REGISTRY[self.name]
+        known = {f.name for f in dataclasses.fields(stab.options)}
+        for key in self.options:
+            if key not in known:
+                raise ConfigError(_unknown(f"stabilizer.options.{key}", key, known, f"for {self.name}"))
+        try:
+            return stab.options(**{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()})
+        except ValueError as e:
+            if isinstance(e, ConfigError):
+                raise
+            raise ConfigError(f"stabilizer.options: {e}") from None
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """Leader side: period, hand EoP bound, operator model and force profile.
+
+    Attributes:
+        period: ``ΔT_L``, s.
+        xi: Lower bound of the operator's excess of passivity ``ξ``, Ns/m.
+    """
+
+    period: float = 0.001
+    xi: float = 25.0
+    operator: OperatorParams = OperatorParams()
+    force: ForceProfile = ForceProfile()
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    """Follower side: period and environment. ``period`` is ``ΔT_F``, s."""
+
+    period: float = 0.001
+    environment: EnvironmentParams = EnvironmentParams()
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """The two directions of the network: leader→follower and follower→leader."""
+
+    l2f: LinkParams = LinkParams()
+    f2l: LinkParams = LinkParams()
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole scenario.
+
+    Attributes:
+        dof: Degrees of freedom, 1 to 6.
+        duration: Simulated time, s.
+        seed: Seed of every random draw (channel, square wave uses ``force.seed``).
+    """
+
+    dof: int = 1
+    duration: float = 50.0
+    seed: int = 0
+    stabilizer: StabilizerConfig = StabilizerConfig()
+    leader: LeaderConfig = LeaderConfig()
+    follower: FollowerConfig = FollowerConfig()
+    channel: ChannelConfig = ChannelConfig()
+
+
+# Range checks: key -> (predicate, description). Applied after types are checked.
+_RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
+    "dof": (lambda v: 1 <= v <= 6, "between 1 and 6"),
+    "duration": (lambda v: v > 0, "> 0 s"),
+    "leader.period": (lambda v: v > 0, "> 0 s"),
+    "follower.period": (lambda v: v > 0, "> 0 s"),
+    "leader.xi": (lambda v: v >= 0, ">= 0 Ns/m"),
+    "leader.operator.mass": (lambda v: v > 0, "> 0 kg"),
+    "leader.operator.damping": (lambda v: v >= 0, ">= 0 Ns/m"),
+    "leader.operator.stiffness": (lambda v: v >= 0, ">= 0 N/m"),
+    "leader.force.hold_min": (lambda v: v > 0, "> 0 s"),
+    "leader.force.width": (lambda v: v >= 0, ">= 0 s"),
+    "leader.force.segment": (lambda v: v > 0, "> 0 s"),
+    "follower.environment.mass": (lambda v: v >= 0, ">= 0 kg"),
+    "follower.environment.yield_tau": (lambda v: v > 0, "> 0 s"),
+}
+for _d in ("l2f", "f2l"):
+    _RANGES.update(
+        {
+            f"channel.{_d}.delay.base": (lambda v: v >= 0, ">= 0 s"),
+            f"channel.{_d}.delay.jitter.scale": (lambda v: v >= 0, ">= 0 s"),
+            f"channel.{_d}.delay.jitter.corr": (lambda v: 0 <= v < 1, "in [0, 1)"),
+            f"channel.{_d}.duplicate": (lambda v: 0 <= v <= 1, "a probability in [0, 1]"),
+            f"channel.{_d}.loss.p": (lambda v: 0 <= v <= 1, "a probability in [0, 1]"),
+            f"channel.{_d}.loss.r": (lambda v: 0 <= v <= 1, "a probability in [0, 1]"),
+            f"channel.{_d}.loss.loss_bad": (lambda v: 0 <= v <= 1, "a probability in [0, 1]"),
+            f"channel.{_d}.loss.loss_good": (lambda v: 0 <= v <= 1, "a probability in [0, 1]"),
+        }
+    )
+
+
+def _unknown(path: str, key: str, known: typing.Iterable[str], where: str = "") -> str:
+    hint = difflib.get_close_matches(key, list(known), n=1)
+    extra = f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(sorted(known))}"
+    return f"unknown key {path!r}{(' ' + where) if where else ''}{extra}"
+
+
+def _type_name(tp: Any) -> str:
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
+
+
+def _coerce(path: str, tp: Any, value: Any) -> Any:
+    """Check ``value`` against type hint ``tp``; return it converted."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(path, inner[0], value)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{path}: must be one of {', '.join(map(str, args))}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{path}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: expected {len(args)} items, got {len(value)}")
+        return tuple(_coerce(f"{path}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping, got {value!r}")
+        return dict(value)
+    if dataclasses.is_dataclass(tp):
+        return _build(path, tp, value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{path}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp in (str, bool):
+        if not isinstance(value, tp):
+            raise ConfigError(f"{path}: expected {_type_name(tp)}, got {value!r}")
+        return value
+    raise ConfigError(f"{path}: unsupported type {tp!r}")  # pragma: no cover
+
+
+def _build(prefix: str, cls: Any, data: Any) -> Any:
+    """Instantiate dataclass ``cls`` from mapping ``data`` (missing keys: defaults)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        if key not in fields:
+            raise ConfigError(_unknown(path, str(key), fields))
+        value = _coerce(path, hints[key], value)
+        check = _RANGES.get(path)
+        if check is not None and not check[0](value):
+            raise ConfigError(f"{path}: must be {check[1]}, got {value!r}")
+        kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except ValueError as e:  # a dataclass's own __post_init__ check
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"{prefix or 'config'}: {e}") from None
+
+
+def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = tree
+    for k in keys[:-1]:
+        child = node.setdefault(k, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {dotted}: {k!r} is not a section")
+        node = child
+    node[keys[-1]] = value
+
+
+def parse_set(item: str) -> tuple[str, Any]:
+    """Split one ``key=value`` override; the value is parsed as YAML."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {item!r}: expected key=value")
+    try:
+        return key, yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--set {key}: cannot parse value {raw!r}: {e}") from None
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """A validated :class:`Config` from a (partial) nested mapping."""
+    cfg: Config = _build("", Config, data)
+    if cfg.stabilizer.name not in REGISTRY:
+        raise ConfigError(
+            f"stabilizer.name: unknown stabilizer {cfg.stabilizer.name!r}; known: {', '.join(REGISTRY)}"
+        )
+    cfg.stabilizer.build_options()
+    return cfg
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """The mapping in a YAML file; :class:`ConfigError` names the file on failure."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise ConfigError(f"config file {p}: {e.strerror or e}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"config file {p}: invalid YAML: {e}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {p}: top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None) -> Config:
+    """Defaults ← ``base`` ← YAML file ``path`` ← ``sets`` (``key=value`` strings).
+
+    Raises:
+        ConfigError: naming the file or key at fault.
+    """
+    tree: dict[str, Any] = _deep_copy(base or {})
+    if path is not None:
+        _merge(tree, read_yaml(path))
+    for item in sets:
+        key, value = parse_set(item)
+        _set_dotted(tree, key, value)
+    return from_dict(tree)
+
+
+def _deep_copy(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def _merge(dst: dict[str, Any], src: dict[str, Any]) -> None:
+    for k, v in src.items():
+        if isinstance(v, dict) and isinstance(dst.get(k), dict):
+            _merge(dst[k], v)
+        else:
+            dst[k] = v
+
+
+def to_dict(cfg: Any) -> Any:
+    """A plain (YAML/JSON-serialisable) mapping of a config dataclass."""
+    if dataclasses.is_dataclass(cfg):
+        return {f.name: to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    if isinstance(cfg, tuple):
+        return [to_dict(v) for v in cfg]
+    if isinstance(cfg, dict):
+        return {k: to_dict(v) for k, v in cfg.items()}
+    return cfg

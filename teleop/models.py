@@ -1,0 +1,275 @@
+"""Device models: the operator's hand, exogenous force profiles, the follower robot
+and its environments. Every model is n-DoF (last array axis), SI units, batchable
+(leading axes), and free of clocks and I/O: the caller passes the period.
+
+Sign conventions: a positive force on the operator (``f0``) opposes positive hand
+motion; a positive environment force ``f3`` opposes positive robot motion, so
+``f3·v3 > 0`` means the robot delivers energy to the environment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from teleop.stabilizers.base import Array
+
+# --------------------------------------------------------------------------- operator
+
+
+@dataclass(frozen=True)
+class OperatorParams:
+    """Operator hand admittance ``Z_h⁻¹ = s/(m s² + b s + k)`` (paper Table I).
+
+    Attributes:
+        mass: Hand mass ``m``, kg.
+        damping: Hand damping ``b``, Ns/m.
+        stiffness: Hand stiffness ``k``, N/m.
+    """
+
+    mass: float = 0.5
+    damping: float = 50.0
+    stiffness: float = 10.0
+
+
+class OperatorState(NamedTuple):
+    """Hand position ``x0`` (m) and velocity ``v0`` (m/s), shaped ``(..., dof)``."""
+
+    x: Array
+    v: Array
+
+
+def operator_init(shape: tuple[int, ...]) -> OperatorState:
+    """The hand at rest at the origin."""
+    return OperatorState(np.zeros(shape), np.zeros(shape))
+
+
+def operator_step(
+    p: OperatorParams, s: OperatorState, f_star: Array, f0: Array, dt: float
+) -> OperatorState:
+    """Integrate ``m·a0 + b·v0 + k·x0 = f* − f0`` over one period ``dt`` (s).
+
+    Semi-implicit Euler with the damping taken implicitly, unconditionally stable for
+    ``b ≥ 0``::
+
+        v' = (v + dt·(f* − f0 − k·x)/m) / (1 + dt·b/m),   x' = x + dt·v'
+
+    Args:
+        f_star: Exogenous (muscle) force ``f*``, N.
+        f0: Force rendered by the device, N (positive opposes positive motion).
+    """
+    v = (s.v + dt * (f_star - f0 - p.stiffness * s.x) / p.mass) / (1.0 + dt * p.damping / p.mass)
+    return OperatorState(s.x + dt * v, v)
+
+
+# --------------------------------------------------------------------------- forces
+
+ForceKind = Literal["sines", "square", "impulse", "axes", "trace", "zero"]
+
+
+@dataclass(frozen=True)
+class ForceProfile:
+    """Exogenous operator force ``f*(t)``, N.
+
+    Kinds (``A`` = ``amplitude``):
+
+    * ``sines``: ``A·(sin(0.5 t) + cos(5 t))`` (paper Table I, ``A = 100 N``); axis
+      ``i`` of an n-DoF hand is shifted by ``i·π/3`` in phase.
+    * ``square``: aperiodic square wave ``±A``, each level held for a duration drawn
+      uniformly in ``[hold_min, hold_max]`` s from ``seed`` (independent per axis).
+    * ``impulse``: ``A`` on every axis for ``width`` s starting at ``start`` s, else 0.
+    * ``axes``: the Sec. V sequence: ``segment`` s per axis in ``order`` (indices of
+      X, Y, Z, rot X, rot Y), each a sine ``A·sin(2π·frequency·t)``; others zero.
+    * ``trace``: columns ``t, f_0 .. f_{dof−1}`` from ``path`` (``.csv`` or ``.npy``),
+      linearly interpolated, held outside the recorded span.
+    * ``zero``: no force.
+    """
+
+    kind: ForceKind = "sines"
+    amplitude: float = 100.0
+    hold_min: float = 1.0
+    hold_max: float = 4.0
+    seed: int = 0
+    start: float = 1.0
+    width: float = 0.1
+    segment: float = 10.0
+    frequency: float = 0.5
+    order: tuple[int, ...] = (0, 1, 2, 3, 4)
+    path: str | None = None
+
+    def __call__(self, t: Array | float, dof: int) -> Array:
+        """Force at times ``t`` (s): shape ``t.shape + (dof,)``."""
+        t = np.asarray(t, dtype=float)
+        tt = t[..., None]
+        a = self.amplitude
+        if self.kind == "sines":
+            ph = np.arange(dof) * (math.pi / 3.0)
+            return a * (np.sin(0.5 * tt + ph) + np.cos(5.0 * tt + ph))
+        if self.kind == "square":
+            return np.stack([self._square(t, axis) for axis in range(dof)], axis=-1)
+        if self.kind == "impulse":
+            on = (tt >= self.start) & (tt < self.start + self.width)
+            return np.where(on, a, 0.0) * np.ones(dof)
+        if self.kind == "axes":
+            out = np.zeros(t.shape + (dof,))
+            seg = np.floor(t / self.segment).astype(int)
+            wave = a * np.sin(2.0 * math.pi * self.frequency * t)
+            for i, axis in enumerate(self.order):
+                if axis < dof:
+                    out[..., axis] = np.where(seg == i, wave, 0.0)
+            return out
+        if self.kind == "trace":
+            data = load_trace(self.path)
+            if data.shape[1] - 1 < dof:
+                raise ValueError(f"force trace {self.path} has {data.shape[1] - 1} axes, need {dof}")
+            cols = [np.interp(t, data[:, 0], data[:, 1 + i]) for i in range(dof)]
+            return np.stack(cols, axis=-1)
+        if self.kind == "zero":
+            return np.zeros(t.shape + (dof,))
+        raise ValueError(f"unknown force kind {self.kind!r}")
+
+    def _square(self, t: Array, axis: int) -> Array:
+        rng = np.random.default_rng([self.seed, axis])
+        t_end = float(np.max(t, initial=0.0)) + self.hold_max
+        n = int(t_end / max(self.hold_min, 1e-6)) + 2
+        edges = np.concatenate([[0.0], np.cumsum(rng.uniform(self.hold_min, self.hold_max, n))])
+        level = np.searchsorted(edges, t, side="right") - 1
+        return np.where(level % 2 == 0, self.amplitude, -self.amplitude)
+
+
+def load_trace(path: str | None) -> Array:
+    """A 2-D float table from ``path`` (``.npy`` or comma/space separated text)."""
+    if path is None:
+        raise ValueError("trace needs a path")
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"trace file not found: {p}")
+    data = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
+    data = np.atleast_2d(np.asarray(data, dtype=float))
+    if data.shape[0] < 2 or data.shape[1] < 2 or not np.all(np.diff(data[:, 0]) > 0):
+        raise ValueError(f"trace {p}: need >= 2 rows, >= 2 columns and increasing times in column 0")
+    return data
+
+
+# --------------------------------------------------------------------------- environment
+
+EnvKind = Literal["spring_damper", "wall", "free", "operator"]
+
+
+@dataclass(frozen=True)
+class EnvironmentParams:
+    """The follower's environment, ``f3`` as a function of robot motion.
+
+    Kinds:
+
+    * ``spring_damper``: ``f3 = K_e·x3 + B_e·v3 + M_e·a3`` (paper Table I: ``Z_e =
+      B_e + 80/s``, read as ``K_e = 80 N/m``). Any sign of ``B_e``: ``B_e < 0`` is an
+      assistive (active) environment.
+    * ``wall``: a stiff unilateral wall at ``position`` (m) on every axis:
+      ``f3 = max(K_e·δ + B_e·v3, 0)`` while penetrating ``δ = x3 − position > 0``, else 0
+      (a wall pushes, never pulls).
+    * ``free``: ``f3 = 0``.
+    * ``operator``: a second operator resisting at the follower: a hand impedance
+      ``f3 = K_e·(x3 − a) + B_e·v3`` about an anchor ``a`` that yields towards ``x3``
+      with time constant ``yield_tau`` (s), so resistance is felt mostly in motion.
+
+    Attributes:
+        kind: One of the kinds above.
+        stiffness: ``K_e``, N/m.
+        damping: ``B_e``, Ns/m.
+        mass: ``M_e``, kg (``spring_damper`` only; ``a3`` is the backward difference).
+        position: Wall position, m.
+        yield_tau: Anchor time constant of ``operator``, s.
+    """
+
+    kind: EnvKind = "spring_damper"
+    stiffness: float = 80.0
+    damping: float = 12.0
+    mass: float = 0.0
+    position: float = 0.5
+    yield_tau: float = 2.0
+
+
+class RobotState(NamedTuple):
+    """Velocity-controlled follower robot and environment state, ``(..., dof)``.
+
+    Attributes:
+        x: Robot position ``x3``, m.
+        v: Velocity applied over the last period ``v3``, m/s.
+        v_prev: The one before, m/s (for ``a3``).
+        anchor: Anchor of the ``operator`` environment, m.
+    """
+
+    x: Array
+    v: Array
+    v_prev: Array
+    anchor: Array
+
+
+def robot_init(shape: tuple[int, ...]) -> RobotState:
+    """The robot at rest at the origin."""
+    return RobotState(*(np.zeros(shape) for _ in RobotState._fields))
+
+
+@dataclass(frozen=True)
+class Environment:
+    """Batched environment: like :class:`EnvironmentParams`, with array parameters.
+
+    ``stiffness``, ``damping``, ``mass``, ``position`` broadcast against the robot
+    state (e.g. shape ``(batch, 1)`` for one value per trial).
+    """
+
+    kind: EnvKind
+    stiffness: Array | float
+    damping: Array | float
+    mass: Array | float
+    position: Array | float
+    yield_tau: float = 2.0
+
+    @classmethod
+    def stack(cls, params: list[EnvironmentParams]) -> Environment:
+        """One batched environment from per-trial parameters (same ``kind``)."""
+        kinds = {p.kind for p in params}
+        if len(kinds) != 1:
+            raise ValueError(f"a batch needs one environment kind, got {sorted(kinds)}")
+        taus = {p.yield_tau for p in params}
+        if len(taus) != 1:
+            raise ValueError("a batch needs one environment yield_tau")
+
+        def col(name: str) -> Array:
+            return np.array([getattr(p, name) for p in params], dtype=float)[:, None]
+
+        return cls(
+            kind=params[0].kind,
+            stiffness=col("stiffness"),
+            damping=col("damping"),
+            mass=col("mass"),
+            position=col("position"),
+            yield_tau=params[0].yield_tau,
+        )
+
+    def force(self, s: RobotState, dt: float) -> Array:
+        """Measured environment force ``f3`` (N) at the start of a follower tick."""
+        if self.kind == "spring_damper":
+            a = (s.v - s.v_prev) / dt
+            return self.stiffness * s.x + self.damping * s.v + self.mass * a
+        if self.kind == "wall":
+            depth = s.x - self.position
+            return np.where(depth > 0, np.maximum(self.stiffness * depth + self.damping * s.v, 0.0), 0.0)
+        if self.kind == "free":
+            return np.zeros_like(s.x)
+        if self.kind == "operator":
+            return self.stiffness * (s.x - s.anchor) + self.damping * s.v
+        raise ValueError(f"unknown environment kind {self.kind!r}")
+
+    def step(self, s: RobotState, v3: Array, dt: float) -> RobotState:
+        """Apply the commanded velocity ``v3`` (m/s) for one period (ideal tracking)."""
+        x = s.x + dt * v3
+        anchor = s.anchor
+        if self.kind == "operator":
+            anchor = anchor + (x - anchor) * min(1.0, dt / self.yield_tau)
+        return RobotState(x=x, v=v3, v_prev=s.v, anchor=anchor)

@@ -1,0 +1,54 @@
+"""The stabilizer registry: one module per stabilizer, each with two pure halves.
+
+>>> from teleop.stabilizers import get
+>>> leader, follower = get("tbps2").make(leader_dt=1e-3, follower_dt=1.25e-3, xi=25.0)
+"""
+
+from __future__ import annotations
+
+from teleop.stabilizers import none, tbps2, tdpa, tdpa_cf, tdpa_eng, tdpa_ps, tdpa_rad
+from teleop.stabilizers.base import (
+    F2L,
+    L2F,
+    FollowerHalf,
+    FollowerOut,
+    FollowerState,
+    LeaderHalf,
+    LeaderOut,
+    LeaderState,
+    Options,
+    Stabilizer,
+)
+
+REGISTRY: dict[str, Stabilizer] = {
+    m.STABILIZER.name: m.STABILIZER
+    for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
+}
+
+#: Stabilizers whose leader observer is channel passivity (they rely on E_ret).
+CHANNEL_FAMILY = ("tdpa", "tdpa-cf", "tdpa-ps", "tdpa-eng")
+
+
+def get(name: str) -> Stabilizer:
+    """The stabilizer called ``name``; ``KeyError`` names the known ones."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown stabilizer {name!r}; known: {', '.join(REGISTRY)}") from None
+
+
+__all__ = [
+    "CHANNEL_FAMILY",
+    "F2L",
+    "L2F",
+    "REGISTRY",
+    "FollowerHalf",
+    "FollowerOut",
+    "FollowerState",
+    "LeaderHalf",
+    "LeaderOut",
+    "LeaderState",
+    "Options",
+    "Stabilizer",
+    "get",
+]

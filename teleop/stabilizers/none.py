@@ -1,0 +1,30 @@
+"""``none``: no stabilizer, the bare two-channel coupling.
+
+Equations::
+
+    f0 = f1                (leader renders the received force as is)
+    v3 = v2                (follower commands the received velocity as is)
+
+Energies are still accumulated (for telemetry), but no observer or controller acts,
+so both margins are reported as NaN (``null`` in JSON). With delay this coupling is
+not passive; it is the reference the other stabilizers are measured against.
+"""
+
+from __future__ import annotations
+
+from teleop.stabilizers.base import FollowerHalf, LeaderHalf, Options, Stabilizer
+
+
+class Leader(LeaderHalf):
+    """Pass-through leader half: ``f0 = f1``."""
+
+    has_pc = False
+
+
+class Follower(FollowerHalf):
+    """Pass-through follower half: ``v3 = v2``."""
+
+    has_pc = False
+
+
+STABILIZER = Stabilizer("none", Leader, Follower, Options, "no stabilizer (reference)")

@@ -1,0 +1,101 @@
+"""``tdpa-cf``: chattering-free TDPA by reference energy following.
+
+Source: J.-H. Ryu, C. Preusche, B. Hannaford, G. Hirzinger, "Time domain passivity
+control with reference energy following", IEEE TCST 13(5), 2005.
+
+Observers are those of classic :mod:`teleop.stabilizers.tdpa`. The controllers do
+not wait for the observed energy to cross zero (which makes the classic PC switch
+on and off, "chatter"); they make it follow a reference energy ``E_ref > 0`` with
+time constant ``τ_cf``, and fall back to the exact classic law at zero::
+
+    d_req    = max(−η, 0)                                   (hard passivity bound)
+    d_smooth = min(max(E_ref − η, 0)·ΔT/τ_cf,  ΔT·g_max·y²)  (follow E_ref, gently)
+    d        = max(d_req, d_smooth)        where |y| > ε, else 0
+
+with ``y = v0, g_max = α_max`` on the leader (``α = d/(ΔT v0²)``) and
+``y = f3, g_max = β_max`` on the follower (``β = d/(ΔT f3²)``). Readings chosen here:
+
+* Ryu 2005 designs the reference from a model of the passive system; here it is a
+  constant band ``E_ref`` (J), which keeps the law model-free and the halves pure.
+* The smooth part is rate limited by ``α_max``/``β_max`` so it never produces the
+  large-gain spikes it is meant to remove; only ``d_req`` is unbounded, and it is
+  at most the energy that this tick's port power took, so ``|f_Lc| ≤ |f1|`` and
+  ``|v_Fc| ≤ |v2|``.
+* No drift compensation, as in the paper's description of TDPA-CF.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from teleop.stabilizers import tdpa
+from teleop.stabilizers.base import Array, Options, Stabilizer
+
+
+@dataclass(frozen=True)
+class CFOptions(Options):
+    """Options of ``tdpa-cf``.
+
+    Attributes:
+        e_ref: Reference energy the observed energy is kept above, J.
+        tau_cf: Time constant of reference following, s.
+        alpha_max: Largest damping the smooth leader law may add, Ns/m.
+        beta_max: Largest admittance the smooth follower law may add, m/(N·s).
+    """
+
+    e_ref: float = 0.05
+    tau_cf: float = 0.05
+    alpha_max: float = 20.0
+    beta_max: float = 0.01
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("e_ref", "alpha_max", "beta_max"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.tau_cf > 0:
+            raise ValueError(f"tau_cf must be > 0 s, got {self.tau_cf!r}")
+
+
+def reference_following(
+    eta: Array, y: Array, dt: float, eps: float, e_ref: float, tau: float, g_max: float
+) -> Array:
+    """Energy to dissipate this tick (J) under reference energy following.
+
+    Args:
+        eta: Observed energy, J.
+        y: Flow variable the PC acts through (``v0`` in m/s or ``f3`` in N).
+        dt: Period of this side, s.
+        eps: PC acts only where ``|y| > eps``.
+        e_ref: Reference energy, J.
+        tau: Following time constant, s.
+        g_max: Cap on the smooth gain (``α_max`` or ``β_max``).
+    """
+    required = np.maximum(-eta, 0.0)
+    smooth = np.minimum(np.maximum(e_ref - eta, 0.0) * (dt / tau), dt * g_max * y * y)
+    return np.where(np.abs(y) > eps, np.maximum(required, smooth), 0.0)
+
+
+class Leader(tdpa.Leader):
+    """Classic observer, reference-following force PC."""
+
+    def dissipation(self, eta: Array, v0: Array) -> Array:
+        o = self.options
+        assert isinstance(o, CFOptions)
+        return reference_following(eta, v0, self.dt, o.eps_v, o.e_ref, o.tau_cf, o.alpha_max)
+
+
+class Follower(tdpa.Follower):
+    """Classic observer, reference-following velocity PC."""
+
+    def dissipation(self, eta: Array, f3: Array) -> Array:
+        o = self.options
+        assert isinstance(o, CFOptions)
+        return reference_following(eta, f3, self.dt, o.eps_f, o.e_ref, o.tau_cf, o.beta_max)
+
+
+STABILIZER = Stabilizer(
+    "tdpa-cf", Leader, Follower, CFOptions, "chattering-free TDPA, reference energy following"
+)
