@@ -20,7 +20,7 @@ from typing import Any, Literal
 import yaml
 
 from teleop.channel import DelayParams, JitterParams, LinkParams, LossParams
-from teleop.models import EnvironmentParams, ForceProfile, OperatorParams
+from teleop.models import EnvironmentParams, ForceProfile, OperatorParams, load_trace
 from teleop.stabilizers import REGISTRY
 from teleop.stabilizers.base import Options
 
@@ -134,7 +134,8 @@ for _d in ("l2f", "f2l"):
 
 def _unknown(path: str, key: str, known: typing.Iterable[str], where: str = "") -> str:
     hint = difflib.get_close_matches(key, list(known), n=1)
-    extra = f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(sorted(known))}"
+    parent = path[: -len(key)]
+    extra = f" (did you mean {parent + hint[0]!r}?)" if hint else f"; known: {', '.join(sorted(known))}"
     return f"unknown key {path!r}{(' ' + where) if where else ''}{extra}"
 
 
@@ -239,6 +240,18 @@ def from_dict(data: dict[str, Any]) -> Config:
             f"stabilizer.name: unknown stabilizer {cfg.stabilizer.name!r}; known: {', '.join(REGISTRY)}"
         )
     cfg.stabilizer.build_options()
+    traces = [("leader.force.path", cfg.leader.force.kind, cfg.leader.force.path)]
+    for d in ("l2f", "f2l"):
+        link = getattr(cfg.channel, d)
+        traces.append((f"channel.{d}.delay.path", link.delay.kind, link.delay.path))
+    for key, kind, path in traces:
+        if kind == "trace":
+            try:
+                load_trace(path)
+            except (OSError, ValueError) as e:
+                raise ConfigError(f"{key}: {e}") from None
+    if cfg.leader.force.kind == "trace" and load_trace(cfg.leader.force.path).shape[1] - 1 < cfg.dof:
+        raise ConfigError(f"leader.force.path: trace has fewer than dof={cfg.dof} force columns")
     return cfg
 
 

@@ -219,8 +219,12 @@ class LeaderHalf:
         """PO value η_L (J) from this tick's energies and ``E_Lc(k−1) = s.e_lc``."""
         raise NotImplementedError
 
-    def dissipation(self, eta: Array, v0: Array) -> Array:
-        """Energy the PC dissipates this tick, J: exactly ``−η_L`` where negative."""
+    def dissipation(self, eta: Array, v0: Array, outflow: Array) -> Array:
+        """Energy the PC dissipates this tick, J: exactly ``−η_L`` where negative.
+
+        ``outflow = ΔT_L·max(−p1, 0)`` is this tick's energy out of the channel (J),
+        available to laws that dissipate earlier than required (``tdpa-cf``).
+        """
         return np.where((eta < 0) & (np.abs(v0) > self.options.eps_v), -eta, 0.0)
 
     def step(self, s: LeaderState, v0: Array, rx: F2L) -> tuple[LeaderState, LeaderOut]:
@@ -228,15 +232,16 @@ class LeaderHalf:
         dt = self.dt
         f1 = rx.f
         p1 = f1 * v0
+        outflow = dt * np.maximum(-p1, 0.0)
         s = LeaderState(
             e1_in=s.e1_in + dt * np.maximum(p1, 0.0),
-            e1_out=s.e1_out + dt * np.maximum(-p1, 0.0),
+            e1_out=s.e1_out + outflow,
             e_hand=s.e_hand + dt * self.xi * v0 * v0,
             e_lc=s.e_lc,
         )
         if self.has_pc:
             eta = self.observe(s, rx)
-            d = self.dissipation(eta, v0)
+            d = self.dissipation(eta, v0, outflow)
             alpha = _safe_div(d, dt * v0 * v0, d > 0)
             margin = eta + d
             s = s._replace(e_lc=s.e_lc + d)
@@ -289,8 +294,11 @@ class FollowerHalf:
         """Received energy budget of the follower PO, J (subclass-defined)."""
         raise NotImplementedError
 
-    def dissipation(self, eta: Array, f3: Array) -> Array:
-        """Energy the PC dissipates this tick, J: exactly ``−η_F`` where negative."""
+    def dissipation(self, eta: Array, f3: Array, outflow: Array) -> Array:
+        """Energy the PC dissipates this tick, J: exactly ``−η_F`` where negative.
+
+        ``outflow = ΔT_F·max(p2, 0)`` is this tick's energy out of the channel (J).
+        """
         return np.where((eta < 0) & (np.abs(f3) > self.options.eps_f), -eta, 0.0)
 
     def correction(self, dx: Array) -> Array:
@@ -305,12 +313,13 @@ class FollowerHalf:
         """Advance one follower tick; see the class docstring for the equations."""
         dt = self.dt
         v2 = rx.v
-        e2_out = s.e2_out + dt * np.maximum(f3 * v2, 0.0)
+        outflow = dt * np.maximum(f3 * v2, 0.0)
+        e2_out = s.e2_out + outflow
         e_fc = s.e_fc
         if self.has_pc:
             budget = self.budget(rx)
             eta = budget - e2_out + e_fc
-            d = self.dissipation(eta, f3)
+            d = self.dissipation(eta, f3, outflow)
             v_fc = _safe_div(d, dt * f3, d > 0)
             e_fc = e_fc + d
             if self.drift:

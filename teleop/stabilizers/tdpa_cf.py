@@ -8,9 +8,12 @@ not wait for the observed energy to cross zero (which makes the classic PC switc
 on and off, "chatter"); they make it follow a reference energy ``E_ref > 0`` with
 time constant ``τ_cf``, and fall back to the exact classic law at zero::
 
-    d_req    = max(−η, 0)                                   (hard passivity bound)
-    d_smooth = min(max(E_ref − η, 0)·ΔT/τ_cf,  ΔT·g_max·y²)  (follow E_ref, gently)
+    d_req    = max(−η, 0)                                       (hard passivity bound)
+    d_smooth = min(max(E_ref − η, 0)·ΔT/τ_cf, ΔT·g_max·y², E_out)  (follow E_ref, gently)
     d        = max(d_req, d_smooth)        where |y| > ε, else 0
+
+with ``E_out`` this tick's energy out of the channel (``ΔT_L max(−f1 v0, 0)`` at the
+leader, ``ΔT_F max(f3 v2, 0)`` at the follower)
 
 with ``y = v0, g_max = α_max`` on the leader (``α = d/(ΔT v0²)``) and
 ``y = f3, g_max = β_max`` on the follower (``β = d/(ΔT f3²)``). Readings chosen here:
@@ -18,9 +21,9 @@ with ``y = v0, g_max = α_max`` on the leader (``α = d/(ΔT v0²)``) and
 * Ryu 2005 designs the reference from a model of the passive system; here it is a
   constant band ``E_ref`` (J), which keeps the law model-free and the halves pure.
 * The smooth part is rate limited by ``α_max``/``β_max`` so it never produces the
-  large-gain spikes it is meant to remove; only ``d_req`` is unbounded, and it is
-  at most the energy that this tick's port power took, so ``|f_Lc| ≤ |f1|`` and
-  ``|v_Fc| ≤ |v2|``.
+  large-gain spikes it is meant to remove, and by ``E_out`` so that it only takes
+  back part of what flows out this tick: like the exact law, ``|f_Lc| ≤ |f1|`` and
+  ``|v_Fc| ≤ |v2|`` (the follower PC never reverses the commanded motion).
 * No drift compensation, as in the paper's description of TDPA-CF.
 """
 
@@ -60,13 +63,14 @@ class CFOptions(Options):
 
 
 def reference_following(
-    eta: Array, y: Array, dt: float, eps: float, e_ref: float, tau: float, g_max: float
+    eta: Array, y: Array, outflow: Array, dt: float, eps: float, e_ref: float, tau: float, g_max: float
 ) -> Array:
     """Energy to dissipate this tick (J) under reference energy following.
 
     Args:
         eta: Observed energy, J.
         y: Flow variable the PC acts through (``v0`` in m/s or ``f3`` in N).
+        outflow: This tick's energy out of the channel at this port, J.
         dt: Period of this side, s.
         eps: PC acts only where ``|y| > eps``.
         e_ref: Reference energy, J.
@@ -75,25 +79,26 @@ def reference_following(
     """
     required = np.maximum(-eta, 0.0)
     smooth = np.minimum(np.maximum(e_ref - eta, 0.0) * (dt / tau), dt * g_max * y * y)
+    smooth = np.minimum(smooth, outflow)
     return np.where(np.abs(y) > eps, np.maximum(required, smooth), 0.0)
 
 
 class Leader(tdpa.Leader):
     """Classic observer, reference-following force PC."""
 
-    def dissipation(self, eta: Array, v0: Array) -> Array:
+    def dissipation(self, eta: Array, v0: Array, outflow: Array) -> Array:
         o = self.options
         assert isinstance(o, CFOptions)
-        return reference_following(eta, v0, self.dt, o.eps_v, o.e_ref, o.tau_cf, o.alpha_max)
+        return reference_following(eta, v0, outflow, self.dt, o.eps_v, o.e_ref, o.tau_cf, o.alpha_max)
 
 
 class Follower(tdpa.Follower):
     """Classic observer, reference-following velocity PC."""
 
-    def dissipation(self, eta: Array, f3: Array) -> Array:
+    def dissipation(self, eta: Array, f3: Array, outflow: Array) -> Array:
         o = self.options
         assert isinstance(o, CFOptions)
-        return reference_following(eta, f3, self.dt, o.eps_f, o.e_ref, o.tau_cf, o.beta_max)
+        return reference_following(eta, f3, outflow, self.dt, o.eps_f, o.e_ref, o.tau_cf, o.beta_max)
 
 
 STABILIZER = Stabilizer(
