@@ -42,12 +42,20 @@ def _add_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay", type=float, metavar="S", help="base one-way delay D each way, s")
     p.add_argument("--be", type=float, metavar="NS_PER_M", help="environment damping B_e, Ns/m")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time, s (default 50)")
-    p.add_argument("--env", choices=sorted(ENV_PRESETS), help="resistive (B_e >= 0, default 12) or assistive (B_e <= 0, default -100)")
-    p.add_argument("--force", choices=("sines", "square", "impulse", "axes", "zero"), help="exogenous force profile")
+    p.add_argument(
+        "--env",
+        choices=sorted(ENV_PRESETS),
+        help="resistive (B_e >= 0, default 12) or assistive (B_e <= 0, default -100)",
+    )
+    p.add_argument(
+        "--force", choices=("sines", "square", "impulse", "axes", "zero"), help="exogenous force profile"
+    )
     p.add_argument("--dof", type=int, help="degrees of freedom, 1..6")
     p.add_argument("--seed", type=int, help="seed of every random draw")
     p.add_argument("--config", metavar="FILE", help="YAML configuration (see configs/sim.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key (repeatable)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key (repeatable)"
+    )
     p.add_argument("--out", metavar="FILE", help="save the time series (.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_sim)
@@ -64,7 +72,12 @@ def _sim_sets(args: argparse.Namespace) -> list[str]:
         sets.append(f"follower.environment.damping={ENV_PRESETS[args.env]}")
     if args.be is not None:
         sets.append(f"follower.environment.damping={args.be}")
-    for flag, key in (("duration", "duration"), ("dof", "dof"), ("seed", "seed"), ("force", "leader.force.kind")):
+    for flag, key in (
+        ("duration", "duration"),
+        ("dof", "dof"),
+        ("seed", "seed"),
+        ("force", "leader.force.kind"),
+    ):
         if getattr(args, flag) is not None:
             sets.append(f"{key}={getattr(args, flag)}")
     return sets + list(args.set)

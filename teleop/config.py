@@ -19,7 +19,7 @@ from typing import Any, Literal
 
 import yaml
 
-from teleop.channel import DelayParams, JitterParams, LinkParams, LossParams
+from teleop.channel import LinkParams
 from teleop.models import EnvironmentParams, ForceProfile, OperatorParams, load_trace
 from teleop.stabilizers import REGISTRY
 from teleop.stabilizers.base import Options
@@ -44,7 +44,9 @@ class StabilizerConfig:
             if key not in known:
                 raise ConfigError(_unknown(f"stabilizer.options.{key}", key, known, f"for {self.name}"))
         try:
-            return stab.options(**{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()})
+            return stab.options(
+                **{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()}
+            )
         except ValueError as e:
             if isinstance(e, ConfigError):
                 raise
@@ -163,7 +165,7 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
             return tuple(_coerce(f"{path}[{i}]", args[0], v) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{path}: expected {len(args)} items, got {len(value)}")
-        return tuple(_coerce(f"{path}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(_coerce(f"{path}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: expected a mapping, got {value!r}")
@@ -273,7 +275,9 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None) -> Config:
+def load(
+    path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None
+) -> Config:
     """Defaults ← ``base`` ← YAML file ``path`` ← ``sets`` (``key=value`` strings).
 
     Raises:

@@ -8,6 +8,7 @@ A Spearman coefficient of a constant series is undefined and reported as ``None`
 from __future__ import annotations
 
 import math
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -66,9 +67,18 @@ def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
         if name not in d:
             raise ValueError(f"metrics need the recorded series {name!r}")
     drift = np.abs(ff["x2"].astype(float) - ff["x3"]).mean(axis=(0, 2))
-    with np.errstate(invalid="ignore"):
-        sv = np.nanmean(spearman(ff["v2"], ff["v3"]), axis=-1) if ff["v2"].shape[0] > 1 else np.full(drift.shape, np.nan)
-        sf = np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1) if lf["f1"].shape[0] > 1 else np.full(drift.shape, np.nan)
+    with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
+        warnings.simplefilter("ignore", RuntimeWarning)
+        sv = (
+            np.nanmean(spearman(ff["v2"], ff["v3"]), axis=-1)
+            if ff["v2"].shape[0] > 1
+            else np.full(drift.shape, np.nan)
+        )
+        sf = (
+            np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1)
+            if lf["f1"].shape[0] > 1
+            else np.full(drift.shape, np.nan)
+        )
     max_x3 = np.abs(ff["x3"]).max(axis=(0, 2))
     final_v3 = np.abs(ff["v3"][-1]).max(axis=-1)
     out = []

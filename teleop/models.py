@@ -48,9 +48,7 @@ def operator_init(shape: tuple[int, ...]) -> OperatorState:
     return OperatorState(np.zeros(shape), np.zeros(shape))
 
 
-def operator_step(
-    p: OperatorParams, s: OperatorState, f_star: Array, f0: Array, dt: float
-) -> OperatorState:
+def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array, dt: float) -> OperatorState:
     """Integrate ``m·a0 + b·v0 + k·x0 = f* − f0`` over one period ``dt`` (s).
 
     Semi-implicit Euler with the damping taken implicitly, unconditionally stable for
@@ -102,7 +100,7 @@ class ForceProfile:
     path: str | None = None
 
     def __call__(self, t: Array | float, dof: int) -> Array:
-        """Force at times ``t`` (s): shape ``t.shape + (dof,)``."""
+        """Force at times ``t`` (s): shape ``(*t.shape, dof)``."""
         t = np.asarray(t, dtype=float)
         tt = t[..., None]
         a = self.amplitude
@@ -115,7 +113,7 @@ class ForceProfile:
             on = (tt >= self.start) & (tt < self.start + self.width)
             return np.where(on, a, 0.0) * np.ones(dof)
         if self.kind == "axes":
-            out = np.zeros(t.shape + (dof,))
+            out = np.zeros((*t.shape, dof))
             seg = np.floor(t / self.segment).astype(int)
             wave = a * np.sin(2.0 * math.pi * self.frequency * t)
             for i, axis in enumerate(self.order):
@@ -129,7 +127,7 @@ class ForceProfile:
             cols = [np.interp(t, data[:, 0], data[:, 1 + i]) for i in range(dof)]
             return np.stack(cols, axis=-1)
         if self.kind == "zero":
-            return np.zeros(t.shape + (dof,))
+            return np.zeros((*t.shape, dof))
         raise ValueError(f"unknown force kind {self.kind!r}")
 
     def _square(self, t: Array, axis: int) -> Array:

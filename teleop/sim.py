@@ -107,7 +107,8 @@ def _link_indices(
     recv_period_ns: int, n_recv: int, sender_first: bool, send_period_ns: int,
 ) -> tuple[np.ndarray, int]:  # fmt: skip
     arrivals = [
-        lp.arrivals(t_send_ns, np.random.default_rng([seed, direction])) for lp, seed in zip(link, seeds)
+        lp.arrivals(t_send_ns, np.random.default_rng([seed, direction]))
+        for lp, seed in zip(link, seeds, strict=True)
     ]
     idx = np.stack([freshest_index(a, recv_period_ns, n_recv, sender_first) for a in arrivals], axis=1)
     return idx, _ring_size(arrivals, t_send_ns, send_period_ns)
@@ -171,8 +172,14 @@ def simulate(
     rows = np.arange(batch)
 
     want = set(record) if record is not None else None
-    rec_l = {n: np.zeros((n_l, batch, dof), dtype) for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
-    rec_f = {n: np.zeros((n_f, batch, dof), dtype) for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
+    rec_l = {
+        n: np.zeros((n_l, batch, dof), dtype) for n in LEADER_SERIES if want is None or f"leader.{n}" in want
+    }
+    rec_f = {
+        n: np.zeros((n_f, batch, dof), dtype)
+        for n in FOLLOWER_SERIES
+        if want is None or f"follower.{n}" in want
+    }
     min_ml = np.full(batch, np.inf)
     min_mf = np.full(batch, np.inf)
     max_f0 = np.zeros(batch)

@@ -179,7 +179,8 @@ def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:
         "dof": 3, "periods": (1e-3, 1.25e-3), "env_kind": "spring_damper", "force": "impulse",
         "trials": [{
             "seed": 7, "follower": {"environment": {"damping": -150.0}},
-            "channel": {d: {"delay": {"kind": "paper", "base": 0.5, "jitter": {"dist": "normal", "scale": 0.02}},
+            "channel": {d: {"delay": {"kind": "paper", "base": 0.5,
+                                      "jitter": {"dist": "normal", "scale": 0.02}},
                             "loss": {"kind": "bernoulli", "p": 0.3}, "duplicate": 0.2, "order": "timestamp"}
                         for d in ("l2f", "f2l")},
         }],

@@ -212,6 +212,10 @@ def test_no_follower_pc_passes_velocity_through(name: str) -> None:
 # ---------------------------------------------------------------- batching
 
 
+def _cell(i: int, j: int):
+    return lambda x: x[i : i + 1, j : j + 1]
+
+
 @pytest.mark.parametrize("name", sorted(REGISTRY))
 def test_batched_step_equals_elementwise_steps(name: str) -> None:
     """A (batch, dof) step gives exactly what separate scalar steps give."""
@@ -226,13 +230,11 @@ def test_batched_step_equals_elementwise_steps(name: str) -> None:
     f3, v2 = rng.normal(size=shape) * 20, rng.normal(size=shape)
     e_in, e_hand, e_lc = (rng.random(shape) * 0.01 for _ in range(3))
     x2 = rng.normal(size=shape) * 0.01
-    ls, lo = lead.step(lead.init(shape), v0, F2L(f1, e_ret))
-    fs, fo = fol.step(fol.init(shape)._replace(x2=x2), f3, L2F(v2, e_in, e_hand, e_lc))
+    _, lo = lead.step(lead.init(shape), v0, F2L(f1, e_ret))
+    _, fo = fol.step(fol.init(shape)._replace(x2=x2), f3, L2F(v2, e_in, e_hand, e_lc))
     for i in range(shape[0]):
         for j in range(shape[1]):
-            def one(x: np.ndarray) -> np.ndarray:
-                return x[i : i + 1, j : j + 1]
-
+            one = _cell(i, j)
             _, lo1 = lead.step(lead.init((1, 1)), one(v0), F2L(one(f1), one(e_ret)))
             _, fo1 = fol.step(
                 fol.init((1, 1))._replace(x2=one(x2)),

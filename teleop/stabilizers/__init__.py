@@ -21,8 +21,7 @@ from teleop.stabilizers.base import (
 )
 
 REGISTRY: dict[str, Stabilizer] = {
-    m.STABILIZER.name: m.STABILIZER
-    for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
+    m.STABILIZER.name: m.STABILIZER for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
 }
 
 #: Stabilizers whose leader observer is channel passivity (they rely on E_ret).

@@ -1,0 +1,119 @@
+"""``teleop sim`` as a process: JSON output, --out files, and bad input (exit 2)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from teleop import config
+from teleop.metrics import METRICS
+
+from .conftest import ROOT, run_teleop
+
+
+def test_sim_json_prints_one_object_with_the_metrics(tmp_path: Path) -> None:
+    out = tmp_path / "run.npz"
+    r = run_teleop("sim", "--stabilizer", "tbps2", "--delay", "0.2", "--be", "12", "--duration", "3",
+                   "--force", "square", "--out", str(out), "--json")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1
+    row = json.loads(lines[0])
+    for key in METRICS:
+        assert key in row
+    assert row["stabilizer"] == "tbps2" and row["delay_s"] == 0.2 and row["be_ns_per_m"] == 12.0
+    assert row["min_leader_margin_j"] >= -1e-9 and row["min_follower_margin_j"] >= -1e-9
+
+    # The series load with one numpy call and reproduce the printed drift.
+    data = np.load(out)
+    assert data["leader_t"].shape == (3000,) and data["follower_x3"].shape == (3000, 1)
+    drift = np.abs(data["follower_x2"] - data["follower_x3"]).mean()
+    assert drift == pytest.approx(row["drift_mean_m"], rel=1e-12, abs=1e-15)
+    assert json.loads(str(data["config_json"]))["stabilizer"]["name"] == "tbps2"
+    assert not list(tmp_path.glob("*.part*"))
+
+
+def test_none_has_null_margins() -> None:
+    r = run_teleop("sim", "--stabilizer", "none", "--duration", "1", "--json")
+    row = json.loads(r.stdout)
+    assert row["min_leader_margin_j"] is None and row["min_follower_margin_j"] is None
+
+
+def test_sim_is_deterministic_with_jitter_and_loss() -> None:
+    args = ("sim", "--config", "configs/multirate-lossy.yaml", "--duration", "2", "--json")
+    a, b = run_teleop(*args), run_teleop(*args)
+    assert a.returncode == 0, a.stderr
+    assert a.stdout == b.stdout
+    c = run_teleop(*args, "--seed", "1")
+    assert json.loads(c.stdout)["drift_mean_m"] != json.loads(a.stdout)["drift_mean_m"] or (
+        json.loads(c.stdout)["spearman_f"] != json.loads(a.stdout)["spearman_f"]
+    )
+
+
+def test_human_readable_output() -> None:
+    r = run_teleop("sim", "--duration", "1")
+    assert r.returncode == 0 and "drift_mean_m" in r.stdout and "{" not in r.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--set", "leader.perod=0.001"], "leader.perod"),
+        (["--set", "leader.period=fast"], "leader.period"),
+        (["--set", "leader.period=-0.001"], "leader.period"),
+        (["--set", "follower.period=0"], "follower.period"),
+        (["--set", "stabilizer.name=tbps3"], "stabilizer.name"),
+        (["--stabilizer", "tbps3"], "--stabilizer"),
+        (["--set", "stabilizer.options.drift_tau=-1"], "drift_tau"),
+        (["--set", "stabilizer.options.e_ref=1"], "stabilizer.options.e_ref"),
+        (["--set", "dof=7"], "dof"),
+        (["--set", "channel.l2f.loss.p=1.5"], "channel.l2f.loss.p"),
+        (["--set", "channel.f2l.order=lifo"], "channel.f2l.order"),
+        (
+            ["--set", "leader.force.kind=trace", "--set", "leader.force.path=/nonexistent.csv"],
+            "leader.force.path",
+        ),
+        (["--set", "noequals"], "noequals"),
+        (["--delay", "abc"], "--delay"),
+        (["--env", "assistive", "--be", "30"], "assistive"),
+        (["--out", "/nonexistent-dir/x.npz"], "/nonexistent-dir"),
+        (["--out", "x.csv"], ".npz"),
+        (["--config", "/nonexistent.yaml"], "/nonexistent.yaml"),
+    ],
+)
+def test_bad_input_exits_2_naming_the_problem(args: list[str], needle: str, tmp_path: Path) -> None:
+    r = run_teleop("sim", "--duration", "0.1", *args, cwd=tmp_path if "x.csv" in args else ROOT)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert needle in r.stderr
+    assert r.stdout == ""
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("leader:\n  perod: 0.001\n", "leader.perod"),
+        ("leader: [1, 2]\n", "leader"),
+        ("- 1\n- 2\n", "top level"),
+        ("a: [1\n", "invalid YAML"),
+        ("follower:\n  environment:\n    kind: jelly\n", "follower.environment.kind"),
+    ],
+)
+def test_bad_config_file_exits_2(text: str, needle: str, tmp_path: Path) -> None:
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    r = run_teleop("sim", "--config", str(f), "--duration", "0.1")
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+
+
+def test_shipped_sim_config_is_the_defaults() -> None:
+    assert config.load(ROOT / "configs" / "sim.yaml") == config.Config()
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads(path: Path) -> None:
+    config.load(path)

@@ -1,0 +1,71 @@
+"""The batched multi-rate simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from teleop import config
+from teleop.sim import simulate
+
+
+def cfg(**tree: object) -> config.Config:
+    return config.from_dict(tree)  # type: ignore[arg-type]
+
+
+def test_multirate_tick_counts_and_times() -> None:
+    res = simulate([cfg(duration=1.0, leader={"period": 1e-3}, follower={"period": 1.25e-3})])
+    assert res.leader_t.shape == (1000,) and res.follower_t.shape == (800,)
+    assert np.allclose(np.diff(res.follower_t), 1.25e-3)
+    assert res.follower["v2"].shape == (800, 1, 1)
+
+
+def test_a_trial_gives_the_same_result_alone_or_in_a_batch() -> None:
+    base = {"duration": 2.0, "stabilizer": {"name": "tdpa-ps"}, "dof": 2}
+    trials = [
+        cfg(**base, seed=s, follower={"environment": {"damping": be}},
+            channel={"l2f": {"delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
+                             "loss": {"kind": "bernoulli", "p": 0.1}},
+                     "f2l": {"delay": {"base": d}}})
+        for s, be, d in ((1, 10.0, 0.1), (2, 60.0, 0.25), (3, -20.0, 0.0))
+    ]  # fmt: skip
+    batch = simulate(trials)
+    for i, t in enumerate(trials):
+        alone = simulate([t])
+        for name, arr in alone.follower.items():
+            assert np.array_equal(arr[:, 0], batch.follower[name][:, i], equal_nan=True), name
+        for name, arr in alone.leader.items():
+            assert np.array_equal(arr[:, 0], batch.leader[name][:, i], equal_nan=True), name
+
+
+def test_zero_delay_follower_sees_the_same_tick_and_leader_the_previous() -> None:
+    res = simulate([cfg(duration=0.5)])
+    assert np.array_equal(res.follower["e_in_rx"][:, 0], res.leader["e1_in"][:, 0])
+    assert np.array_equal(res.follower["v2"][:, 0], res.leader["v0"][:, 0])
+    assert np.array_equal(res.leader["e_ret_rx"][1:, 0], res.follower["e_ret"][:-1, 0])
+
+
+def test_constant_delay_is_the_age_of_the_held_message() -> None:
+    c = cfg(duration=2.0, follower={"period": 1.25e-3},
+            channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}},
+                     "f2l": {"delay": {"kind": "constant", "base": 0.05}}})  # fmt: skip
+    res = simulate([c])
+    age_f = res.follower["rx_age"][:, 0, 0]
+    age_l = res.leader["rx_age"][:, 0, 0]
+    assert np.nanmin(age_f) >= 0.1 - 1e-12 and np.nanmax(age_f) < 0.1 + 1e-3 + 1e-12
+    assert np.nanmin(age_l) > 0.05 - 1e-12 and np.nanmax(age_l) <= 0.05 + 1.25e-3 + 1e-12
+    assert np.isnan(age_f[res.follower_t < 0.1]).all()
+
+
+def test_follower_tracks_the_leader() -> None:
+    delay = {"delay": {"base": 0.05}}
+    res = simulate([cfg(duration=10.0, follower={"period": 1.25e-3}, channel={"l2f": delay, "f2l": delay})])
+    x0 = np.interp(res.follower_t - 0.05, res.leader_t, res.leader["x0"][:, 0, 0])
+    x3 = res.follower["x3"][:, 0, 0]
+    late = res.follower_t > 1.0
+    assert np.abs(x3[late] - x0[late]).max() < 0.05 * np.abs(x0).max()
+
+
+def test_float32_recording_and_selection() -> None:
+    res = simulate([cfg(duration=0.5)], record=["follower.x3", "leader.f0"], dtype=np.float32)
+    assert set(res.follower) == {"x3"} and set(res.leader) == {"f0"}
+    assert res.follower["x3"].dtype == np.float32
