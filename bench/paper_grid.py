@@ -50,22 +50,28 @@ def stat(rows: list[dict], key: str) -> str:
     return f"{q2:.3g} [{q1:.3g}, {q3:.3g}]{bad}"
 
 
+def unbounded(rows: list[dict]) -> int:
+    """Trials whose follower left ±100 m (or overflowed): diverged."""
+    return sum(1 for r in rows if r["max_abs_x3_m"] is None or r["max_abs_x3_m"] > 100.0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=16, help="grid points per axis")
     ap.add_argument("--duration", type=float, default=50.0, help="trial length, s")
     args = ap.parse_args()
+    np.seterr(over="ignore", invalid="ignore")  # diverging baselines overflow; counted as unbounded
     print(f"Grid {args.n} × {args.n}, {args.duration:g} s trials at 1 kHz, D ∈ [0, 0.3] s; "
           "median [IQR] over the grid.\n")  # fmt: skip
     for env, (be_range, names) in GROUPS.items():
         print(f"### {env} (B_e ∈ [{be_range[0]:g}, {be_range[1]:g}] Ns/m)\n")
-        print("| stabilizer | drift_mean_m | spearman_v | spearman_f |")
-        print("|---|---|---|---|")
+        print("| stabilizer | drift_mean_m | spearman_v | spearman_f | unbounded trials |")
+        print("|---|---|---|---|---:|")
         for name in names:
             t0 = time.perf_counter()
             rows = grid(name, be_range, args.n, args.duration)
             print(f"| `{name}` | {stat(rows, 'drift_mean_m')} | {stat(rows, 'spearman_v')} | "
-                  f"{stat(rows, 'spearman_f')} |", flush=True)  # fmt: skip
+                  f"{stat(rows, 'spearman_f')} | {unbounded(rows)} |", flush=True)  # fmt: skip
             print(f"{env}/{name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         print()
 

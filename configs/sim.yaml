@@ -54,3 +54,14 @@ channel:                # one block per direction
     duplicate: 0.0
     order: timestamp
     outages: []
+
+live:                   # live processes only (teleop leader / follower)
+  session: default      # keys under teleop/<session>/
+  link: direct          # direct | proxy (through teleop netem)
+  timeout: 0.1          # s without fresh packets → safe state
+  ramp: 0.05            # leader force ramp to zero, s
+  telemetry_rate: 100.0 # Hz
+  telemetry_batch: 5    # samples per telemetry message
+  flush_interval: 0.5   # recording flush, s (bounds what SIGKILL loses)
+  max_catchup: 20       # ticks run back to back after a stall
+  rx_delay: 0.0         # fixed in-process receive delay, s (testing without the proxy)

@@ -156,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_sim(sub)
+    from follower.main import build_parser as follower_parser
+    from leader.main import build_parser as leader_parser
+
+    leader_parser(sub.add_parser("leader", help="run the leader process (operator + leader half)"))
+    follower_parser(sub.add_parser("follower", help="run the follower process (robot + follower half)"))
     return parser
 
 

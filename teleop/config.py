@@ -85,6 +85,36 @@ class ChannelConfig:
 
 
 @dataclass(frozen=True)
+class LiveConfig:
+    """Settings of the live processes (ignored by the offline simulator).
+
+    Attributes:
+        session: Session name: key expressions live under ``teleop/<session>/``.
+        link: ``direct`` (leader and follower talk to each other) or ``proxy``
+            (through ``teleop netem``).
+        timeout: Seconds without a fresh packet before the safe state (follower: zero
+            velocity; leader: feedback force ramps to zero).
+        ramp: Leader feedback-force ramp time to zero (and back on resume), s.
+        telemetry_rate: Telemetry samples per second.
+        telemetry_batch: Samples per telemetry message.
+        flush_interval: Recording flush interval, s (what SIGKILL can lose).
+        max_catchup: Most ticks run back to back after a stall.
+        rx_delay: Fixed delay added in-process to every received packet, s (to run a
+            delayed scenario without the proxy; 0 in normal use).
+    """
+
+    session: str = "default"
+    link: Literal["direct", "proxy"] = "direct"
+    timeout: float = 0.1
+    ramp: float = 0.05
+    telemetry_rate: float = 100.0
+    telemetry_batch: int = 5
+    flush_interval: float = 0.5
+    max_catchup: int = 20
+    rx_delay: float = 0.0
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole scenario.
 
@@ -101,6 +131,7 @@ class Config:
     leader: LeaderConfig = LeaderConfig()
     follower: FollowerConfig = FollowerConfig()
     channel: ChannelConfig = ChannelConfig()
+    live: LiveConfig = LiveConfig()
 
 
 # Range checks: key -> (predicate, description). Applied after types are checked.
@@ -118,6 +149,13 @@ _RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
     "leader.force.segment": (lambda v: v > 0, "> 0 s"),
     "follower.environment.mass": (lambda v: v >= 0, ">= 0 kg"),
     "follower.environment.yield_tau": (lambda v: v > 0, "> 0 s"),
+    "live.timeout": (lambda v: v > 0, "> 0 s"),
+    "live.ramp": (lambda v: v > 0, "> 0 s"),
+    "live.telemetry_rate": (lambda v: 0 < v <= 1000, "in (0, 1000] Hz"),
+    "live.telemetry_batch": (lambda v: 1 <= v <= 100, "between 1 and 100"),
+    "live.flush_interval": (lambda v: 0 < v <= 10, "in (0, 10] s"),
+    "live.max_catchup": (lambda v: 0 <= v <= 1000, "between 0 and 1000"),
+    "live.rx_delay": (lambda v: 0 <= v <= 10, "in [0, 10] s"),
 }
 for _d in ("l2f", "f2l"):
     _RANGES.update(

@@ -1,0 +1,117 @@
+"""Zenoh plumbing shared by the processes: configuration, key expressions, liveliness.
+
+Key expressions live under ``teleop/<session>/`` so two sessions on one network never
+mix:
+
+=================================  ============================================
+``teleop/S/l2f/tx``                leader publishes (proxy input)
+``teleop/S/l2f/rx``                follower subscribes (proxy output; the leader
+                                   publishes here directly with ``link: direct``)
+``teleop/S/f2l/tx``, ``.../rx``    the same for follower → leader
+``teleop/S/telemetry/<role>``      decimated telemetry, msgpack
+``teleop/S/alive/<role>``          liveliness tokens
+=================================  ============================================
+
+The embedded default is peer mode on loopback with multicast scouting off and
+explicit endpoints; ``--listen``/``--connect`` or a zenoh JSON5 file (``--zenoh-config``)
+configure two machines, TLS included.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from teleop.config import ConfigError
+
+_SESSION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+#: Default endpoints on one machine: each process listens on its own port and the
+#: others connect to it, so leader, follower, proxy and dashboard form a full mesh.
+DEFAULT_PORTS = {"leader": 7447, "follower": 7448, "netem": 7449}
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one session."""
+
+    session: str
+
+    def __post_init__(self) -> None:
+        if not _SESSION.match(self.session):
+            raise ConfigError(f"session: {self.session!r} must be 1-64 letters, digits, '-' or '_'")
+
+    def _k(self, *parts: str) -> str:
+        return "/".join(("teleop", self.session, *parts))
+
+    def tx(self, direction: str) -> str:
+        """Where the sender of ``direction`` (``l2f``/``f2l``) publishes via a proxy."""
+        return self._k(direction, "tx")
+
+    def rx(self, direction: str) -> str:
+        """Where the receiver of ``direction`` subscribes."""
+        return self._k(direction, "rx")
+
+    def telemetry(self, role: str) -> str:
+        return self._k("telemetry", role)
+
+    def alive(self, role: str = "*") -> str:
+        return self._k("alive", role)
+
+
+def zenoh_config(
+    listen: Sequence[str] = (), connect: Sequence[str] = (), config_file: str | Path | None = None
+) -> zenoh.Config:
+    """A zenoh configuration: the JSON5 file if given, else the embedded default
+    (peer mode, multicast scouting off), then the explicit endpoints.
+
+    Raises:
+        ConfigError: unreadable file or bad endpoint.
+    """
+    if config_file is not None:
+        p = Path(config_file)
+        if not p.is_file():
+            raise ConfigError(f"--zenoh-config {p}: file not found")
+        try:
+            conf = zenoh.Config.from_file(str(p))
+        except Exception as e:  # zenoh reports parse errors as ZError
+            raise ConfigError(f"--zenoh-config {p}: {e}") from None
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        retry = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
+        conf.insert_json5("connect/retry", retry)
+    for name, eps in (("listen", listen), ("connect", connect)):
+        for ep in eps:
+            if "/" not in ep:
+                raise ConfigError(f"--{name} {ep!r}: expected an endpoint like tcp/127.0.0.1:7447")
+        if eps:
+            conf.insert_json5(f"{name}/endpoints", json.dumps(list(eps)))
+    return conf
+
+
+def default_endpoints(role: str, host: str = "127.0.0.1") -> tuple[list[str], list[str]]:
+    """Embedded one-machine endpoints of ``role``: (listen, connect)."""
+    mine = DEFAULT_PORTS.get(role)
+    listen = [f"tcp/{host}:{mine}"] if mine is not None else []
+    connect = [f"tcp/{host}:{p}" for r, p in DEFAULT_PORTS.items() if r != role and _rank(r) < _rank(role)]
+    return listen, connect
+
+
+def _rank(role: str) -> int:
+    order = ["leader", "follower", "netem", "dashboard", "status", "study"]
+    return order.index(role) if role in order else len(order)
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """Open a zenoh session; :class:`ConfigError` if an endpoint cannot be used."""
+    try:
+        return zenoh.open(conf)
+    except Exception as e:  # e.g. address in use
+        raise ConfigError(f"zenoh: cannot open session: {e}") from None

@@ -1,0 +1,243 @@
+"""The runtime both live processes share: Zenoh session, real-time loop, signals,
+telemetry and recording around a node's pure ``tick``.
+
+Per tick: freshest received packet → ``node.tick`` → publish → record → telemetry.
+Nothing in the tick blocks on the network: the subscriber callback only decodes,
+validates and stores the freshest packet (:class:`teleop.wire.Receiver`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import msgpack
+import numpy as np
+import zenoh
+
+from teleop import config as cfgmod
+from teleop.config import Config, ConfigError
+from teleop.link import Keys, default_endpoints, open_session, zenoh_config
+from teleop.realtime import Rate
+from teleop.recording import Recorder
+from teleop.wire import Kind, Packet, Receiver
+
+#: Shipped scenario of the live processes (used when --config is not given).
+LIVE_DEFAULTS: dict[str, Any] = {"follower": {"period": 0.00125}}
+
+
+class Node(Protocol):
+    """What the runtime needs from a leader or follower node."""
+
+    dt: float
+    dof: int
+    run: int
+
+    def tick(
+        self, k: int, now: float, pkt: Packet | None, arrival: float
+    ) -> tuple[bytes, dict[str, object]]: ...
+
+
+class DelayedReceiver(Receiver):
+    """A receiver that releases packets ``delay`` s after arrival (in-process fixed
+    delay, for tests and comparisons without the proxy). With ``delay = 0`` it is a
+    plain :class:`Receiver`."""
+
+    def __init__(self, kind: Kind, dof: int, delay: float) -> None:
+        super().__init__(kind, dof)
+        self.delay = delay
+        self._queue: deque[tuple[float, bytes]] = deque()
+        self._qlock = threading.Lock()
+
+    def offer(self, data: bytes, now: float) -> bool:
+        if self.delay <= 0:
+            return super().offer(data, now)
+        with self._qlock:
+            self._queue.append((now + self.delay, bytes(data)))
+        return True
+
+    def release(self, now: float) -> None:
+        """Hand over every queued packet that is due at ``now`` (s)."""
+        while True:
+            with self._qlock:
+                if not self._queue or self._queue[0][0] > now:
+                    return
+                due, data = self._queue.popleft()
+            super().offer(data, due)
+
+
+def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
+    """The command-line options of ``teleop leader`` / ``teleop follower``."""
+    p.add_argument("--config", metavar="FILE", help="scenario YAML (default: configs/live.yaml settings)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--session", help="session name (live.session)")
+    p.add_argument("--stabilizer", help="stabilizer name (stabilizer.name)")
+    p.add_argument("--link", choices=("direct", "proxy"), help="live.link")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh listen endpoint, e.g. tcp/0.0.0.0:7447 (repeatable)")  # fmt: skip
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable)")  # fmt: skip
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+    p.add_argument("--record", metavar="FILE", help="record every tick (load with teleop.recording.load)")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after S s (0: run until Ctrl-C)")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+
+
+def load_process_config(args: argparse.Namespace) -> Config:
+    """Scenario from ``--config`` (or the live defaults) plus flag overrides."""
+    sets = []
+    for flag, key in (("session", "live.session"), ("stabilizer", "stabilizer.name"), ("link", "live.link")):
+        if getattr(args, flag) is not None:
+            sets.append(f"{key}={getattr(args, flag)}")
+    return cfgmod.load(args.config, [*sets, *args.set], base=None if args.config else LIVE_DEFAULTS)
+
+
+def _flatten(row: dict[str, object], fields: Sequence[tuple[str, bool]], dof: int) -> np.ndarray:
+    out = []
+    for name, per_dof in fields:
+        v = row[name]
+        if per_dof:
+            out.extend(np.asarray(v, dtype=float).reshape(dof))
+        else:
+            out.append(float(v))  # type: ignore[arg-type]
+    return np.asarray(out)
+
+
+class Telemetry:
+    """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack).
+
+    Message: ``{"v": 1, "role", "run", "session", "stabilizer", "dt", "dof", "ticks",
+    "samples": {field: [[per-DoF values] or value, ...]}, "loop": {...}, "link": {...}}``.
+    """
+
+    def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config) -> None:
+        self.pub = pub
+        self.role = role
+        self.every = max(1, round(1.0 / (cfg.live.telemetry_rate * node.dt)))
+        self.batch = cfg.live.telemetry_batch
+        self.head = {"v": 1, "role": role, "run": node.run, "session": cfg.live.session,
+                     "stabilizer": cfg.stabilizer.name, "dt": node.dt, "dof": node.dof}  # fmt: skip
+        self.rows: list[dict[str, object]] = []
+        self.published = 0
+
+    def add(self, k: int, row: dict[str, object], extra: Callable[[], dict[str, Any]]) -> None:
+        if k % self.every:
+            return
+        self.rows.append(row)
+        if len(self.rows) >= self.batch:
+            samples = {
+                name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]
+            }
+            msg = {**self.head, "ticks": k + 1, "samples": samples, **extra()}
+            self.pub.put(msgpack.packb(msg, default=_nan_safe))
+            self.rows = []
+            self.published += 1
+
+
+def _nan_safe(o: object) -> object:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"cannot serialise {type(o).__name__}")
+
+
+def run_process(
+    role: str,
+    node: Node,
+    cfg: Config,
+    args: argparse.Namespace,
+    fields: Sequence[tuple[str, bool]],
+    rx_kind: Kind,
+    tx_kind: Kind,
+) -> int:
+    """Run ``node`` in real time until SIGINT/SIGTERM or ``--duration``; returns 0.
+
+    Raises:
+        ConfigError: bad endpoint, port in use, unwritable recording (nothing started).
+    """
+    keys = Keys(cfg.live.session)
+    listen, connect = default_endpoints(role)
+    if args.listen is not None or args.connect is not None or args.zenoh_config is not None:
+        listen, connect = args.listen or [], args.connect or []
+    conf = zenoh_config(listen, connect, args.zenoh_config)
+    dof = node.dof
+    fields_w = [(n, dof if per else 0) for n, per in fields]
+    recorder = None
+    if args.record:
+        try:
+            recorder = Recorder(args.record, fields_w, {"role": role, "config": cfgmod.to_dict(cfg)},
+                                flush_interval=cfg.live.flush_interval)  # fmt: skip
+        except OSError as e:
+            raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
+    receiver = DelayedReceiver(rx_kind, dof, _rx_delay(cfg))
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    session = None
+    try:
+        session = open_session(conf)
+        session.declare_subscriber(
+            keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic())
+        )
+        out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
+        pub = session.declare_publisher(
+            out_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )  # fmt: skip
+        tel = Telemetry(
+            session.declare_publisher(
+                keys.telemetry(role), congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_LOW,
+            ),
+            role, node, cfg,
+        )  # fmt: skip
+        token = session.liveliness().declare_token(keys.alive(role))
+        if not args.quiet:
+            print(f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "
+                  f"{1 / node.dt:.0f} Hz, publishing {out_key}, listening {listen} connecting {connect}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+        rate = Rate(node.dt, max_catchup=cfg.live.max_catchup)
+
+        def extra() -> dict[str, Any]:
+            return {"loop": rate.stats.summary(), "link": receiver.stats.as_dict()}
+
+        k = 0
+        n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
+        while not stop.is_set() and k < n_ticks:
+            lateness = rate.wait()
+            now = time.monotonic()
+            receiver.release(now)
+            pkt, arrival = receiver.latest()
+            data, row = node.tick(k, now, pkt, arrival)
+            pub.put(data)
+            row["lateness"] = lateness
+            if recorder is not None:
+                recorder.append(_flatten(row, fields, dof))
+            tel.add(k, row, extra)
+            rate.done()
+            k += 1
+        token.undeclare()
+        summary = rate.stats.summary()
+        if not args.quiet:
+            p99 = summary["lateness_p99_s"] * 1e3
+            print(f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, "
+                  f"link {receiver.stats.as_dict()}", file=sys.stderr, flush=True)  # fmt: skip
+    finally:
+        if recorder is not None:
+            recorder.close()
+        if session is not None:
+            session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+def _rx_delay(cfg: Config) -> float:
+    """In-process fixed receive delay (``live.rx_delay``), s."""
+    return cfg.live.rx_delay

@@ -1,0 +1,130 @@
+"""A fixed-rate loop on the process's monotonic clock: deadlines, bounded catch-up,
+lateness statistics.
+
+Tick ``k`` is due at ``t0 + k·period``. When the loop is late it runs the missed ticks
+back to back (the device simulation always steps by its nominal period, so the
+physics stays consistent), at most ``max_catchup`` of them; beyond that it drops
+them (counted in ``skipped``) and re-anchors the schedule.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class LoopStats:
+    """Loop timing since start.
+
+    Attributes:
+        ticks: Ticks run.
+        late: Ticks that started more than ``late_threshold`` after their deadline.
+        overruns: Ticks whose work took longer than one period.
+        skipped: Ticks dropped because the loop fell more than ``max_catchup`` behind.
+        lateness: Ring of the most recent lateness values, s (start − deadline).
+        work: Ring of the most recent work durations, s.
+    """
+
+    ticks: int = 0
+    late: int = 0
+    overruns: int = 0
+    skipped: int = 0
+    lateness: np.ndarray = field(default_factory=lambda: np.zeros(4096))
+    work: np.ndarray = field(default_factory=lambda: np.zeros(4096))
+
+    def summary(self) -> dict[str, float | int]:
+        """Counters plus median/p99/max of lateness and work over the ring, s."""
+        n = min(self.ticks, len(self.lateness))
+        lat, wrk = self.lateness[:n], self.work[:n]
+        q = lambda a, p: float(np.percentile(a, p)) if len(a) else 0.0  # noqa: E731
+        return {
+            "ticks": self.ticks,
+            "late": self.late,
+            "overruns": self.overruns,
+            "skipped": self.skipped,
+            "lateness_p50_s": q(lat, 50),
+            "lateness_p99_s": q(lat, 99),
+            "lateness_max_s": float(lat.max()) if n else 0.0,
+            "work_p50_s": q(wrk, 50),
+            "work_p99_s": q(wrk, 99),
+        }
+
+
+class Rate:
+    """Deadline scheduler for a loop of fixed ``period`` (s).
+
+    Use::
+
+        rate = Rate(0.001)
+        while running:
+            rate.wait()        # returns when the next tick is due (or at once if late)
+            ...work...
+            rate.done()        # records the work time
+
+    Args:
+        period: Tick period, s.
+        max_catchup: Most ticks run back to back after a stall before dropping.
+        late_threshold: Lateness above which a tick counts as late, s.
+        clock: Monotonic clock, s (injectable for tests).
+        sleep: Sleep function, s.
+    """
+
+    def __init__(
+        self,
+        period: float,
+        max_catchup: int = 20,
+        late_threshold: float = 0.0005,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not period > 0:
+            raise ValueError(f"period must be > 0 s, got {period!r}")
+        self.period = period
+        self.max_catchup = max_catchup
+        self.late_threshold = late_threshold
+        self.clock = clock
+        self._sleep = sleep
+        self.stats = LoopStats()
+        self.t0 = clock()
+        self._k = 0  # index of the next tick
+        self._start = self.t0
+
+    @property
+    def deadline(self) -> float:
+        """Due time of the next tick, s."""
+        return self.t0 + self._k * self.period
+
+    def wait(self) -> float:
+        """Sleep until the next tick is due; return its lateness (s, ≥ 0)."""
+        due = self.deadline
+        now = self.clock()
+        if now < due:
+            self._sleep(due - now)
+            now = self.clock()
+        behind = int((now - due) / self.period)
+        if behind > self.max_catchup:
+            drop = behind - self.max_catchup
+            self.stats.skipped += drop
+            self._k += drop
+            due = self.deadline
+        lateness = max(0.0, now - due)
+        i = self.stats.ticks % len(self.stats.lateness)
+        self.stats.lateness[i] = lateness
+        if lateness > self.late_threshold:
+            self.stats.late += 1
+        self._start = now
+        self._k += 1
+        self.stats.ticks += 1
+        return lateness
+
+    def done(self) -> float:
+        """Mark the end of this tick's work; return its duration, s."""
+        work = self.clock() - self._start
+        self.stats.work[(self.stats.ticks - 1) % len(self.stats.work)] = work
+        if work > self.period:
+            self.stats.overruns += 1
+        return work
