@@ -1,0 +1,82 @@
+"""Helpers to run the live processes as real processes in tests."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from teleop.recording import load
+
+from .conftest import ROOT
+
+
+def free_port() -> int:
+    """A TCP port that was free on 127.0.0.1 a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start(role: str, *args: str, prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
+    """Start ``teleop <role> ...`` as a process (``prefix``: e.g. ``ip netns exec ns``)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [*prefix, sys.executable, "-m", "teleop", role, "--quiet", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def finish(proc: subprocess.Popen[str], timeout: float = 60.0) -> tuple[int, str]:
+    """Wait for a process (killing it at the deadline); return (code, stderr)."""
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"process did not finish in {timeout} s: {err}") from None
+    return proc.returncode, err
+
+
+def stop(proc: subprocess.Popen[str], sig: int = signal.SIGTERM, timeout: float = 20.0) -> tuple[int, str]:
+    proc.send_signal(sig)
+    return finish(proc, timeout)
+
+
+def poll(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.05) -> Any:
+    """Poll ``cond`` until truthy or the deadline; return its value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def rows(path: Path) -> dict[str, Any] | None:
+    """The recording so far (None if not yet written)."""
+    try:
+        r = load(path)
+    except (OSError, ValueError, KeyError):
+        return None
+    return r if len(r["t"]) else None
+
+
+def last_before(t_sender: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Sender's value at its last tick at or before each time ``t`` (0 before any)."""
+    k = np.searchsorted(t_sender, t, side="right") - 1
+    v = values[np.maximum(k, 0)]
+    return np.where((k >= 0)[:, None], v, 0.0) if v.ndim == 2 else np.where(k >= 0, v, 0.0)

@@ -1,0 +1,193 @@
+"""Leader and follower as real processes over real Zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from teleop import config
+from teleop.sim import simulate
+
+from .live import finish, free_port, last_before, poll, rows, start, stop
+
+
+def pair(tmp: Path, seconds: float, *extra: str, session: str = "t") -> tuple[dict[str, Any], dict[str, Any]]:
+    port = free_port()
+    lrec, frec = tmp / "leader.rec", tmp / "follower.rec"
+    common = ["--session", session, "--duration", str(seconds), *extra]
+    fol = start("follower", "--listen", f"tcp/127.0.0.1:{port}", "--record", str(frec), *common)
+    lead = start("leader", "--connect", f"tcp/127.0.0.1:{port}", "--record", str(lrec), *common)
+    for p in (lead, fol):
+        code, err = finish(p, timeout=seconds + 30)
+        assert code == 0, err
+    return rows(lrec), rows(frec)  # type: ignore[return-value]
+
+
+def check_live_invariants(L: dict[str, Any], F: dict[str, Any], stabilizer: str = "tbps2") -> None:
+    tol = 1e-9
+    scale_l = L["e1_in"] + L["e1_out"] + L["e_lc"] + L["e_hand"]
+    assert (L["margin"] >= -tol - 1e-9 * scale_l).all()
+    if stabilizer == "tbps2":
+        inv = L["e1_in"] - L["e1_out"] + L["e_lc"] + L["e_hand"]
+        assert (inv >= -tol - 1e-9 * scale_l).all()
+        budget = F["e_in_rx"] + F["e_hand_rx"]
+        inv_f = budget - F["e2_out"] + F["e_fc"]
+        assert (inv_f >= -tol - 1e-9 * (budget + F["e2_out"] + np.abs(F["e_fc"]))).all()
+    # Received cumulative energies never exceed what the sender had sent (one machine:
+    # both recordings share the monotonic clock), and never decrease.
+    for rx, tx in (("e_in_rx", "e1_in"), ("e_hand_rx", "e_hand"), ("e_lc_rx", "e_lc")):
+        sent = last_before(L["wall"], L[tx], F["wall"])
+        assert (F[rx] <= sent + 1e-12).all(), rx
+        assert (np.diff(F[rx], axis=0) >= 0).all()
+    sent = last_before(F["wall"], F["e_ret"], L["wall"])
+    assert (L["e_ret_rx"] <= sent + 1e-12).all()
+    assert (np.diff(L["e_ret_rx"], axis=0) >= 0).all()
+
+
+def test_processes_keep_invariants_periods_and_track(tmp_path: Path) -> None:
+    L, F = pair(tmp_path, 3.0)
+    # Both periods: exactly duration/period ticks, spaced by their own period.
+    assert len(L["t"]) == 3000 and len(F["t"]) == 2400
+    assert np.median(np.diff(L["wall"])) == pytest.approx(1e-3, rel=0.05)
+    assert np.median(np.diff(F["wall"])) == pytest.approx(1.25e-3, rel=0.05)
+    assert L["meta"]["config"]["follower"]["period"] == 0.00125
+    check_live_invariants(L, F)
+    # The follower tracked the leader: displacement since first contact.
+    fresh = F["fresh"] > 0
+    assert fresh.mean() > 0.9
+    i0 = int(np.argmax(fresh))
+    x0 = np.interp(F["wall"], L["wall"], L["x0"][:, 0])
+    err = (F["xr"][:, 0] - F["xr"][i0, 0]) - (x0 - x0[i0])
+    span = np.ptp(L["x0"][:, 0])
+    assert span > 0.5
+    assert np.abs(err[i0:]).max() < 0.05 * span
+    # Round trip measured by echo on loopback: well under 10 ms.
+    assert 0 < np.nanmedian(L["rtt"]) < 0.01
+
+
+WINDOW = (1.0, 6.0)  # s of leader time: both processes are up and exchanging
+
+
+def window_metrics(
+    tl: np.ndarray,
+    f1: np.ndarray,
+    f0: np.ndarray,
+    tf: np.ndarray,
+    v2: np.ndarray,
+    v3: np.ndarray,
+    x2: np.ndarray,
+    x3: np.ndarray,
+) -> dict[str, float]:
+    wl = (tl >= WINDOW[0]) & (tl < WINDOW[1])
+    wf = (tf >= WINDOW[0]) & (tf < WINDOW[1])
+    return {
+        "drift_mean_m": float(np.abs(x2[wf] - x3[wf]).mean()),
+        "spearman_v": float(spearmanr(v2[wf], v3[wf]).statistic),
+        "spearman_f": float(spearmanr(f1[wl], f0[wl]).statistic),
+    }  # fmt: skip
+
+
+def test_live_run_agrees_with_the_offline_simulator(tmp_path: Path) -> None:
+    """A fixed 100 ms in-process delay each way, classic TDPA (so the PCs act and drift
+    builds up): over the same window of leader time, live drift within 25 % (or 2 cm)
+    and Spearman coefficients within 0.05 of the offline simulator's."""
+    seconds = 7.0
+    sets = ["--stabilizer", "tdpa", "--set", "live.rx_delay=0.1", "--set", "follower.environment.damping=30"]
+    L, F = pair(tmp_path, seconds, *sets)
+    assert (F["fresh"][(F["wall"] - L["wall"][0] > WINDOW[0])][:4000] > 0).all()
+    tf = F["wall"] - L["wall"][0]  # follower rows on the leader's time axis
+    live = window_metrics(L["t"], L["f1"][:, 0], L["f0"][:, 0], tf, F["v2"][:, 0], F["v3"][:, 0],
+                          F["x2"][:, 0], F["x3"][:, 0])  # fmt: skip
+    cfg = config.from_dict(
+        {
+            "duration": seconds, "stabilizer": {"name": "tdpa"},
+            "follower": {"period": 0.00125, "environment": {"damping": 30.0}},
+            "channel": {d: {"delay": {"kind": "constant", "base": 0.1003}} for d in ("l2f", "f2l")},
+        }
+    )  # fmt: skip
+    r = simulate([cfg])
+    Ls, Fs = r.leader, r.follower
+    sim = window_metrics(r.leader_t, Ls["f1"][:, 0, 0], Ls["f0"][:, 0, 0], r.follower_t, Fs["v2"][:, 0, 0],
+                         Fs["v3"][:, 0, 0], Fs["x2"][:, 0, 0], Fs["x3"][:, 0, 0])  # fmt: skip
+    assert sim["drift_mean_m"] > 0.05 and sim["spearman_v"] < 0.95  # the PCs act
+    assert live["drift_mean_m"] == pytest.approx(sim["drift_mean_m"], rel=0.25, abs=0.02), (live, sim)
+    assert live["spearman_v"] == pytest.approx(sim["spearman_v"], abs=0.05), (live, sim)
+    assert live["spearman_f"] == pytest.approx(sim["spearman_f"], abs=0.05), (live, sim)
+
+
+def gain_zero_time(L: dict[str, Any], after: float) -> float:
+    i = np.nonzero((L["wall"] > after) & (L["gain"] == 0.0))[0]
+    return float(L["wall"][i[0]]) if len(i) else np.inf
+
+
+@pytest.mark.parametrize("victim", ["follower", "leader"])
+def test_kill_and_restart_a_side_resumes_without_restarting_the_other(tmp_path: Path, victim: str) -> None:
+    port = free_port()
+    survivor = "leader" if victim == "follower" else "follower"
+    srec = tmp_path / f"{survivor}.rec"
+    listen = ["--listen", f"tcp/127.0.0.1:{port}"]
+    connect = ["--connect", f"tcp/127.0.0.1:{port}"]
+    surv = start(survivor, *listen, "--record", str(srec), "--session", "k")
+    try:
+        v1 = start(victim, *connect, "--session", "k")
+        poll(lambda: (r := rows(srec)) is not None and r["fresh"][-200:].all(), 20, "teleoperation")
+        t_kill = time.monotonic()
+        v1.kill()
+        v1.wait()
+        # Safe state: leader force gain ramps to 0 / follower commands zero velocity.
+        poll(lambda: (r := rows(srec)) is not None and r["wall"][-1] > t_kill + 1.0, 20, "survivor rows")
+        v2 = start(victim, *connect, "--session", "k")
+        t_restart = time.monotonic()
+        poll(lambda: (r := rows(srec)) is not None and r["wall"][-1] > t_restart
+             and r["fresh"][-300:].all(), 30, "resume")  # fmt: skip
+        t_resumed = time.monotonic()
+        stop(v2)
+    finally:
+        code, err = stop(surv)
+    assert code == 0, err
+    R = rows(srec)
+    assert R is not None
+    timeout, ramp = 0.1, 0.05
+    after = (R["wall"] > t_kill) & (R["wall"] < t_restart)
+    if survivor == "leader":
+        t0 = gain_zero_time(R, t_kill)
+        assert t0 <= t_kill + timeout + ramp + 0.1, t0 - t_kill
+        assert (np.abs(R["f1"][(R["wall"] >= t0) & after]) == 0).all()
+    else:
+        safe = after & (R["wall"] > t_kill + timeout + 0.1)
+        assert safe.any() and (R["v3"][safe] == 0).all() and (R["fresh"][safe] == 0).all()
+    resumed = (R["wall"] > t_restart) & (R["wall"] < t_resumed)
+    assert R["fresh"][resumed][-300:].all()
+    if survivor == "leader":
+        assert R["gain"][resumed][-1] == 1.0
+    assert (R["margin"] >= -1e-9).all()
+
+
+def test_sigterm_flushes_the_recording_and_exits_0(tmp_path: Path) -> None:
+    rec = tmp_path / "l.rec"
+    p = start("leader", "--listen", f"tcp/127.0.0.1:{free_port()}", "--record", str(rec), "--session", "s")
+    poll(lambda: rows(rec), 20, "first flush")
+    time.sleep(0.3)  # let ticks accumulate past the last flush: SIGTERM must save them
+    t_stop = time.monotonic()
+    code, err = stop(p, signal.SIGTERM)
+    assert code == 0, err
+    R = rows(rec)
+    assert R is not None and R["wall"][-1] > t_stop - 0.05  # nothing before the signal lost
+    assert np.all(np.diff(R["t"]) > 0)
+
+
+def test_port_in_use_exits_2_naming_the_endpoint(tmp_path: Path) -> None:
+    port = free_port()
+    first = start("leader", "--listen", f"tcp/127.0.0.1:{port}", "--session", "p")
+    try:
+        poll(lambda: first.poll() is None and time.sleep(0.5) is None, 10, "first leader")
+        code, err = finish(start("leader", "--listen", f"tcp/127.0.0.1:{port}", "--session", "p"), 30)
+        assert code == 2 and "zenoh" in err and "Traceback" not in err
+    finally:
+        stop(first)
