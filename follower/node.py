@@ -6,6 +6,8 @@ The process (:mod:`follower.main`) adds the clock and Zenoh.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from teleop.config import Config
@@ -15,6 +17,7 @@ from teleop.wire import Baseline, Packet, encode, new_run
 
 FIELDS: tuple[tuple[str, bool], ...] = (
     ("t", False), ("wall", False), ("lateness", False), ("fresh", False), ("rx_seq", False),
+    ("rx_latency", False),
     ("v2", True), ("v3", True), ("x2", True), ("x3", True), ("xr", True), ("f3", True),
     ("beta", True), ("v_fc", True), ("e2_out", True), ("e_fc", True), ("e_ret", True),
     ("e_in_rx", True), ("e_hand_rx", True), ("e_lc_rx", True), ("margin", True),
@@ -69,6 +72,7 @@ class FollowerNode:
         row: dict[str, object] = {
             "t": k * self.dt, "wall": now, "fresh": float(fresh),
             "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
+            "rx_latency": arrival - pkt.t if pkt is not None else math.nan,
             "v2": self._rx.v[0] if fresh else zeros[0], "v3": v3[0], "x2": s.x2[0], "x3": s.x3[0],
             "xr": self.robot.x[0], "f3": f3[0], "beta": beta[0], "v_fc": v_fc[0], "e2_out": s.e2_out[0],
             "e_fc": s.e_fc[0], "e_ret": s.e_ret[0], "e_in_rx": self._rx.e_in[0],

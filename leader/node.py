@@ -19,7 +19,8 @@ from teleop.wire import Baseline, Packet, encode, new_run
 #: Recorded fields: (name, width per DoF or 1).
 FIELDS: tuple[tuple[str, bool], ...] = (
     ("t", False), ("wall", False), ("lateness", False), ("fresh", False), ("gain", False),
-    ("rx_seq", False), ("rtt", False), ("x0", True), ("v0", True), ("f_star", True), ("f1", True),
+    ("rx_seq", False), ("rtt", False), ("rx_latency", False), ("x0", True), ("v0", True),
+    ("f_star", True), ("f1", True),
     ("f0", True), ("alpha", True), ("e1_in", True), ("e1_out", True), ("e_hand", True),
     ("e_lc", True), ("e_ret_rx", True), ("margin", True),
 )  # fmt: skip
@@ -81,7 +82,8 @@ class LeaderNode:
         self.seq += 1
         row: dict[str, object] = {
             "t": t, "wall": now, "fresh": float(fresh), "gain": self.gain,
-            "rx_seq": float(pkt.seq) if pkt is not None else -1.0, "rtt": self.rtt,
+            "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
+            "rx_latency": arrival - pkt.t if pkt is not None else math.nan, "rtt": self.rtt,
             "x0": self.op.x[0], "v0": v0[0], "f_star": f_star[0], "f1": rx.f[0], "f0": out.f0[0],
             "alpha": out.alpha[0], "e1_in": self.state.e1_in[0], "e1_out": self.state.e1_out[0],
             "e_hand": self.state.e_hand[0], "e_lc": self.state.e_lc[0], "e_ret_rx": rx.e_ret[0],

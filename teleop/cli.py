@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     leader_parser(sub.add_parser("leader", help="run the leader process (operator + leader half)"))
     follower_parser(sub.add_parser("follower", help="run the follower process (robot + follower half)"))
+    from teleop.status import add_args as status_args
+
+    status_args(sub.add_parser("status", help="who is alive in a session, live (like ros2 topic echo)"))
     return parser
 
 

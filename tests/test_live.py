@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -191,3 +194,31 @@ def test_port_in_use_exits_2_naming_the_endpoint(tmp_path: Path) -> None:
         assert code == 2 and "zenoh" in err and "Traceback" not in err
     finally:
         stop(first)
+
+
+def test_status_reports_both_sides_live(tmp_path: Path) -> None:
+    port = free_port()
+    fol = start("follower", "--listen", f"tcp/127.0.0.1:{port}", "--session", "st", "--duration", "8")
+    lead = start("leader", "--connect", f"tcp/127.0.0.1:{port}", "--session", "st", "--duration", "8")
+    try:
+        out = run_status("--session", "st", "--connect", f"tcp/127.0.0.1:{port}", "--json",
+                         "--count", "3", "--interval", "0.5")  # fmt: skip
+    finally:
+        for p in (lead, fol):
+            stop(p)
+    reports = [json.loads(line) for line in out.splitlines()]
+    last = reports[-1]["processes"]
+    assert last["leader"]["alive"] and last["follower"]["alive"]
+    assert last["leader"]["stabilizer"] == "tbps2" and last["follower"]["period_s"] == 0.00125
+    first_ticks = reports[0]["processes"].get("leader", {}).get("ticks") or 0
+    assert last["leader"]["ticks"] > first_ticks
+    assert 0 < last["leader"]["rtt_s"] < 0.05
+    assert len(last["follower"]["drift_m"]) == 1 and last["leader"]["link"]["accepted"] > 0
+    assert last["leader"]["margin_j"] >= 0
+
+
+def run_status(*args: str) -> str:
+    r = subprocess.run([sys.executable, "-m", "teleop", "status", *args], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return r.stdout

@@ -1,0 +1,171 @@
+"""``teleop status``: who is alive in a session and how it is doing, read live.
+
+Subscribes to the session's liveliness tokens and telemetry and prints, about once a
+second, one line per process (or with ``--json`` one JSON object per line): alive,
+stabilizer, period, ticks, loop lateness, link counters, measured round trip, current
+drift and margins.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import msgpack
+
+from teleop.config import ConfigError
+from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+
+ROLES = ("leader", "follower", "netem", "dashboard")
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--session", default="default", help="session name")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh endpoint to connect to (default: the one-machine defaults)")  # fmt: skip
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    p.add_argument("--interval", type=float, default=1.0, metavar="S", help="seconds between reports")
+    p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N reports (0: until Ctrl-C)")
+    p.set_defaults(func=cmd_status)
+
+
+def _last(samples: dict[str, list[Any]], name: str) -> Any:
+    vals = samples.get(name)
+    return vals[-1] if vals else None
+
+
+def _num(x: Any) -> float | None:
+    """A scalar from a telemetry value: per-DoF lists give their minimum (margins)."""
+    if isinstance(x, list):
+        finite = [float(v) for v in x if isinstance(v, (int, float)) and math.isfinite(v)]
+        return min(finite) if finite else None
+    if not isinstance(x, (int, float)) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+class Collector:
+    """Latest telemetry and liveliness per role (thread-safe)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.alive: dict[str, bool] = {}
+        self.tel: dict[str, dict[str, Any]] = {}
+        self.when: dict[str, float] = {}
+
+    def on_alive(self, sample: Any) -> None:
+        role = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self.lock:
+            self.alive[role] = str(sample.kind).endswith("PUT")
+
+    def on_telemetry(self, sample: Any) -> None:
+        try:
+            msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            role = str(msg["role"])
+        except Exception:  # foreign or malformed telemetry is ignored
+            return
+        with self.lock:
+            self.tel[role] = msg
+            self.when[role] = time.monotonic()
+
+    def report(self) -> dict[str, Any]:
+        """One status object for the whole session."""
+        with self.lock:
+            out: dict[str, Any] = {"t": time.time(), "processes": {}}
+            for role in sorted(set(self.alive) | set(self.tel)):
+                msg = self.tel.get(role, {})
+                samples = msg.get("samples", {})
+                loop = msg.get("loop", {})
+                entry: dict[str, Any] = {
+                    "alive": self.alive.get(role, False),
+                    "stabilizer": msg.get("stabilizer"),
+                    "period_s": msg.get("dt"),
+                    "ticks": msg.get("ticks"),
+                    "telemetry_age_s": (
+                        round(time.monotonic() - self.when[role], 3) if role in self.when else None
+                    ),
+                    "lateness_p50_s": loop.get("lateness_p50_s"),
+                    "lateness_p99_s": loop.get("lateness_p99_s"),
+                    "late": loop.get("late"),
+                    "overruns": loop.get("overruns"),
+                    "skipped": loop.get("skipped"),
+                    "link": msg.get("link"),
+                    "fresh": _num(_last(samples, "fresh")),
+                    "margin_j": _num(_last(samples, "margin")),
+                }
+                if role == "leader":
+                    entry["rtt_s"] = _num(_last(samples, "rtt"))
+                    entry["force_gain"] = _num(_last(samples, "gain"))
+                if role == "follower":
+                    x2, x3 = _last(samples, "x2"), _last(samples, "x3")
+                    entry["drift_m"] = [a - b for a, b in zip(x2, x3, strict=True)] if x2 and x3 else None
+                if role == "netem":
+                    entry["netem"] = msg.get("netem")
+                out["processes"][role] = entry
+            return out
+
+
+def _line(rep: dict[str, Any]) -> str:
+    parts = []
+    for role, e in rep["processes"].items():
+        s = f"{role}: {'up' if e['alive'] else 'DOWN'}"
+        if e.get("stabilizer"):
+            s += f" {e['stabilizer']} {1 / e['period_s']:.0f} Hz ticks={e['ticks']}"
+            p99 = e.get("lateness_p99_s")
+            if p99 is not None:
+                s += f" p99={p99 * 1e3:.2f}ms"
+            link = e.get("link") or {}
+            s += f" rx={link.get('accepted', 0)} lost={link.get('lost', 0)} bad={link.get('malformed', 0)}"
+            if e.get("rtt_s") is not None:
+                s += f" rtt={e['rtt_s'] * 1e3:.2f}ms"
+            if e.get("drift_m"):
+                s += f" drift={max(abs(d) for d in e['drift_m']) * 1e3:.2f}mm"
+            if e.get("margin_j") is not None:
+                s += f" margin={e['margin_j']:.3g}J"
+        parts.append(s)
+    return " | ".join(parts) if parts else "no process seen yet"
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """Print the session's status every ``--interval`` s."""
+    keys = Keys(args.session)
+    connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
+    conf = zenoh_config((), connect, args.zenoh_config)
+    col = Collector()
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    session = open_session(conf)
+    try:
+        session.liveliness().declare_subscriber(keys.alive("*"), col.on_alive, history=True)
+        session.declare_subscriber(keys.telemetry("*"), col.on_telemetry)
+        n = 0
+        while not stop.wait(args.interval):
+            rep = col.report()
+            rep["session"] = args.session
+            print(json.dumps(rep) if args.json else _line(rep), flush=True)
+            n += 1
+            if args.count and n >= args.count:
+                break
+    finally:
+        session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:  # pragma: no cover - via teleop status
+    p = argparse.ArgumentParser(prog="teleop-status", description=__doc__.splitlines()[0])
+    add_args(p)
+    args = p.parse_args(argv)
+    try:
+        return cmd_status(args)
+    except ConfigError as e:
+        print(f"teleop status: error: {e}", file=sys.stderr)
+        return 2

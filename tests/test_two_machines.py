@@ -1,0 +1,66 @@
+"""The "two machines" setup: leader and follower in two network namespaces joined by a
+veth pair, connected by endpoints only."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .live import finish, rows, start
+from .test_live import check_live_invariants
+
+pytestmark = pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2 (.ci/run installs it)"
+)
+
+
+def sh(*cmd: str) -> None:
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+
+
+@pytest.fixture
+def netns_pair() -> Iterator[tuple[str, str, str]]:
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"tbA{tag}", f"tbB{tag}"
+    va, vb = f"va{tag}", f"vb{tag}"
+    sh("ip", "netns", "add", a)
+    sh("ip", "netns", "add", b)
+    try:
+        sh("ip", "link", "add", va, "type", "veth", "peer", "name", vb)
+        sh("ip", "link", "set", va, "netns", a)
+        sh("ip", "link", "set", vb, "netns", b)
+        sh("ip", "-n", a, "addr", "add", "10.77.0.1/24", "dev", va)
+        sh("ip", "-n", b, "addr", "add", "10.77.0.2/24", "dev", vb)
+        for ns, dev in ((a, va), (b, vb)):
+            sh("ip", "-n", ns, "link", "set", dev, "up")
+            sh("ip", "-n", ns, "link", "set", "lo", "up")
+        yield a, b, "10.77.0.1"
+    finally:
+        subprocess.run(["ip", "netns", "del", a], capture_output=True)
+        subprocess.run(["ip", "netns", "del", b], capture_output=True)
+
+
+def test_leader_and_follower_in_two_namespaces(netns_pair: tuple[str, str, str], tmp_path: Path) -> None:
+    ns_a, ns_b, leader_ip = netns_pair
+    lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
+    common = ["--session", "two", "--duration", "3"]
+    lead = start("leader", "--listen", f"tcp/{leader_ip}:7447", "--record", str(lrec), *common,
+                 prefix=("ip", "netns", "exec", ns_a))  # fmt: skip
+    fol = start("follower", "--connect", f"tcp/{leader_ip}:7447", "--record", str(frec), *common,
+                prefix=("ip", "netns", "exec", ns_b))  # fmt: skip
+    for p in (lead, fol):
+        code, err = finish(p, 60)
+        assert code == 0, err
+    L, F = rows(lrec), rows(frec)
+    assert L is not None and F is not None
+    # The namespaces cannot reach each other's loopback: only the veth endpoint joins them.
+    assert F["fresh"].mean() > 0.8 and L["fresh"].mean() > 0.8
+    assert np.nanmedian(L["rtt"]) > 0
+    check_live_invariants(L, F)
