@@ -7,6 +7,7 @@ The process (:mod:`follower.main`) adds the clock and Zenoh.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -46,6 +47,7 @@ class FollowerNode:
         self.env = Environment.stack([cfg.follower.environment])
         self.robot = robot_init(shape)
         self.run = new_run()
+        self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
         self.baseline = Baseline("l2f")
         self._rx = L2F(*(np.zeros(shape) for _ in L2F._fields))
@@ -67,7 +69,7 @@ class FollowerNode:
         self.robot = self.env.step(self.robot, v3, self.dt)
         s = self.state
         echo = (pkt.t, now - arrival) if pkt is not None else None
-        data = encode("f2l", self.run, self.seq, now, self.dt, (f3[0], s.e_ret[0]), echo)
+        data = encode("f2l", self.run, self.seq, self.clock(), self.dt, (f3[0], s.e_ret[0]), echo)
         self.seq += 1
         row: dict[str, object] = {
             "t": k * self.dt, "wall": now, "fresh": float(fresh),

@@ -8,6 +8,7 @@ and the values to record. The process (:mod:`leader.main`) adds the clock and Ze
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -48,6 +49,7 @@ class LeaderNode:
         self.state = self.half.init(shape)
         self.op = operator_init(shape)
         self.run = new_run()
+        self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
         self.gain = 0.0
         self.rtt = math.nan
@@ -78,7 +80,7 @@ class LeaderNode:
         self.state, out = self.half.step(self.state, v0, rx)
         self.op = operator_step(self.cfg.leader.operator, self.op, f_star, out.f0, self.dt)
         echo = (pkt.t, now - arrival) if pkt is not None else None
-        data = encode("l2f", self.run, self.seq, now, self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
+        data = encode("l2f", self.run, self.seq, self.clock(), self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
         self.seq += 1
         row: dict[str, object] = {
             "t": t, "wall": now, "fresh": float(fresh), "gain": self.gain,

@@ -17,8 +17,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
-from scipy.special import ndtr
 
 from teleop.models import load_trace
 from teleop.stabilizers.base import Array
@@ -54,6 +52,9 @@ class JitterParams:
         """``n`` consecutive jitter values, s."""
         if self.dist == "none" or self.scale == 0.0 or n == 0:
             return np.zeros(n)
+        from scipy.signal import lfilter  # lazy: the live processes rarely need it
+        from scipy.special import ndtr
+
         eps = rng.standard_normal(n)
         rho = self.corr
         if rho > 0.0:

@@ -44,9 +44,7 @@ class StabilizerConfig:
             if key not in known:
                 raise ConfigError(_unknown(f"stabilizer.options.{key}", key, known, f"for {self.name}"))
         try:
-            return stab.options(
-                **{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()}
-            )
+            return stab.options(**{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()})
         except ValueError as e:
             if isinstance(e, ConfigError):
                 raise
@@ -276,9 +274,7 @@ def from_dict(data: dict[str, Any]) -> Config:
     """A validated :class:`Config` from a (partial) nested mapping."""
     cfg: Config = _build("", Config, data)
     if cfg.stabilizer.name not in REGISTRY:
-        raise ConfigError(
-            f"stabilizer.name: unknown stabilizer {cfg.stabilizer.name!r}; known: {', '.join(REGISTRY)}"
-        )
+        raise ConfigError(f"stabilizer.name: unknown stabilizer {cfg.stabilizer.name!r}; known: {', '.join(REGISTRY)}")
     cfg.stabilizer.build_options()
     traces = [("leader.force.path", cfg.leader.force.kind, cfg.leader.force.path)]
     for d in ("l2f", "f2l"):
@@ -313,9 +309,7 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load(
-    path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None
-) -> Config:
+def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None) -> Config:
     """Defaults ← ``base`` ← YAML file ``path`` ← ``sets`` (``key=value`` strings).
 
     Raises:

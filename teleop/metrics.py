@@ -70,14 +70,10 @@ def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
     with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
         warnings.simplefilter("ignore", RuntimeWarning)
         sv = (
-            np.nanmean(spearman(ff["v2"], ff["v3"]), axis=-1)
-            if ff["v2"].shape[0] > 1
-            else np.full(drift.shape, np.nan)
+            np.nanmean(spearman(ff["v2"], ff["v3"]), axis=-1) if ff["v2"].shape[0] > 1 else np.full(drift.shape, np.nan)
         )
         sf = (
-            np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1)
-            if lf["f1"].shape[0] > 1
-            else np.full(drift.shape, np.nan)
+            np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1) if lf["f1"].shape[0] > 1 else np.full(drift.shape, np.nan)
         )
     max_x3 = np.abs(ff["x3"]).max(axis=(0, 2))
     final_v3 = np.abs(ff["v3"][-1]).max(axis=-1)

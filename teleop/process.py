@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import resource
 import signal
 import sys
 import threading
@@ -40,9 +41,7 @@ class Node(Protocol):
     dof: int
     run: int
 
-    def tick(
-        self, k: int, now: float, pkt: Packet | None, arrival: float
-    ) -> tuple[bytes, dict[str, object]]: ...
+    def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]: ...
 
 
 class DelayedReceiver(Receiver):
@@ -133,9 +132,7 @@ class Telemetry:
             return
         self.rows.append(row)
         if len(self.rows) >= self.batch:
-            samples = {
-                name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]
-            }
+            samples = {name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]}
             msg = {**self.head, "ticks": k + 1, "samples": samples, **extra()}
             self.pub.put(msgpack.packb(msg, default=_nan_safe))
             self.rows = []
@@ -182,9 +179,7 @@ def run_process(
     session = None
     try:
         session = open_session(conf)
-        session.declare_subscriber(
-            keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic())
-        )
+        session.declare_subscriber(keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic()))
         out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
         pub = session.declare_publisher(
             out_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
@@ -209,6 +204,7 @@ def run_process(
 
         k = 0
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
+        cpu0, wall0 = _cpu_seconds(), time.monotonic()
         while not stop.is_set() and k < n_ticks:
             lateness = rate.wait()
             now = time.monotonic()
@@ -224,10 +220,12 @@ def run_process(
             k += 1
         token.undeclare()
         summary = rate.stats.summary()
+        cpu = (_cpu_seconds() - cpu0) / max(time.monotonic() - wall0, 1e-9)
         if not args.quiet:
             p99 = summary["lateness_p99_s"] * 1e3
-            print(f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, "
-                  f"link {receiver.stats.as_dict()}", file=sys.stderr, flush=True)  # fmt: skip
+            print(f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, cpu={cpu:.1%} of a core, "
+                  f"skipped {summary['skipped']}, link {receiver.stats.as_dict()}",
+                  file=sys.stderr, flush=True)  # fmt: skip
     finally:
         if recorder is not None:
             recorder.close()
@@ -236,6 +234,12 @@ def run_process(
         for s, h in old.items():
             signal.signal(s, h)
     return 0
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process (all threads), s."""
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _rx_delay(cfg: Config) -> float:

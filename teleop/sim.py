@@ -107,8 +107,7 @@ def _link_indices(
     recv_period_ns: int, n_recv: int, sender_first: bool, send_period_ns: int,
 ) -> tuple[np.ndarray, int]:  # fmt: skip
     arrivals = [
-        lp.arrivals(t_send_ns, np.random.default_rng([seed, direction]))
-        for lp, seed in zip(link, seeds, strict=True)
+        lp.arrivals(t_send_ns, np.random.default_rng([seed, direction])) for lp, seed in zip(link, seeds, strict=True)
     ]
     idx = np.stack([freshest_index(a, recv_period_ns, n_recv, sender_first) for a in arrivals], axis=1)
     return idx, _ring_size(arrivals, t_send_ns, send_period_ns)
@@ -149,12 +148,8 @@ def simulate(
     tf_ns = np.arange(n_f, dtype=np.int64) * dtf_ns
     seeds = [c.seed for c in configs]
 
-    idx_l2f, ring_l = _link_indices(
-        [c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns
-    )
-    idx_f2l, ring_f = _link_indices(
-        [c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns
-    )
+    idx_l2f, ring_l = _link_indices([c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns)
+    idx_f2l, ring_f = _link_indices([c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns)
 
     stab = get(c0.stabilizer.name)
     leader, follower = stab.make(dtl, dtf, c0.leader.xi, c0.stabilizer.build_options())
@@ -172,14 +167,8 @@ def simulate(
     rows = np.arange(batch)
 
     want = set(record) if record is not None else None
-    rec_l = {
-        n: np.zeros((n_l, batch, dof), dtype) for n in LEADER_SERIES if want is None or f"leader.{n}" in want
-    }
-    rec_f = {
-        n: np.zeros((n_f, batch, dof), dtype)
-        for n in FOLLOWER_SERIES
-        if want is None or f"follower.{n}" in want
-    }
+    rec_l = {n: np.zeros((n_l, batch, dof), dtype) for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
+    rec_f = {n: np.zeros((n_f, batch, dof), dtype) for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
     min_ml = np.full(batch, np.inf)
     min_mf = np.full(batch, np.inf)
     max_f0 = np.zeros(batch)

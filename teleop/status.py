@@ -88,9 +88,7 @@ class Collector:
                     "stabilizer": msg.get("stabilizer"),
                     "period_s": msg.get("dt"),
                     "ticks": msg.get("ticks"),
-                    "telemetry_age_s": (
-                        round(time.monotonic() - self.when[role], 3) if role in self.when else None
-                    ),
+                    "telemetry_age_s": (round(time.monotonic() - self.when[role], 3) if role in self.when else None),
                     "lateness_p50_s": loop.get("lateness_p50_s"),
                     "lateness_p99_s": loop.get("lateness_p99_s"),
                     "late": loop.get("late"),

@@ -11,9 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_teleop(
-    *args: str, cwd: Path | None = None, timeout: float = 120.0
-) -> subprocess.CompletedProcess[str]:
+def run_teleop(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     """Run the ``teleop`` command as a separate process (``python -m teleop``)."""
     return subprocess.run(
         [sys.executable, "-m", "teleop", *args],

@@ -79,9 +79,7 @@ def test_bernoulli_loss_rate_within_binomial_bounds() -> None:
 def test_gilbert_elliott_rate_and_burst_length() -> None:
     p, r, lb, lg = 0.02, 0.25, 1.0, 0.0
     n = 200_000
-    lost = LossParams("gilbert_elliott", p=p, r=r, loss_bad=lb, loss_good=lg).sample(
-        n, np.random.default_rng(4)
-    )
+    lost = LossParams("gilbert_elliott", p=p, r=r, loss_bad=lb, loss_good=lg).sample(n, np.random.default_rng(4))
     expected = (p * lb + r * lg) / (p + r)
     assert abs(lost.mean() - expected) < 0.01
     # Burst (bad-run) lengths: geometric with mean 1/r.

@@ -37,8 +37,7 @@ def grid(name: str, bes: tuple[float, ...], duration: float = 15.0) -> dict[str,
     ]
     rows = simulate(cfgs, record=RECORD).metrics()
     return {
-        k: np.array([np.nan if r[k] is None else r[k] for r in rows]).reshape(len(DELAYS), len(bes))
-        for k in rows[0]
+        k: np.array([np.nan if r[k] is None else r[k] for r in rows]).reshape(len(DELAYS), len(bes)) for k in rows[0]
     }
 
 

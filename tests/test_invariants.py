@@ -100,9 +100,7 @@ def build(name: str, sc: dict[str, Any], duration: float = 1.5) -> list[config.C
     return out
 
 
-def held_sender_value(
-    sender_t: np.ndarray, sender_v: np.ndarray, recv_t: np.ndarray, sender_first: bool
-) -> np.ndarray:
+def held_sender_value(sender_t: np.ndarray, sender_v: np.ndarray, recv_t: np.ndarray, sender_first: bool) -> np.ndarray:
     """For each receive time, the sender's value at its last tick before it (0 if none)."""
     side = "right" if sender_first else "left"
     k = np.searchsorted(sender_t, recv_t, side=side) - 1

@@ -93,9 +93,7 @@ def test_wall_pushes_never_pulls() -> None:
 
 
 def test_second_operator_resists_then_yields() -> None:
-    env = Environment.stack(
-        [EnvironmentParams(kind="operator", stiffness=200.0, damping=20.0, yield_tau=1.0)]
-    )
+    env = Environment.stack([EnvironmentParams(kind="operator", stiffness=200.0, damping=20.0, yield_tau=1.0)])
     s = robot_init((1, 1))
     forces = []
     for _ in range(5000):

@@ -101,6 +101,4 @@ class Follower(tdpa.Follower):
         return reference_following(eta, f3, outflow, self.dt, o.eps_f, o.e_ref, o.tau_cf, o.beta_max)
 
 
-STABILIZER = Stabilizer(
-    "tdpa-cf", Leader, Follower, CFOptions, "chattering-free TDPA, reference energy following"
-)
+STABILIZER = Stabilizer("tdpa-cf", Leader, Follower, CFOptions, "chattering-free TDPA, reference energy following")

@@ -40,6 +40,4 @@ class Follower(tdpa.Follower):
         return rx.e_in + rx.e_lc
 
 
-STABILIZER = Stabilizer(
-    "tdpa-eng", Leader, Follower, DriftOptions, "TDPA + drift compensation by energy injection"
-)
+STABILIZER = Stabilizer("tdpa-eng", Leader, Follower, DriftOptions, "TDPA + drift compensation by energy injection")

@@ -47,6 +47,4 @@ class Follower(tdpa.Follower):
     drift = True
 
 
-STABILIZER = Stabilizer(
-    "tdpa-ps", Leader, Follower, PSOptions, "TDPA + smoothed energy-pocket drift compensation"
-)
+STABILIZER = Stabilizer("tdpa-ps", Leader, Follower, PSOptions, "TDPA + smoothed energy-pocket drift compensation")

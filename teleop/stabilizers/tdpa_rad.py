@@ -40,6 +40,4 @@ class Follower(FollowerHalf):
     has_pc = False
 
 
-STABILIZER = Stabilizer(
-    "tdpa-rad", Leader, Follower, Options, "single-sided TDPA, energy storage at the leader"
-)
+STABILIZER = Stabilizer("tdpa-rad", Leader, Follower, Options, "single-sided TDPA, energy storage at the leader")
