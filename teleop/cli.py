@@ -157,7 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     leader_parser(sub.add_parser("leader", help="run the leader process (operator + leader half)"))
     follower_parser(sub.add_parser("follower", help="run the follower process (robot + follower half)"))
+    from netem.main import build_parser as netem_parser
     from teleop.status import add_args as status_args
+
+    netem_parser(sub.add_parser("netem", help="run the impairment proxy (or: netem set / netem get)"))
 
     status_args(sub.add_parser("status", help="who is alive in a session, live (like ros2 topic echo)"))
     return parser
@@ -170,6 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ConfigError as e:
+        print(f"teleop {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # e.g. a file that cannot be read
         print(f"teleop {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

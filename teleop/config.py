@@ -181,7 +181,7 @@ def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 
-def _coerce(path: str, tp: Any, value: Any) -> Any:
+def _coerce(path: str, tp: Any, value: Any, ranges: dict[str, tuple[Any, str]] | None = None) -> Any:
     """Check ``value`` against type hint ``tp``; return it converted."""
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
@@ -189,7 +189,7 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
         if value is None and type(None) in args:
             return None
         inner = [a for a in args if a is not type(None)]
-        return _coerce(path, inner[0], value)
+        return _coerce(path, inner[0], value, ranges)
     if origin is Literal:
         if value not in args:
             raise ConfigError(f"{path}: must be one of {', '.join(map(str, args))}, got {value!r}")
@@ -207,7 +207,7 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{path}: expected a mapping, got {value!r}")
         return dict(value)
     if dataclasses.is_dataclass(tp):
-        return _build(path, tp, value)
+        return _build(path, tp, value, ranges)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{path}: expected a finite number, got {value!r}")
@@ -223,8 +223,24 @@ def _coerce(path: str, tp: Any, value: Any) -> Any:
     raise ConfigError(f"{path}: unsupported type {tp!r}")  # pragma: no cover
 
 
-def _build(prefix: str, cls: Any, data: Any) -> Any:
+def build(cls: Any, data: Any, prefix: str = "", ranges: dict[str, tuple[Any, str]] | None = None) -> Any:
+    """Instantiate config dataclass ``cls`` from a (partial) mapping, checking every key
+    and type and the ``ranges`` (full dotted key → (predicate, description)).
+
+    Raises:
+        ConfigError: naming the key at fault.
+    """
+    return _build(prefix, cls, data, _RANGES if ranges is None else ranges)
+
+
+def link_ranges(prefix: str) -> dict[str, tuple[Any, str]]:
+    """The range checks of a direction's link parameters under ``prefix`` (e.g. ``l2f``)."""
+    return {prefix + k[len("channel.l2f") :]: v for k, v in _RANGES.items() if k.startswith("channel.l2f.")}
+
+
+def _build(prefix: str, cls: Any, data: Any, ranges: dict[str, tuple[Any, str]] | None = None) -> Any:
     """Instantiate dataclass ``cls`` from mapping ``data`` (missing keys: defaults)."""
+    ranges = _RANGES if ranges is None else ranges
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
@@ -234,8 +250,14 @@ def _build(prefix: str, cls: Any, data: Any) -> Any:
         path = f"{prefix}.{key}" if prefix else str(key)
         if key not in fields:
             raise ConfigError(_unknown(path, str(key), fields))
-        value = _coerce(path, hints[key], value)
-        check = _RANGES.get(path)
+        default = _default(fields[key])
+        if isinstance(value, dict) and dataclasses.is_dataclass(default):
+            # A partial section overrides this field's own default, not its class's.
+            tree = to_dict(default)
+            _merge(tree, value)
+            value = tree
+        value = _coerce(path, hints[key], value, ranges)
+        check = ranges.get(path)
         if check is not None and not check[0](value):
             raise ConfigError(f"{path}: must be {check[1]}, got {value!r}")
         kwargs[key] = value
@@ -245,6 +267,14 @@ def _build(prefix: str, cls: Any, data: Any) -> Any:
         if isinstance(e, ConfigError):
             raise
         raise ConfigError(f"{prefix or 'config'}: {e}") from None
+
+
+def _default(f: dataclasses.Field[Any]) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
 
 
 def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

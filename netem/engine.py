@@ -1,0 +1,154 @@
+"""Per-direction impairment engine: the decisions, no I/O.
+
+:class:`Impairer` takes a message's arrival time and size and returns when its
+copies must be released (none if it is dropped). It applies, in this order::
+
+    loss (Bernoulli or Gilbert–Elliott, state moves first)  → dropped?
+    delay d = nominal(t) + jitter (AR(1) with exact marginal) → due = t + max(d, 0)
+    duplicate (the copy draws its own jitter)
+    rate limit (bytes/s: a message waits until the link is free)
+    order: fifo (due = max(due, previous due)) or timestamp (each at its own due time)
+    outages: a copy due inside a blackout is dropped
+
+Every random draw comes from one ``numpy.random.Generator`` seeded per direction, in
+a fixed order per message, so the same seed and the same arrival sequence give the
+same decisions (:class:`Decision` is the log line).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.special import ndtr
+
+from teleop.channel import JitterParams, LinkParams
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the engine did with one message (one line of the decision log).
+
+    Attributes:
+        index: Arrival index in this direction.
+        arrival: Arrival time, s (proxy clock).
+        delay: Scheduled delay of the original, s (NaN if dropped before delay).
+        dropped: Lost by the loss model or an outage.
+        duplicated: A copy was made.
+        releases: Release times of the copies that will be sent, s.
+    """
+
+    index: int
+    arrival: float
+    delay: float
+    dropped: bool
+    duplicated: bool
+    releases: tuple[float, ...]
+
+
+class JitterProcess:
+    """Sequential version of :class:`teleop.channel.JitterParams`: a stationary AR(1)
+    Gaussian ``z`` with lag-1 correlation ``corr`` mapped to the configured marginal."""
+
+    def __init__(self, params: JitterParams, rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        self.z = rng.standard_normal()
+
+    def next(self) -> float:
+        """The next jitter value, s."""
+        p = self.params
+        eps = self.rng.standard_normal()
+        if p.dist == "none" or p.scale == 0.0:
+            return 0.0
+        self.z = p.corr * self.z + math.sqrt(1.0 - p.corr * p.corr) * eps
+        if p.dist == "normal":
+            return p.scale * self.z
+        return p.scale * (2.0 * float(ndtr(self.z)) - 1.0)
+
+
+@dataclass
+class Impairer:
+    """One direction of the proxy.
+
+    Args:
+        link: Impairment parameters (swap with :meth:`configure`).
+        seed: Seed of this direction's generator.
+        rate: Rate limit, bytes/s (0: none).
+        start: Proxy start time, s: time-varying delays and outages are relative to it.
+    """
+
+    link: LinkParams
+    seed: int
+    rate: float = 0.0
+    start: float = 0.0
+    rng: np.random.Generator = field(init=False)
+    jitter: JitterProcess = field(init=False)
+    copy_jitter: JitterProcess = field(init=False)
+    bad: bool = field(default=False, init=False)
+    last_due: float = field(default=-math.inf, init=False)
+    link_free: float = field(default=-math.inf, init=False)
+    index: int = field(default=0, init=False)
+    blackouts: list[tuple[float, float]] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+        self.jitter = JitterProcess(self.link.delay.jitter, self.rng)
+        self.copy_jitter = JitterProcess(self.link.delay.jitter, self.rng)
+
+    def configure(self, link: LinkParams, rate: float | None = None) -> None:
+        """Swap parameters; the random state and queue order carry on."""
+        self.link = link
+        self.jitter.params = link.delay.jitter
+        self.copy_jitter.params = link.delay.jitter
+        if rate is not None:
+            self.rate = rate
+
+    def blackout(self, start: float, duration: float) -> None:
+        """Drop everything due in ``[start, start + duration)`` (absolute times, s)."""
+        self.blackouts.append((start, start + duration))
+
+    def _in_outage(self, t: float) -> bool:
+        rel = t - self.start
+        if any(s <= rel < s + d for s, d in self.link.outages):
+            return True
+        return any(a <= t < b for a, b in self.blackouts)
+
+    def _lost(self) -> bool:
+        loss = self.link.loss
+        u_state, u_loss = self.rng.random(), self.rng.random()
+        if loss.kind == "none":
+            return False
+        if loss.kind == "bernoulli":
+            return u_loss < loss.p
+        self.bad = (u_state >= loss.r) if self.bad else (u_state < loss.p)
+        return u_loss < (loss.loss_bad if self.bad else loss.loss_good)
+
+    def decide(self, arrival: float, size: int = 0) -> Decision:
+        """Decide the fate of a message arriving at ``arrival`` (s) of ``size`` bytes."""
+        i = self.index
+        self.index += 1
+        link = self.link
+        lost = self._lost()
+        j, j_copy = self.jitter.next(), self.copy_jitter.next()
+        u_dup = self.rng.random()
+        if lost:
+            return Decision(i, arrival, math.nan, True, False, ())
+        nominal = float(link.delay.nominal(np.array([arrival - self.start]))[0])
+        delay = max(nominal + j, 0.0)
+        dues = [arrival + delay]
+        duplicated = u_dup < link.duplicate
+        if duplicated:
+            dues.append(arrival + max(nominal + j_copy, 0.0))
+        releases = []
+        for due in dues:
+            if self.rate > 0:
+                due = max(due, self.link_free)
+                self.link_free = due + size / self.rate
+            if link.order == "fifo":
+                due = max(due, self.last_due)
+                self.last_due = due
+            if not self._in_outage(due):
+                releases.append(due)
+        return Decision(i, arrival, delay, not releases, duplicated, tuple(releases))

@@ -1,0 +1,257 @@
+"""The netem proxy: subscribes to ``teleop/S/<dir>/tx``, impairs, republishes to
+``teleop/S/<dir>/rx``. Payloads are forwarded as opaque bytes.
+
+Threads: zenoh's subscriber callbacks decide each message's fate (:class:`Impairer`)
+and push its release times on one heap; one release thread sleeps until the earliest
+due time and publishes. A queryable serves and changes the settings; a telemetry
+thread publishes statistics. The proxy owns only queues and impairment state.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import msgpack
+import numpy as np
+import zenoh
+
+from netem import settings as st
+from netem.engine import Decision, Impairer
+from netem.settings import DIRECTIONS, NetemSettings
+from teleop import config as cfgmod
+from teleop.config import ConfigError
+from teleop.link import Keys
+
+
+@dataclass
+class DirectionStats:
+    """Counters and recent timing of one direction."""
+
+    received: int = 0
+    sent: int = 0
+    dropped: int = 0
+    duplicated: int = 0
+    applied: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
+    residual: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
+
+    def summary(self, queue: int, configured: float) -> dict[str, Any]:
+        def q(a: deque[float], p: float) -> float | None:
+            return float(np.percentile(np.fromiter(a, float), p)) if a else None
+
+        return {
+            "received": self.received,
+            "sent": self.sent,
+            "dropped": self.dropped,
+            "duplicated": self.duplicated,
+            "loss_rate": self.dropped / self.received if self.received else 0.0,
+            "queue": queue,
+            "configured_delay_s": configured,
+            "applied_delay_mean_s": float(np.mean(self.applied)) if self.applied else None,
+            "applied_delay_last_s": self.applied[-1] if self.applied else None,
+            "residual_p50_s": q(self.residual, 50),
+            "residual_p99_s": q(self.residual, 99),
+        }
+
+
+class Proxy:
+    """The running proxy of one session.
+
+    Args:
+        session: An open zenoh session.
+        keys: The session's key expressions.
+        settings: Initial settings.
+        log: Optional decision log (JSON lines), one line per message.
+        clock: Monotonic clock, s.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        settings: NetemSettings,
+        log: TextIO | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.clock = clock
+        self.start = clock()
+        self.settings = settings
+        self.lock = threading.Lock()
+        self.cond = threading.Condition(self.lock)
+        self.heap: list[tuple[float, int, str, bytes]] = []
+        self.counter = itertools.count()
+        self.engines = {
+            d: Impairer(
+                getattr(settings, d).link(),
+                seed=_seed(settings.seed, i),
+                rate=getattr(settings, d).rate,
+                start=self.start,
+            )
+            for i, d in enumerate(DIRECTIONS)
+        }
+        self.stats = {d: DirectionStats() for d in DIRECTIONS}
+        self.log = log
+        self.running = True
+        self.pubs = {
+            d: session.declare_publisher(
+                keys.rx(d),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+            )
+            for d in DIRECTIONS
+        }
+        for d in DIRECTIONS:
+            session.declare_subscriber(keys.tx(d), self._on_message(d))
+        session.declare_queryable(f"teleop/{keys.session}/netem/config", self._on_query)
+        self.tel = session.declare_publisher(keys.telemetry("netem"), congestion_control=zenoh.CongestionControl.DROP)
+        self.token = session.liveliness().declare_token(keys.alive("netem"))
+        self.releaser = threading.Thread(target=self._release_loop, name="netem-release", daemon=True)
+        self.releaser.start()
+
+    # ------------------------------------------------------------------ data path
+    def _on_message(self, direction: str) -> Callable[[zenoh.Sample], None]:
+        eng, stats = self.engines[direction], self.stats[direction]
+
+        def cb(sample: zenoh.Sample) -> None:
+            now = self.clock()
+            data = sample.payload.to_bytes()
+            with self.cond:
+                dec = eng.decide(now, len(data))
+                stats.received += 1
+                if dec.dropped:
+                    stats.dropped += 1
+                if dec.duplicated:
+                    stats.duplicated += 1
+                if not math.isnan(dec.delay):
+                    stats.applied.append(dec.delay)
+                for due in dec.releases:
+                    heapq.heappush(self.heap, (due, next(self.counter), direction, data))
+                if dec.releases:
+                    self.cond.notify()
+                if self.log is not None:
+                    self._log(direction, dec)
+
+        return cb
+
+    def _log(self, direction: str, dec: Decision) -> None:
+        assert self.log is not None
+        row = {"dir": direction, "i": dec.index, "arrival": round(dec.arrival - self.start, 9),
+               "delay": None if math.isnan(dec.delay) else round(dec.delay, 9), "dropped": dec.dropped,
+               "duplicated": dec.duplicated, "releases": [round(r - self.start, 9) for r in dec.releases]}  # fmt: skip
+        self.log.write(json.dumps(row) + "\n")
+
+    def _release_loop(self) -> None:
+        while True:
+            with self.cond:
+                while self.running and (not self.heap or self.heap[0][0] > self.clock()):
+                    timeout = None if not self.heap else max(0.0, self.heap[0][0] - self.clock())
+                    self.cond.wait(timeout)
+                if not self.running:
+                    return
+                due, _, direction, data = heapq.heappop(self.heap)
+            self.pubs[direction].put(data)
+            sent = self.clock()
+            s = self.stats[direction]
+            s.sent += 1
+            s.residual.append(sent - due)
+
+    # ------------------------------------------------------------------ control
+    def apply(self, update: dict[str, Any]) -> NetemSettings:
+        """Merge a partial update atomically; raises :class:`ConfigError` (old settings kept).
+
+        ``{"blackout": {"duration": s, "direction": "both"|"l2f"|"f2l"}}`` starts an outage now.
+        """
+        update = dict(update)
+        blackout = update.pop("blackout", None)
+        with self.cond:
+            new = st.merge(self.settings, update) if update else self.settings
+            if blackout is not None:
+                dirs, duration = _blackout_args(blackout)
+            for d in DIRECTIONS:
+                self.engines[d].configure(getattr(new, d).link(), getattr(new, d).rate)
+            if blackout is not None:
+                now = self.clock()
+                for d in dirs:
+                    self.engines[d].blackout(now, duration)
+            self.settings = new
+            return new
+
+    def snapshot(self) -> dict[str, Any]:
+        """Current settings and statistics (JSON-serialisable)."""
+        with self.cond:
+            rel = self.clock() - self.start
+            queued = {d: sum(1 for e in self.heap if e[2] == d) for d in DIRECTIONS}
+            return {
+                "settings": cfgmod.to_dict(self.settings),
+                "t": rel,
+                "stats": {
+                    d: self.stats[d].summary(
+                        queued[d], float(getattr(self.settings, d).delay.nominal(np.array([rel]))[0])
+                    )
+                    for d in DIRECTIONS
+                },
+            }
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        with query:
+            try:
+                raw = query.payload.to_bytes() if query.payload is not None else b""
+                if raw.strip():
+                    try:
+                        update = json.loads(raw)
+                    except ValueError as e:
+                        raise ConfigError(f"update: not JSON: {e}") from None
+                    self.apply(update)
+                query.reply(query.key_expr, json.dumps(self.snapshot()).encode())
+            except ConfigError as e:
+                query.reply_err(json.dumps({"error": str(e)}).encode())
+
+    def publish_telemetry(self) -> None:
+        snap = self.snapshot()
+        msg = {"v": 1, "role": "netem", "session": self.keys.session, "netem": snap}
+        self.tel.put(msgpack.packb(msg))
+
+    def close(self) -> None:
+        with self.cond:
+            self.running = False
+            self.cond.notify_all()
+        self.releaser.join(timeout=2.0)
+        self.token.undeclare()
+
+
+def _blackout_args(b: Any) -> tuple[tuple[str, ...], float]:
+    if not isinstance(b, dict):
+        raise ConfigError("blackout: expected {duration: s, direction: both|l2f|f2l}")
+    duration = b.get("duration")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 3600:
+        raise ConfigError(f"blackout.duration: must be in (0, 3600] s, got {duration!r}")
+    direction = b.get("direction", "both")
+    if direction not in ("both", *DIRECTIONS):
+        raise ConfigError(f"blackout.direction: must be both, l2f or f2l, got {direction!r}")
+    return (DIRECTIONS if direction == "both" else (direction,)), float(duration)
+
+
+def _seed(seed: int, i: int) -> int:
+    return int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+
+
+def open_log(path: str | None) -> TextIO | None:
+    """Open the decision log for writing; :class:`ConfigError` if impossible."""
+    if path is None:
+        return None
+    try:
+        return Path(path).open("w", buffering=1 << 16)
+    except OSError as e:
+        raise ConfigError(f"--log {path}: {e.strerror or e}") from None
