@@ -109,7 +109,8 @@ class Impairer:
         """Drop everything due in ``[start, start + duration)`` (absolute times, s)."""
         self.blackouts.append((start, start + duration))
 
-    def _in_outage(self, t: float) -> bool:
+    def in_outage(self, t: float) -> bool:
+        """Whether a copy due at ``t`` (s) falls in a configured outage or a blackout."""
         rel = t - self.start
         if any(s <= rel < s + d for s, d in self.link.outages):
             return True
@@ -149,6 +150,6 @@ class Impairer:
             if link.order == "fifo":
                 due = max(due, self.last_due)
                 self.last_due = due
-            if not self._in_outage(due):
+            if not self.in_outage(due):
                 releases.append(due)
         return Decision(i, arrival, delay, not releases, duplicated, tuple(releases))

@@ -89,7 +89,7 @@ class Proxy:
         self.settings = settings
         self.lock = threading.Lock()
         self.cond = threading.Condition(self.lock)
-        self.heap: list[tuple[float, int, str, bytes]] = []
+        self.heap: list[tuple[float, int, str, bytes, int]] = []
         self.counter = itertools.count()
         self.engines = {
             d: Impairer(
@@ -137,7 +137,7 @@ class Proxy:
                 if not math.isnan(dec.delay):
                     stats.applied.append(dec.delay)
                 for due in dec.releases:
-                    heapq.heappush(self.heap, (due, next(self.counter), direction, data))
+                    heapq.heappush(self.heap, (due, next(self.counter), direction, data, dec.index))
                 if dec.releases:
                     self.cond.notify()
                 if self.log is not None:
@@ -153,14 +153,41 @@ class Proxy:
         self.log.write(json.dumps(row) + "\n")
 
     def _release_loop(self) -> None:
+        """Publish each queued message at its due time.
+
+        Python's timed waits wake up late by a fraction of a millisecond, more under
+        load. The loop therefore asks to wake ``lead`` s early (a running estimate of
+        that lateness) and yields the last bit until the due time, so releases are
+        neither early nor, on average, late.
+        """
+        lead = 2e-4
         while True:
             with self.cond:
-                while self.running and (not self.heap or self.heap[0][0] > self.clock()):
-                    timeout = None if not self.heap else max(0.0, self.heap[0][0] - self.clock())
-                    self.cond.wait(timeout)
+                while self.running:
+                    now = self.clock()
+                    if self.heap and self.heap[0][0] <= now:
+                        break
+                    if self.heap and self.heap[0][0] - now <= lead:
+                        self.cond.release()  # yield until due, without holding the lock
+                        try:
+                            time.sleep(0)
+                        finally:
+                            self.cond.acquire()
+                        continue
+                    asked = None if not self.heap else self.heap[0][0] - now - lead
+                    self.cond.wait(asked)
+                    if asked is not None:
+                        woke_late = self.clock() - (now + asked)
+                        lead = min(1e-3, max(0.0, 0.9 * lead + 0.1 * woke_late))
                 if not self.running:
                     return
-                due, _, direction, data = heapq.heappop(self.heap)
+                due, _, direction, data, index = heapq.heappop(self.heap)
+                if self.engines[direction].in_outage(due):  # a blackout that began while queued
+                    self.stats[direction].dropped += 1
+                    if self.log is not None:
+                        self.log.write(json.dumps({"dir": direction, "i": index, "dropped": True,
+                                                   "at_release": round(due - self.start, 9)}) + "\n")  # fmt: skip
+                    continue
             self.pubs[direction].put(data)
             sent = self.clock()
             s = self.stats[direction]
@@ -171,7 +198,8 @@ class Proxy:
     def apply(self, update: dict[str, Any]) -> NetemSettings:
         """Merge a partial update atomically; raises :class:`ConfigError` (old settings kept).
 
-        ``{"blackout": {"duration": s, "direction": "both"|"l2f"|"f2l"}}`` starts an outage now.
+        ``{"blackout": {"duration": s, "direction": "both"|"l2f"|"f2l", "start": s}}`` adds an
+        outage starting at ``start`` s after the proxy started (default: now).
         """
         update = dict(update)
         blackout = update.pop("blackout", None)
@@ -182,9 +210,9 @@ class Proxy:
             for d in DIRECTIONS:
                 self.engines[d].configure(getattr(new, d).link(), getattr(new, d).rate)
             if blackout is not None:
-                now = self.clock()
+                begin = self.start + blackout["start"] if "start" in blackout else self.clock()
                 for d in dirs:
-                    self.engines[d].blackout(now, duration)
+                    self.engines[d].blackout(begin, duration)
             self.settings = new
             return new
 
@@ -237,6 +265,11 @@ def _blackout_args(b: Any) -> tuple[tuple[str, ...], float]:
     duration = b.get("duration")
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 3600:
         raise ConfigError(f"blackout.duration: must be in (0, 3600] s, got {duration!r}")
+    start = b.get("start", 0.0)
+    if isinstance(start, bool) or not isinstance(start, (int, float)) or start < 0:
+        raise ConfigError(f"blackout.start: must be >= 0 s, got {start!r}")
+    if set(b) - {"duration", "direction", "start"}:
+        raise ConfigError(f"blackout: unknown keys {sorted(set(b) - {'duration', 'direction', 'start'})}")
     direction = b.get("direction", "both")
     if direction not in ("both", *DIRECTIONS):
         raise ConfigError(f"blackout.direction: must be both, l2f or f2l, got {direction!r}")

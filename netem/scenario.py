@@ -5,7 +5,8 @@
       - {at: 20.0, blackout: {duration: 0.5, direction: both}}
       - {at: 25.0, ramp: {key: l2f.delay.jitter.scale, to: 0.02, duration: 5.0}}
 
-``at`` is seconds after the proxy starts. ``set`` takes any partial settings;
+``at`` is seconds after the proxy starts (a blackout starts exactly then, even if the
+timeline thread wakes a little later). ``set`` takes any partial settings;
 ``blackout`` drops everything due for ``duration`` s; ``ramp`` moves one numeric key
 linearly to ``to`` over ``duration`` s (applied at 20 Hz). The whole timeline is
 validated when loaded: a bad event is refused with its index, before anything runs.
@@ -81,7 +82,7 @@ def compile_timeline(data: Any, base: NetemSettings, where: str = "scenario") ->
                 from netem.proxy import _blackout_args
 
                 _blackout_args(ev["blackout"])
-                steps.append(Step(float(at), {"blackout": ev["blackout"]}))
+                steps.append(Step(float(at), {"blackout": {**ev["blackout"], "start": float(at)}}))
             else:
                 r = ev["ramp"]
                 if not isinstance(r, dict) or {"key", "to", "duration"} - set(r):
