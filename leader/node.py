@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import time
 
+import msgpack
 import numpy as np
 
 from teleop.config import Config
@@ -54,11 +55,40 @@ class LeaderNode:
         self.gain = 0.0
         self.rtt = math.nan
         self.baseline = Baseline("f2l")
-        self.target: np.ndarray | None = None  # hand target of the browser gizmo, m
+        # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
+        self.target: tuple[np.ndarray, float] | None = None
+        self.targets_refused = 0
+
+    def on_target(self, data: bytes) -> None:
+        """A gizmo message ``{"x": [x, y, z], "k": N/m, "enabled": bool}`` (msgpack).
+
+        While enabled the exogenous force is a virtual spring ``f* = k·(x_target − x0)``
+        on the first three axes (others zero) instead of the scripted profile. Malformed
+        messages are counted in ``targets_refused`` and ignored.
+        """
+        try:
+            msg = msgpack.unpackb(data, raw=False)
+            x = np.asarray(msg["x"], dtype=float)
+            k = float(msg["k"])
+            enabled = msg["enabled"]
+            if x.shape != (3,) or not np.isfinite(x).all() or not 0 <= k <= 5000 or not isinstance(enabled, bool):
+                raise ValueError("bad target")
+        except Exception:
+            self.targets_refused += 1
+            return
+        self.target = (x, k) if enabled else None
 
     def force(self, t: float) -> np.ndarray:
-        """Exogenous force at nominal time ``t`` (s), shape (1, dof)."""
-        return self.cfg.leader.force(np.array([t]), self.dof)
+        """Exogenous force at nominal time ``t`` (s), shape (1, dof): the scripted profile,
+        or the gizmo's virtual spring while it is enabled."""
+        target = self.target
+        if target is None:
+            return self.cfg.leader.force(np.array([t]), self.dof)
+        x, k = target
+        f = np.zeros((1, self.dof))
+        n = min(3, self.dof)
+        f[0, :n] = k * (x[:n] - self.op.x[0, :n])
+        return f
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
         """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet."""

@@ -161,6 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     from teleop.status import add_args as status_args
 
     netem_parser(sub.add_parser("netem", help="run the impairment proxy (or: netem set / netem get)"))
+    from dashboard.app import build_parser as dashboard_parser
+
+    dashboard_parser(sub.add_parser("dashboard", help="run the live web dashboard (viser)"))
+    from teleop.demo import add_args as demo_args
+
+    demo_args(sub.add_parser("demo", help="leader + follower + netem + dashboard on this machine"))
 
     status_args(sub.add_parser("status", help="who is alive in a session, live (like ros2 topic echo)"))
     return parser

@@ -10,6 +10,7 @@ mix:
 ``teleop/S/f2l/tx``, ``.../rx``    the same for follower → leader
 ``teleop/S/telemetry/<role>``      decimated telemetry, msgpack
 ``teleop/S/alive/<role>``          liveliness tokens
+``teleop/S/leader/target``         dashboard gizmo → leader's simulated hand
 =================================  ============================================
 
 The embedded default is peer mode on loopback with multicast scouting off and
@@ -62,6 +63,10 @@ class Keys:
 
     def alive(self, role: str = "*") -> str:
         return self._k("alive", role)
+
+    def target(self) -> str:
+        """Where the dashboard publishes the gizmo target of the leader's hand."""
+        return self._k("leader", "target")
 
 
 def zenoh_config(

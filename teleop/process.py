@@ -192,6 +192,9 @@ def run_process(
             ),
             role, node, cfg,
         )  # fmt: skip
+        on_target = getattr(node, "on_target", None)
+        if on_target is not None:  # the dashboard's gizmo drives the simulated hand
+            session.declare_subscriber(keys.target(), lambda s: on_target(s.payload.to_bytes()))
         token = session.liveliness().declare_token(keys.alive(role))
         if not args.quiet:
             print(f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "

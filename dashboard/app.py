@@ -1,0 +1,538 @@
+"""``teleop dashboard``: a viser web app for a live teleoperation session.
+
+It only needs Zenoh: it subscribes to ``teleop/S/telemetry/*`` and the liveliness
+tokens, plots from fixed-size ring buffers at ``--rate`` Hz whatever the control rate,
+draws the leader handle and follower end effector in 3D, and sends exactly two kinds of
+commands, each on its own key: netem settings (the proxy's queryable) and the gizmo
+target of the simulated hand (``teleop/S/leader/target``).
+
+Bound to 127.0.0.1 by default. With ``--host 0.0.0.0`` every control that changes the
+running system needs the ``--token`` (typed once per browser in "Unlock"); viewing
+stays open.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import secrets
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+import viser
+import viser.uplot as up
+import zenoh
+
+from dashboard.buffers import Store
+from teleop.config import ConfigError
+from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+
+WINDOWS = ("5", "10", "30", "60")
+MAX_POINTS = 300  # per series per frame
+COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
+PLOTS: dict[str, list[tuple[str, str, str, str]]] = {
+    # title: [(label, role, field, kind)]; kind "dof" uses the selected axis, "sum" the first axis.
+    "Leader energies (J)": [
+        ("E1in", "leader", "e1_in", "dof"), ("E1out", "leader", "e1_out", "dof"), ("E_Lc", "leader", "e_lc", "dof"),
+        ("Ê_hand", "leader", "e_hand", "dof"), ("E_ret rx", "leader", "e_ret_rx", "dof"),
+        ("leader margin", "leader", "margin", "dof"),
+    ],
+    "Follower energies (J)": [
+        ("E2out", "follower", "e2_out", "dof"), ("E_Fc", "follower", "e_fc", "dof"),
+        ("E_ret", "follower", "e_ret", "dof"), ("follower margin", "follower", "margin", "dof"),
+    ],
+    "Drift Δx = x2 − x3 (m)": [("Δx", "follower", "drift", "all")],
+    "Position (m)": [("leader x0", "leader", "x0", "dof"), ("follower x3", "follower", "xr", "dof"),
+                     ("desired x2", "follower", "x2", "dof")],
+    "Force (N)": [("f1", "leader", "f1", "dof"), ("f0", "leader", "f0", "dof"), ("f3", "follower", "f3", "dof")],
+    "Velocity (m/s)": [("v0", "leader", "v0", "dof"), ("v2", "follower", "v2", "dof"), ("v3", "follower", "v3", "dof")],
+    "PC gains": [("α (Ns/m)", "leader", "alpha", "dof"), ("β·1000 (m/Ns)", "follower", "beta1000", "dof")],
+    "Network": [
+        ("delay l2f cfg (s)", "netem", "l2f_configured_delay_s", "dof"),
+        ("delay f2l cfg (s)", "netem", "f2l_configured_delay_s", "dof"),
+        ("delay l2f applied (s)", "netem", "l2f_applied_delay_mean_s", "dof"),
+        ("round trip (s)", "leader", "rtt", "dof"), ("loss l2f", "netem", "l2f_loss_rate", "dof"),
+    ],
+}  # fmt: skip
+
+
+@dataclass
+class ClientState:
+    """Per-browser state: whether it typed the token."""
+
+    unlocked: bool
+
+
+class Dashboard:
+    """The app: zenoh in, viser out.
+
+    Args:
+        session: Open zenoh session.
+        keys: Session keys.
+        server: viser server.
+        token: Control token (None: controls open, which ``--host`` forbids when public).
+        rate: Plot update rate, Hz.
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys, server: viser.ViserServer, token: str | None,
+                 rate: float = 25.0) -> None:  # fmt: skip
+        self.session, self.keys, self.server, self.token = session, keys, server, token
+        self.rate = rate
+        self.store = Store()
+        self.alive: dict[str, bool] = {}
+        self.clients: dict[int, ClientState] = {}
+        self.lock = threading.Lock()
+        self.paused = False
+        self.window = 10.0
+        self.axis = 0
+        self.updates = 0
+        self.update_hz = 0.0
+        self.last_alert: dict[str, float] = {}
+        self.drift_alert = 0.05
+        self.running = True
+        self._build_gui()
+        self._build_scene()
+        session.declare_subscriber(keys.telemetry("*"), self._on_telemetry)
+        session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive, history=True)
+        self.target_pub = session.declare_publisher(keys.target())
+        self.token_alive = session.liveliness().declare_token(keys.alive("dashboard"))
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(lambda c: self.clients.pop(c.client_id, None))
+        self.thread = threading.Thread(target=self._loop, name="dashboard-update", daemon=True)
+        self.thread.start()
+
+    # ----------------------------------------------------------------- inputs
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            if msg.get("role") == "netem":
+                self.store.add_netem(msg, time.monotonic())
+            else:
+                s = msg["samples"]
+                if msg.get("role") == "follower" and "x2" in s and "x3" in s:
+                    s["drift"] = (np.asarray(s["x2"], float) - np.asarray(s["x3"], float)).tolist()
+                    s["beta1000"] = (np.asarray(s["beta"], float) * 1000).tolist()
+                self.store.add_batch(msg, time.monotonic())
+        except Exception:  # foreign or malformed telemetry never stops the dashboard
+            return
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        role = str(sample.key_expr).rsplit("/", 1)[-1]
+        up_now = sample.kind == zenoh.SampleKind.PUT
+        was = self.alive.get(role)
+        self.alive[role] = up_now
+        if was and not up_now:
+            self.notify_all(f"{role} disappeared", f"The {role} of session {self.keys.session!r} is gone.", "red")
+        elif up_now and was is False:
+            self.notify_all(f"{role} is back", f"The {role} rejoined the session.", "green")
+
+    def notify_all(self, title: str, body: str, color: str = "blue") -> None:
+        for c in self.server.get_clients().values():
+            with contextlib.suppress(Exception):  # a client that just left
+                c.add_notification(title=title, body=body, color=color, auto_close_seconds=5.0)  # type: ignore[arg-type]
+
+    # ----------------------------------------------------------------- GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Plots"):
+            self.plots: dict[str, Any] = {}
+            for title, series in PLOTS.items():
+                n = len(series) if series[0][3] != "all" else 3
+                labels = [s[0] for s in series] if series[0][3] != "all" else ["Δx axis 0", "Δx axis 1", "Δx axis 2"]
+                ser = (
+                    up.Series(label="t (s)"),
+                    *(up.Series(label=labels[i], stroke=COLORS[i % len(COLORS)], width=1.5) for i in range(n)),
+                )
+                empty = tuple(np.zeros(1) for _ in range(n + 1))
+                self.plots[title] = gui.add_uplot(empty, ser, title=title, scales={"x": up.Scale(time=False)},
+                                                  aspect=2.2)  # fmt: skip
+        with tabs.add_tab("View"):
+            self.pause = gui.add_checkbox("Pause", False)
+            self.pause.on_update(lambda _: setattr(self, "paused", self.pause.value))
+            self.win = gui.add_dropdown("Window (s)", WINDOWS, initial_value="10")
+            self.win.on_update(lambda _: setattr(self, "window", float(self.win.value)))
+            self.axis_dd = gui.add_dropdown("Axis", ("0", "1", "2", "3", "4", "5"), initial_value="0")
+            self.axis_dd.on_update(lambda _: setattr(self, "axis", int(self.axis_dd.value)))
+            self.drift_thr = gui.add_number("Drift alert (m)", 0.05, min=0.0, step=0.01)
+            self.drift_thr.on_update(lambda _: setattr(self, "drift_alert", float(self.drift_thr.value)))
+            names = [f"{t} / {s[0]}" for t, ss in PLOTS.items() for s in ss]
+            self.stat_dd = gui.add_dropdown("Statistics of", names, initial_value=names[0])
+            self.stats_md = gui.add_markdown("")
+        with tabs.add_tab("Status"):
+            self.status_md = gui.add_markdown("waiting for telemetry…")
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        public = self.token is not None
+        state = ClientState(unlocked=not public)
+        self.clients[client.client_id] = state
+        g = client.gui
+        with g.add_folder("Controls"):
+            if public:
+                tok = g.add_text("Token", "", hint="the --token given to teleop dashboard")
+                unlock = g.add_button("Unlock controls")
+            csv = g.add_button("Download CSV of the window")
+            csv.on_click(lambda e: self._send_csv(e.client))
+            with g.add_folder("Network (netem)"):
+                ctl: dict[str, Any] = {}
+                for d, name in (("l2f", "leader → follower"), ("f2l", "follower → leader")):
+                    g.add_markdown(f"**{name}**")
+                    ctl[d] = {
+                        "delay": g.add_slider(f"{d} delay (ms)", 0, 500, 1, 0, disabled=public),
+                        "jitter": g.add_slider(f"{d} jitter σ (ms)", 0, 50, 0.5, 0, disabled=public),
+                        "amp": g.add_slider(f"{d} sine amplitude (ms)", 0, 200, 1, 0, disabled=public),
+                        "freq": g.add_slider(f"{d} sine frequency (Hz)", 0.01, 5.0, 0.01, 0.16, disabled=public),
+                        "loss": g.add_slider(f"{d} loss (%)", 0, 50, 0.5, 0, disabled=public),
+                    }
+                    for h in ctl[d].values():
+                        h.on_update(lambda e, d=d: self._send_netem(e.client, d, ctl[d]))
+                blackout = g.add_button("Blackout 0.5 s", color="red", disabled=public)
+                blackout.on_click(lambda e: self._query(e.client, {"blackout": {"duration": 0.5}}))
+            with g.add_folder("Drive the leader"):
+                drive = g.add_checkbox("Hand follows the gizmo", False, disabled=public)
+                stiff = g.add_slider("Virtual spring (N/m)", 10, 1000, 10, 200, disabled=public)
+                drive.on_update(lambda e: self._send_target(e.client, drive.value, stiff.value))
+                stiff.on_update(lambda e: self._send_target(e.client, drive.value, stiff.value))
+        controls = [h for d in ctl.values() for h in d.values()] + [blackout, drive, stiff]
+        if public:
+
+            def on_unlock(e: viser.GuiEvent) -> None:
+                if e.client is None:
+                    return
+                if secrets.compare_digest(tok.value, self.token or ""):
+                    state.unlocked = True
+                    for h in controls:
+                        h.disabled = False
+                    e.client.add_notification(title="Controls unlocked", body="", color="green",
+                                              auto_close_seconds=3.0)  # fmt: skip
+                else:
+                    e.client.add_notification(title="Wrong token", body="Controls stay locked.", color="red",
+                                              auto_close_seconds=3.0)  # fmt: skip
+
+            unlock.on_click(on_unlock)
+
+    def allowed(self, client: viser.ClientHandle | None) -> bool:
+        """Server-side check of every control action (a locked client is refused)."""
+        if client is None:
+            return False
+        st = self.clients.get(client.client_id)
+        ok = st is not None and st.unlocked
+        if not ok:
+            client.add_notification(title="Locked", body="Enter the token to change the system.", color="red",
+                                    auto_close_seconds=3.0)  # fmt: skip
+        return ok
+
+    def _send_netem(self, client: viser.ClientHandle | None, d: str, ctl: dict[str, Any]) -> None:
+        amp = ctl["amp"].value / 1e3
+        delay: dict[str, Any] = {"base": ctl["delay"].value / 1e3, "amplitude": amp, "frequency": ctl["freq"].value,
+                                 "kind": "sine" if amp > 0 else "constant",
+                                 "jitter": {"dist": "normal" if ctl["jitter"].value > 0 else "none",
+                                            "scale": ctl["jitter"].value / 1e3}}  # fmt: skip
+        loss = {"kind": "bernoulli" if ctl["loss"].value > 0 else "none", "p": ctl["loss"].value / 100}
+        self._query(client, {d: {"delay": delay, "loss": loss}})
+
+    def _query(self, client: viser.ClientHandle | None, update: dict[str, Any]) -> None:
+        if not self.allowed(client):
+            return
+        assert client is not None
+        try:
+            replies = list(self.session.get(f"teleop/{self.keys.session}/netem/config",
+                                            payload=json.dumps(update).encode(), timeout=2.0))  # fmt: skip
+        except Exception as e:
+            client.add_notification(title="netem", body=str(e), color="red", auto_close_seconds=4.0)
+            return
+        if not replies:
+            client.add_notification(title="No netem proxy", body="Is teleop netem running in this session?",
+                                    color="yellow", auto_close_seconds=4.0)  # fmt: skip
+        for r in replies:
+            if r.err is not None:
+                body = json.loads(r.err.payload.to_bytes()).get("error", "refused")
+                client.add_notification(title="Setting refused", body=body, color="red", auto_close_seconds=5.0)
+
+    def _send_target(self, client: viser.ClientHandle | None, enabled: bool, stiffness: float) -> None:
+        if not self.allowed(client):
+            return
+        self.drive = {"enabled": bool(enabled), "k": float(stiffness)}
+        self._publish_target()
+
+    def _publish_target(self) -> None:
+        drive = getattr(self, "drive", {"enabled": False, "k": 200.0})
+        pos = np.asarray(self.gizmo.position, dtype=float) - self.leader_origin
+        self.target_pub.put(msgpack.packb({"v": 1, "x": pos.tolist(), **drive}))
+
+    def _send_csv(self, client: viser.ClientHandle | None) -> None:
+        if client is None:
+            return
+        client.send_file_download("teleop-window.csv", self.window_csv().encode(), save_immediately=True)
+
+    def window_csv(self) -> str:
+        """The current window of every leader and follower series, one row per leader sample;
+        follower and netem series are interpolated onto the leader's times."""
+        now = time.monotonic()
+        start = now - self.window
+        tl, lf = self.store.ring("leader").window(start)
+        tf, ff = self.store.ring("follower").window(start)
+        cols: dict[str, np.ndarray] = {"t_s": tl - now}
+        for prefix, t, fields in (("leader", tl, lf), ("follower", tf, ff)):
+            for name, v in sorted(fields.items()):
+                for i in range(v.shape[1]):
+                    col = f"{prefix}.{name}" + (f"[{i}]" if v.shape[1] > 1 else "")
+                    cols[col] = v[:, i] if prefix == "leader" else _interp(tl, t, v[:, i])
+        out = io.StringIO()
+        out.write(",".join(cols) + "\n")
+        for row in zip(*cols.values(), strict=True):
+            out.write(",".join(f"{x:.9g}" for x in row) + "\n")
+        return out.getvalue()
+
+    # ----------------------------------------------------------------- scene
+    def _build_scene(self) -> None:
+        sc = self.server.scene
+        self.leader_origin = np.array([0.0, 1.0, 0.0])
+        self.follower_origin = np.array([0.0, -1.0, 0.0])
+        sc.add_grid("/grid", width=12, height=6, cell_size=0.5)
+        sc.add_label("/leader_label", "leader", position=tuple(self.leader_origin + np.array([0, 0.4, 0])))
+        sc.add_label("/follower_label", "follower", position=tuple(self.follower_origin + np.array([0, -0.4, 0])))
+        sc.add_box(
+            "/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(self.follower_origin)
+        )
+        self.wall = sc.add_box("/env_wall", color=(90, 90, 90), dimensions=(0.02, 0.8, 0.8),
+                               position=tuple(self.follower_origin), visible=False)  # fmt: skip
+        self.handle = sc.add_icosphere("/leader_handle", radius=0.12, color=(31, 119, 180),
+                                       position=tuple(self.leader_origin))  # fmt: skip
+        self.effector = sc.add_icosphere("/follower_effector", radius=0.12, color=(44, 160, 44),
+                                         position=tuple(self.follower_origin))  # fmt: skip
+        self.desired = sc.add_icosphere("/follower_desired", radius=0.08, color=(200, 200, 200), opacity=0.5,
+                                        position=tuple(self.follower_origin))  # fmt: skip
+        self.trail_n = 60
+        self.trail = sc.add_line_segments("/follower_trail", np.zeros((self.trail_n, 2, 3)),
+                                          colors=(44, 160, 44), thickness=0.01)  # fmt: skip
+        self.gizmo = sc.add_transform_controls("/gizmo", scale=0.5, position=tuple(self.leader_origin),
+                                               disable_rotations=True)  # fmt: skip
+
+        @self.gizmo.on_update
+        def _(e: Any) -> None:
+            if getattr(self, "drive", {}).get("enabled") and self.allowed(e.client):
+                self._publish_target()
+
+    # ----------------------------------------------------------------- update loop
+    def _loop(self) -> None:
+        period = 1.0 / self.rate
+        t_next = time.monotonic()
+        t_rate, n_rate = time.monotonic(), 0
+        while self.running:
+            t_next += period
+            delay = t_next - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                t_next = time.monotonic()
+            if self.paused:
+                continue
+            try:
+                self.update()
+            except Exception as e:  # keep drawing whatever one frame did
+                print(f"teleop dashboard: update error: {e!r}", file=sys.stderr)
+            n_rate += 1
+            if time.monotonic() - t_rate >= 1.0:
+                self.update_hz = n_rate / (time.monotonic() - t_rate)
+                t_rate, n_rate = time.monotonic(), 0
+
+    def series(self, role: str, name: str, kind: str, start: float) -> tuple[np.ndarray, np.ndarray]:
+        t, f = self.store.ring(role).window(start)
+        v = f.get(name)
+        if v is None or len(t) == 0:
+            return t, np.zeros((len(t), 1))
+        if kind == "all":
+            return t, v[:, :3]
+        a = min(self.axis, v.shape[1] - 1)
+        return t, v[:, a : a + 1]
+
+    def update(self) -> None:
+        """Push one frame: plots, scene, status, statistics, alerts."""
+        now = time.monotonic()
+        start = now - self.window
+        frames = {}
+        for title, series in PLOTS.items():
+            base_t = None
+            cols = []
+            for _label, role, name, kind in series:
+                t, v = self.series(role, name, kind, start)
+                if base_t is None:
+                    base_t = t
+                cols.append((t, v))
+            assert base_t is not None
+            if len(base_t) == 0:
+                continue
+            if len(base_t) > MAX_POINTS:  # bound what each frame sends, whatever the window
+                base_t = base_t[:: math.ceil(len(base_t) / MAX_POINTS)]
+            ys = []
+            for t, v in cols:
+                for i in range(v.shape[1]):
+                    ys.append(_interp(base_t, t, v[:, i]))
+            n_ser = len(self.plots[title].series) - 1
+            while len(ys) < n_ser:
+                ys.append(np.full(len(base_t), np.nan))
+            frames[title] = (base_t - now, *ys[:n_ser])
+        with self.server.atomic():
+            for title, data in frames.items():
+                self.plots[title].data = tuple(np.ascontiguousarray(d, dtype=np.float64) for d in data)
+            self._update_scene(start)
+        self.updates += 1
+        if self.updates % max(1, int(self.rate / 2)) == 0:
+            self._update_text(start)
+
+    def _update_scene(self, start: float) -> None:
+        _, lf = self.store.ring("leader").window(start)
+        _, ff = self.store.ring("follower").window(start)
+        if "x0" in lf and len(lf["x0"]):
+            self.handle.position = tuple(self.leader_origin + _xyz(lf["x0"][-1]))
+            active = len(lf.get("alpha", [])) and np.any(lf["alpha"][-1] > 0)
+            self.handle.color = (214, 39, 40) if active else (31, 119, 180)
+        if "xr" in ff and len(ff["xr"]):
+            pts = np.array([self.follower_origin + _xyz(x) for x in ff["xr"][-self.trail_n - 1 :]])
+            self.effector.position = tuple(pts[-1])
+            self.desired.position = tuple(self.follower_origin + _xyz(ff["x2"][-1]))
+            active = len(ff.get("v_fc", [])) and np.any(ff["v_fc"][-1] != 0)
+            self.effector.color = (214, 39, 40) if active else (44, 160, 44)
+            if len(pts) >= 2:
+                seg = np.stack([pts[:-1], pts[1:]], axis=1)
+                pad = np.repeat(seg[:1], self.trail_n - len(seg), axis=0) if len(seg) < self.trail_n else seg[:0]
+                self.trail.points = np.concatenate([pad, seg[-self.trail_n :]]).astype(np.float32)
+        env = (self.store.meta.get("follower") or {}).get("environment")
+        if isinstance(env, dict) and env.get("kind") == "wall":
+            self.wall.visible = True
+
+    def _update_text(self, start: float) -> None:
+        meta = dict(self.store.meta)
+        lines = [
+            "| process | alive | stabilizer | rate | ticks | p99 lateness | rx / lost / bad |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for role in ("leader", "follower", "netem", "dashboard"):
+            m = meta.get(role, {})
+            loop = m.get("loop") or {}
+            link = m.get("link") or {}
+            rate = f"{1 / m['dt']:.0f} Hz" if m.get("dt") else ""
+            p99 = f"{loop['lateness_p99_s'] * 1e3:.2f} ms" if "lateness_p99_s" in loop else ""
+            lk = f"{link.get('accepted', '')} / {link.get('lost', '')} / {link.get('malformed', '')}" if link else ""
+            lines.append(f"| {role} | {'yes' if self.alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
+                         f"| {m.get('ticks', '')} | {p99} | {lk} |")  # fmt: skip
+        lines.append(f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
+                     f"session `{self.keys.session}`")  # fmt: skip
+        self.status_md.content = "\n".join(lines)
+        # Statistics of the chosen series.
+        title, label = self.stat_dd.value.split(" / ", 1)
+        spec = next(s for s in PLOTS[title] if s[0] == label)
+        _, v = self.series(spec[1], spec[2], spec[3], start)
+        v = v[np.isfinite(v)]
+        if len(v):
+            self.stats_md.content = (f"**{label}** over {self.window:g} s: min {v.min():.4g}, max {v.max():.4g}, "
+                                     f"mean {v.mean():.4g}, RMS {math.sqrt(float(np.mean(v * v))):.4g}")  # fmt: skip
+        # Alerts: a negative margin, drift above the threshold (at most one per 5 s each).
+        _, lf = self.store.ring("leader").window(start)
+        _, ff = self.store.ring("follower").window(start)
+        if "margin" in lf and len(lf["margin"]) and np.nanmin(lf["margin"][-10:]) < -1e-9:
+            self._alert("margin", "Leader margin negative", "The leader invariant went below zero.")
+        if "drift" in ff and len(ff["drift"]) and np.nanmax(np.abs(ff["drift"][-1])) > self.drift_alert:
+            self._alert("drift", "Drift above threshold",
+                        f"|Δx| = {np.nanmax(np.abs(ff['drift'][-1])):.3f} m > {self.drift_alert:g} m")  # fmt: skip
+
+    def _alert(self, key: str, title: str, body: str) -> None:
+        now = time.monotonic()
+        if now - self.last_alert.get(key, -math.inf) >= 5.0:
+            self.last_alert[key] = now
+            self.notify_all(title, body, "yellow")
+
+    def close(self) -> None:
+        self.running = False
+        self.thread.join(timeout=2.0)
+        self.token_alive.undeclare()
+
+
+def _interp(t_out: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    if len(t) == 0:
+        return np.full(len(t_out), np.nan)
+    if len(t) == 1:
+        return np.full(len(t_out), v[0])
+    return np.interp(t_out, t, v, left=np.nan, right=v[-1])
+
+
+def _xyz(x: np.ndarray) -> np.ndarray:
+    out = np.zeros(3)
+    n = min(3, len(x))
+    out[:n] = x[:n]
+    return out
+
+
+def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = p or argparse.ArgumentParser(prog="teleop-dashboard", description=__doc__.splitlines()[0])
+    p.add_argument("--session", default="default", help="session name")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: public, needs --token)")
+    p.add_argument("--port", type=int, default=8080, help="HTTP port (0: any free port)")
+    p.add_argument("--token", help="token required for controls when bound publicly")
+    p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh endpoint")
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="do not print the URL")
+    p.set_defaults(func=cmd_dashboard)
+    return p
+
+
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    public = args.host not in ("127.0.0.1", "localhost", "::1")
+    if public and not args.token:
+        raise ConfigError(f"--host {args.host} is public: give --token so that only you can change the system")
+    if not 1.0 <= args.rate <= 60.0:
+        raise ConfigError(f"--rate {args.rate}: must be in [1, 60] Hz")
+    keys = Keys(args.session)
+    connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
+    conf = zenoh_config((), connect, args.zenoh_config)
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    session = server = dash = None
+    try:
+        session = open_session(conf)
+        try:
+            server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        except OSError as e:
+            raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
+        server.gui.set_panel_label(f"teleop {args.session}")
+        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate)
+        if not args.quiet:
+            print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
+        end = time.monotonic() + args.duration if args.duration > 0 else math.inf
+        while not stop.wait(0.2) and time.monotonic() < end:
+            pass
+    finally:
+        if dash is not None:
+            dash.close()
+        if server is not None:
+            server.stop()
+        if session is not None:
+            session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return cmd_dashboard(args)
+    except ConfigError as e:
+        print(f"teleop dashboard: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Fixed-size ring buffers of telemetry, on the dashboard's own clock.
+
+Telemetry arrives in batches from processes whose clocks need not agree with the
+dashboard's (two machines). Each sample is placed at ``arrival − (t_last − t_i)``:
+its age within the batch, measured on the sender's nominal clock, subtracted from the
+dashboard's receive time. All series then share one time axis, and memory is fixed
+by ``capacity`` whatever the run length.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Ring:
+    """One role's samples: times (s, dashboard clock) and named per-DoF fields."""
+
+    capacity: int
+    times: np.ndarray = field(init=False)
+    fields: dict[str, np.ndarray] = field(default_factory=dict, init=False)
+    n: int = field(default=0, init=False)  # samples written in total
+    lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.times = np.full(self.capacity, np.nan)
+
+    def add(self, times: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        """Append samples: ``times`` (k,), each value (k, width)."""
+        k = len(times)
+        if k == 0:
+            return
+        with self.lock:
+            idx = (self.n + np.arange(k)) % self.capacity
+            self.times[idx] = times
+            for name, v in values.items():
+                v = np.asarray(v, dtype=float).reshape(k, -1)
+                buf = self.fields.get(name)
+                if buf is None or buf.shape[1] != v.shape[1]:
+                    buf = self.fields[name] = np.full((self.capacity, v.shape[1]), np.nan)
+                buf[idx] = v
+            self.n += k
+
+    def window(self, start: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Samples with time ≥ ``start``, oldest first (copies)."""
+        with self.lock:
+            m = min(self.n, self.capacity)
+            order = (self.n - m + np.arange(m)) % self.capacity
+            t = self.times[order]
+            keep = t >= start
+            return t[keep].copy(), {k: v[order][keep].copy() for k, v in self.fields.items()}
+
+
+class Store:
+    """Rings per role; thread-safe (zenoh callbacks write, the update loop reads)."""
+
+    def __init__(self, seconds: float = 60.0, rate: float = 100.0) -> None:
+        self.capacity = int(seconds * rate * 1.2)
+        self.rings: dict[str, Ring] = {}
+        self.lock = threading.Lock()
+        self.meta: dict[str, dict[str, object]] = {}
+
+    def ring(self, role: str) -> Ring:
+        with self.lock:
+            r = self.rings.get(role)
+            if r is None:
+                r = self.rings[role] = Ring(self.capacity)
+            return r
+
+    def add_batch(self, msg: dict[str, object], now: float) -> None:
+        """Store one process telemetry batch received at ``now`` (s)."""
+        role = str(msg["role"])
+        samples = msg["samples"]
+        assert isinstance(samples, dict)
+        t = np.asarray(samples["t"], dtype=float).reshape(-1)
+        times = now - (t[-1] - t)
+        values = {k: np.asarray(v, dtype=float).reshape(len(t), -1) for k, v in samples.items() if k != "t"}
+        self.ring(role).add(times, values)
+        with self.lock:
+            self.meta[role] = {k: v for k, v in msg.items() if k != "samples"}
+
+    def add_netem(self, msg: dict[str, object], now: float) -> None:
+        """Store one netem statistics message received at ``now`` (s)."""
+        snap = msg["netem"]
+        assert isinstance(snap, dict)
+        stats = snap["stats"]
+        vals: dict[str, np.ndarray] = {}
+        for d in ("l2f", "f2l"):
+            s = stats[d]
+            for key in ("configured_delay_s", "applied_delay_mean_s", "loss_rate", "queue"):
+                v = s.get(key)
+                vals[f"{d}_{key}"] = np.array([[np.nan if v is None else float(v)]])
+        self.ring("netem").add(np.array([now]), vals)
+        with self.lock:
+            self.meta["netem"] = {"settings": snap.get("settings"), "stats": stats}

@@ -1,0 +1,104 @@
+"""``teleop demo``: leader, follower, netem proxy and dashboard on this machine.
+
+Starts the four processes with the default scenario (``configs/live.yaml``, TBPS²,
+leader 1 kHz / follower 800 Hz, through the proxy with the Sec. V delay 100 + 20·sin(t)
+ms each way), prints the dashboard URL, and on Ctrl-C (or SIGTERM, or ``--duration``)
+stops all of them cleanly. Children also get SIGTERM if the demo itself dies
+(``PR_SET_PDEATHSIG``), so nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from teleop.config import ConfigError
+
+#: The demo's network: the paper's hardware-experiment delay each way.
+DEMO_NETEM = [
+    "--set", "l2f.delay.kind=sine", "--set", "l2f.delay.base=0.1", "--set", "l2f.delay.amplitude=0.02",
+    "--set", "f2l.delay.kind=sine", "--set", "f2l.delay.base=0.1", "--set", "f2l.delay.amplitude=0.02",
+]  # fmt: skip
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--session", default="demo", help="session name")
+    p.add_argument("--stabilizer", default="tbps2", help="stabilizer of both halves")
+    p.add_argument("--config", metavar="FILE", help="scenario YAML for leader and follower")
+    p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
+    p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
+    p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
+    p.add_argument("--token", help="dashboard control token (needed with a public --host)")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
+    p.set_defaults(func=cmd_demo)
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    with contextlib.suppress(OSError):  # not Linux: children just lack the safety net
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _spawn(args: list[str], quiet: bool = True) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "teleop", *args],
+        preexec_fn=_die_with_parent,
+        stdout=None if not quiet else subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    if args.config is not None and not Path(args.config).is_file():
+        raise ConfigError(f"--config {args.config}: file not found")
+    if args.netem is not None and not Path(args.netem).is_file():
+        raise ConfigError(f"--netem {args.netem}: file not found")
+    s = ["--session", args.session]
+    cfg = ["--config", args.config] if args.config else []
+    net = ["--config", args.netem] if args.netem else DEMO_NETEM
+    dash = ["--port", str(args.port), "--host", args.host] + (["--token", args.token] if args.token else [])
+    specs = [
+        ("leader", ["leader", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]),
+        ("follower", ["follower", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]),
+        ("netem", ["netem", *s, *net, "--quiet"]),
+        ("dashboard", ["dashboard", *s, *dash]),
+    ]
+    stop = threading.Event()
+    old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for name, a in specs:
+            procs[name] = _spawn(a)
+        url = f"http://{args.host}:{args.port}/"
+        print(f"teleop demo: session {args.session!r}, {args.stabilizer}, delay 100 + 20 sin(t) ms each way")
+        print(f"teleop demo: dashboard at {url}  (Ctrl-C stops everything)", flush=True)
+        print(f"teleop demo: pids {' '.join(f'{n}={p.pid}' for n, p in procs.items())}", flush=True)
+        end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
+        while not stop.wait(0.2) and time.monotonic() < end:
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                for n in dead:
+                    err = procs[n].stderr.read().decode(errors="replace") if procs[n].stderr else ""
+                    print(f"teleop demo: {n} exited with {procs[n].returncode}: {err.strip()}", file=sys.stderr)
+                return 1 if all(procs[n].returncode not in (0, None) for n in dead) else 0
+        return 0
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 10.0
+        for p in procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        print("teleop demo: stopped", flush=True)

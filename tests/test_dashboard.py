@@ -1,0 +1,246 @@
+"""The dashboard in a real headless Chromium (Playwright, Debian's /usr/bin/chromium),
+against the real leader, follower and netem proxy over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+from teleop.link import zenoh_config
+
+from .conftest import ROOT
+from .live import free_port, poll, rows, start, stop
+
+CHROMIUM = "/usr/bin/chromium"
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian chromium (.ci/run installs it)")
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]  # fmt: skip
+UPLOTS = "() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(v => v.chart)"
+
+
+class Session:
+    """leader + follower + netem + dashboard(s) of one session."""
+
+    def __init__(self, tmp: Path, name: str) -> None:
+        self.name = name
+        self.z: zenoh.Session | None = None
+        pl, pf, pn = free_port(), free_port(), free_port()
+        self.eps = [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)]
+        s = ["--session", name]
+        self.lrec = tmp / "leader.rec"
+        self.procs = [
+            start("leader", "--listen", self.eps[0], *s, "--link", "proxy", "--record", str(self.lrec)),
+            start("follower", "--listen", self.eps[1], "--connect", self.eps[0], *s, "--link", "proxy"),
+            start("netem", "--listen", self.eps[2], "--connect", self.eps[0], "--connect", self.eps[1], *s),
+        ]
+
+    def dashboard(self, *extra: str) -> str:
+        port = free_port()
+        conn = [a for ep in self.eps for a in ("--connect", ep)]
+        self.procs.append(start("dashboard", "--session", self.name, "--port", str(port), *conn, *extra))
+        return f"http://127.0.0.1:{port}/"
+
+    def netem(self) -> dict[str, Any]:
+        """The proxy's settings and statistics, from its queryable."""
+        if self.z is None:
+            self.z = zenoh.open(zenoh_config((), self.eps))
+        for _ in range(50):
+            for reply in self.z.get(f"teleop/{self.name}/netem/config", timeout=2.0):
+                if reply.ok is not None:
+                    return json.loads(reply.ok.payload.to_bytes())
+            time.sleep(0.1)
+        raise AssertionError("no netem reply")
+
+    def close(self) -> None:
+        if self.z is not None:
+            self.z.close()
+        for p in reversed(self.procs):
+            stop(p)
+
+
+@pytest.fixture
+def session(tmp_path: Path) -> Iterator[Session]:
+    s = Session(tmp_path, f"dash{os.getpid()}")
+    try:
+        poll(lambda: (r := rows(s.lrec)) is not None and r["fresh"][-300:].all(), 30, "teleoperation")
+        yield s
+    finally:
+        s.close()
+
+
+@pytest.fixture
+def browser() -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def open_page(browser: Any, url: str) -> Any:
+    page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    deadline = time.monotonic() + 30
+    while True:  # the dashboard process may still be starting its server
+        try:
+            page.goto(url)
+            break
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.3)
+    page.wait_for_function(f"() => ({UPLOTS})().length >= 8", timeout=30_000)
+    return page
+
+
+def plot(page: Any, title: str) -> dict[str, Any]:
+    """Data of the plot titled ``title``: {"x": [...], "series": {label: [...]}}."""
+    return page.evaluate(
+        f"""(title) => {{
+            const c = ({UPLOTS})().find(c => c.root.innerText.startsWith(title));
+            if (!c) return null;
+            const out = {{x: Array.from(c.data[0]), series: {{}}}};
+            c.series.slice(1).forEach((s, i) => out.series[s.label] = Array.from(c.data[i + 1]));
+            return out;
+        }}""",
+        title,
+    )
+
+
+def press(page: Any, name: str) -> None:
+    """Activate the button ``name`` from the keyboard (focus, Enter), as a user can;
+    the 3D canvas layer may sit above the panel for pointer events in headless mode."""
+    btn = page.get_by_role("button", name=name)
+    btn.focus()
+    page.keyboard.press("Enter")
+
+
+def field(page: Any, label: str) -> Any:
+    """The visible input in the row of the control labelled ``label``."""
+    row = f"//label[normalize-space()='{label}']/ancestor::div[contains(@class,'mantine-Flex-root')][1]"
+    return page.locator(f"xpath={row}//input[not(@type='hidden')]").first
+
+
+def set_number(page: Any, label: str, value: float) -> None:
+    """Type ``value`` into the number box of the slider labelled ``label``."""
+    box = field(page, label)
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any) -> None:
+    page = open_page(browser, session.dashboard())
+    first = poll(lambda: (p := plot(page, "Leader energies")) and len(p["x"]) > 50 and p, 20, "leader energies")
+    time.sleep(1.0)
+    later = plot(page, "Leader energies")
+    assert later["series"]["Ê_hand"][-1] > first["series"]["Ê_hand"][-1]  # energies keep accumulating
+    pos = plot(page, "Position")
+    assert np.ptp(np.array(pos["series"]["leader x0"], dtype=float)) > 0.1
+    if os.environ.get("TELEOP_SCREENSHOTS"):
+        page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
+
+
+def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:
+    page = open_page(browser, session.dashboard())
+    poll(lambda: page.get_by_text("l2f delay (ms)").count() > 0, 20, "netem controls")
+    set_number(page, "l2f delay (ms)", 150)
+    set_number(page, "f2l delay (ms)", 150)
+    poll(lambda: session.netem()["settings"]["f2l"]["delay"]["base"] == 0.15, 20, "proxy delay changed")
+    assert session.netem()["settings"]["l2f"]["delay"]["base"] == 0.15
+    t_change = time.monotonic()
+
+    def rtt_after() -> float | None:
+        r = rows(session.lrec)
+        if r is None:
+            return None
+        late = r["wall"] > t_change + 1.0
+        return float(np.nanmedian(r["rtt"][late])) if late.sum() > 300 else None
+
+    rtt = poll(rtt_after, 30, "round trip after the change")
+    assert abs(rtt - 0.300) < 0.005
+    net = poll(lambda: (p := plot(page, "Network")) and p["series"]["round trip (s)"][-1] > 0.29 and p, 20,
+               "the page's round-trip plot")  # fmt: skip
+    assert net["series"]["delay l2f cfg (s)"][-1] == pytest.approx(0.15)
+
+
+def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
+    page = open_page(browser, session.dashboard())
+    box = page.get_by_label("Hand follows the gizmo")
+    box.focus()
+    page.keyboard.press("Space")  # toggles the Mantine checkbox as a user's keyboard would
+    poll(lambda: box.is_checked(), 10, "checkbox on")
+    target = [0.8, 0.0, 0.0]  # relative to the leader's origin in the scene (0, 1, 0)
+    page.evaluate(
+        """(p) => window.__viserMutable.sendMessage({type: "TransformControlsUpdateMessage", name: "/gizmo",
+                     wxyz: [1, 0, 0, 0], position: p, owner: ""})""",
+        [target[0], 1.0 + target[1], target[2]],
+    )
+    t0 = time.monotonic()
+
+    def settled() -> bool:
+        r = rows(session.lrec)
+        if r is None:
+            return False
+        # f* of tick k pulls from where the hand was after tick k − 1.
+        w = r["wall"][1:] > t0 + 1.5
+        spring = 200 * (0.8 - r["x0"][:-1, 0])
+        return w.sum() > 500 and bool(np.all(np.abs(r["f_star"][1:, 0] - spring)[w] < 1e-6))
+
+    poll(settled, 30, "the hand pulled by the gizmo's virtual spring")
+    r = rows(session.lrec)
+    assert r is not None
+    # The scripted sines are gone: the hand moved towards the target, held by the spring
+    # against its own stiffness and the rendered environment force.
+    assert r["x0"][-1, 0] > 0.3
+
+
+def test_csv_download_contains_the_window(session: Session, browser: Any) -> None:
+    page = open_page(browser, session.dashboard())
+    poll(lambda: (p := plot(page, "Leader energies")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 30, "5 s of data")
+    with page.expect_download() as dl:
+        press(page, "Download CSV of the window")
+    text = Path(dl.value.path()).read_text()
+    lines = text.strip().splitlines()
+    header = lines[0].split(",")
+    assert header[0] == "t_s" and "leader.x0" in header and "follower.x3" in header and "leader.margin" in header
+    t = np.array([float(x.split(",")[0]) for x in lines[1:]])
+    # Every leader sample of the window (100 Hz telemetry), not the plots' decimated points.
+    assert len(t) > 450 and t.min() >= -10.0 - 0.05 and t.max() <= 0.0 and t.min() < -4.5
+
+
+def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -> None:
+    port = free_port()
+    conn = [a for ep in session.eps for a in ("--connect", ep)]
+    cmd = [sys.executable, "-m", "teleop", "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session",
+           session.name, *conn]  # fmt: skip
+    bad = subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT)
+    assert bad.returncode == 2 and "--token" in bad.stderr
+    session.procs.append(start("dashboard", "--host", "0.0.0.0", "--port", str(port), "--token", "s3cret",
+                               "--session", session.name, *conn))  # fmt: skip
+    page = open_page(browser, f"http://127.0.0.1:{port}/")
+    poll(lambda: page.get_by_text("Unlock controls").count() > 0, 20, "unlock button")
+    slider = page.locator("xpath=//label[normalize-space()='l2f delay (ms)']/ancestor::div"
+                          "[contains(@class,'mantine-Flex-root')][1]//*[@role='slider']")  # fmt: skip
+    assert slider.first.get_attribute("aria-disabled") == "true"  # read-only viewing stays open
+    assert len(plot(page, "Leader energies")["x"]) >= 1
+    field(page, "Token").fill("wrong")
+    press(page, "Unlock controls")
+    poll(lambda: page.get_by_text("Wrong token").count() > 0, 10, "refusal")
+    assert session.netem()["settings"]["l2f"]["delay"]["base"] == 0.0
+    field(page, "Token").fill("s3cret")
+    press(page, "Unlock controls")
+    poll(lambda: slider.first.get_attribute("aria-disabled") == "false", 10, "controls unlocked")
+    set_number(page, "l2f delay (ms)", 40)
+    poll(lambda: session.netem()["settings"]["l2f"]["delay"]["base"] == 0.04, 20, "change accepted")
