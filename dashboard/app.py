@@ -296,6 +296,8 @@ class Dashboard:
     # ----------------------------------------------------------------- scene
     def _build_scene(self) -> None:
         sc = self.server.scene
+        self.server.initial_camera.position = (0.0, -5.0, 4.0)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.leader_origin = np.array([0.0, 1.0, 0.0])
         self.follower_origin = np.array([0.0, -1.0, 0.0])
         sc.add_grid("/grid", width=12, height=6, cell_size=0.5)
@@ -381,7 +383,9 @@ class Dashboard:
             n_ser = len(self.plots[title].series) - 1
             while len(ys) < n_ser:
                 ys.append(np.full(len(base_t), np.nan))
-            frames[title] = (base_t - now, *ys[:n_ser])
+            # uPlot cannot range NaN: missing samples are drawn as 0 (e.g. the margin of a side
+            # without a PC), gaps before a series' first sample hold its first value.
+            frames[title] = (base_t - now, *(np.nan_to_num(y, nan=0.0) for y in ys[:n_ser]))
         with self.server.atomic():
             for title, data in frames.items():
                 self.plots[title].data = tuple(np.ascontiguousarray(d, dtype=np.float64) for d in data)
@@ -463,7 +467,7 @@ def _interp(t_out: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.full(len(t_out), np.nan)
     if len(t) == 1:
         return np.full(len(t_out), v[0])
-    return np.interp(t_out, t, v, left=np.nan, right=v[-1])
+    return np.interp(t_out, t, v, left=v[0], right=v[-1])
 
 
 def _xyz(x: np.ndarray) -> np.ndarray:

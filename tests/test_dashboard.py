@@ -148,8 +148,13 @@ def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any
     assert later["series"]["Ê_hand"][-1] > first["series"]["Ê_hand"][-1]  # energies keep accumulating
     pos = plot(page, "Position")
     assert np.ptp(np.array(pos["series"]["leader x0"], dtype=float)) > 0.1
-    if os.environ.get("TELEOP_SCREENSHOTS"):
+    if os.environ.get("TELEOP_SCREENSHOTS"):  # refresh the README's pictures
+        page.keyboard.press("Escape")
+        time.sleep(2.0)
         page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
+        page.get_by_role("tab", name="Status").click(force=True)
+        time.sleep(1.0)
+        page.screenshot(path=str(ROOT / "docs" / "dashboard-status.png"))
 
 
 def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:

@@ -222,3 +222,27 @@ def run_status(*args: str) -> str:
                        timeout=60)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return r.stdout
+
+
+def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> None:
+    port = free_port()
+    session = f"demo{port}"
+    p = subprocess.Popen([sys.executable, "-m", "teleop", "demo", "--session", session, "--port", str(port)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert p.stdout is not None
+        lines = [p.stdout.readline() for _ in range(3)]
+        assert f"http://127.0.0.1:{port}/" in lines[1]
+        pids = {kv.split("=")[0]: int(kv.split("=")[1]) for kv in lines[2].split("pids ")[1].split()}
+        assert set(pids) == {"leader", "follower", "netem", "dashboard"}
+        out = run_status("--session", session, "--json", "--count", "6", "--interval", "0.5",
+                         "--connect", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7448",
+                         "--connect", "tcp/127.0.0.1:7449")  # fmt: skip
+        seen = json.loads(out.splitlines()[-1])["processes"]
+        assert all(seen.get(r, {}).get("alive") for r in ("leader", "follower", "netem", "dashboard")), seen
+    finally:
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    assert p.returncode == 0, err
+    for name, pid in pids.items():
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text(), name
