@@ -22,7 +22,10 @@ from .conftest import ROOT
 from .live import free_port, poll, rows, start, stop
 
 CHROMIUM = "/usr/bin/chromium"
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian chromium (.ci/run installs it)")
+pytestmark = [
+    pytest.mark.live,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian chromium (.ci/run installs it)"),
+]
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
         "--disable-sync", "--no-first-run"]  # fmt: skip
 UPLOTS = "() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(v => v.chart)"

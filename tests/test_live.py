@@ -19,6 +19,8 @@ from teleop.sim import simulate
 
 from .live import finish, free_port, last_before, poll, rows, start, stop
 
+pytestmark = pytest.mark.live  # real processes: run serially (see README)
+
 
 def pair(tmp: Path, seconds: float, *extra: str, session: str = "t") -> tuple[dict[str, Any], dict[str, Any]]:
     port = free_port()

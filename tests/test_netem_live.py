@@ -9,9 +9,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from .conftest import ROOT
 from .live import finish, free_port, poll, rows, start, stop
+
+pytestmark = pytest.mark.live  # real processes: run serially (see README)
 
 
 def mesh() -> tuple[list[str], list[str], list[str], str]:

@@ -16,9 +16,12 @@ import pytest
 from .live import finish, rows, start
 from .test_live import check_live_invariants
 
-pytestmark = pytest.mark.skipif(
-    os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2 (.ci/run installs it)"
-)
+pytestmark = [
+    pytest.mark.live,
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2 (.ci/run installs it)"
+    ),
+]
 
 
 def sh(*cmd: str) -> None:
