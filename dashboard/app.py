@@ -374,8 +374,8 @@ class Dashboard:
             assert base_t is not None
             if len(base_t) == 0:
                 continue
-            if len(base_t) > MAX_POINTS:  # bound what each frame sends, whatever the window
-                base_t = base_t[:: math.ceil(len(base_t) / MAX_POINTS)]
+            if len(base_t) > MAX_POINTS:  # bound what each frame sends; always keep the newest sample
+                base_t = base_t[:: -math.ceil(len(base_t) / MAX_POINTS)][::-1]
             ys = []
             for t, v in cols:
                 for i in range(v.shape[1]):

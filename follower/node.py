@@ -68,8 +68,9 @@ class FollowerNode:
             margin = np.full((1, self.dof), np.nan) if not self.half.has_pc else self._margin()
         self.robot = self.env.step(self.robot, v3, self.dt)
         s = self.state
-        echo = (pkt.t, now - arrival) if pkt is not None else None
-        data = encode("f2l", self.run, self.seq, self.clock(), self.dt, (f3[0], s.e_ret[0]), echo)
+        sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
+        echo = (pkt.t, sent - arrival) if pkt is not None else None
+        data = encode("f2l", self.run, self.seq, sent, self.dt, (f3[0], s.e_ret[0]), echo)
         self.seq += 1
         row: dict[str, object] = {
             "t": k * self.dt, "wall": now, "fresh": float(fresh),

@@ -109,8 +109,9 @@ class LeaderNode:
         f_star = self.force(t)
         self.state, out = self.half.step(self.state, v0, rx)
         self.op = operator_step(self.cfg.leader.operator, self.op, f_star, out.f0, self.dt)
-        echo = (pkt.t, now - arrival) if pkt is not None else None
-        data = encode("l2f", self.run, self.seq, self.clock(), self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
+        sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
+        echo = (pkt.t, sent - arrival) if pkt is not None else None
+        data = encode("l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
         self.seq += 1
         row: dict[str, object] = {
             "t": t, "wall": now, "fresh": float(fresh), "gain": self.gain,

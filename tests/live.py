@@ -55,7 +55,7 @@ def stop(proc: subprocess.Popen[str], sig: int = signal.SIGTERM, timeout: float 
     return finish(proc, timeout)
 
 
-def poll(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.05) -> Any:
+def poll(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.2) -> Any:
     """Poll ``cond`` until truthy or the deadline; return its value."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -43,9 +43,10 @@ def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_pat
         # A bad setting is refused with a reason and the old one stays.
         bad = netem_cli("set", "--session", "rtt", "--connect", ep, "--set", "l2f.loss.p=3")
         assert bad.returncode == 2 and "l2f.loss.p" in bad.stderr
-        t_change = time.monotonic()
+        t_ask = time.monotonic()
         ok = netem_cli("set", "--session", "rtt", "--connect", ep, "--delay", "0.05", "--json")
         assert ok.returncode == 0, ok.stderr
+        t_change = time.monotonic()  # the reply came back: the new settings are in force
         rep = json.loads(ok.stdout)
         assert rep["settings"]["l2f"]["delay"]["base"] == 0.05 and rep["settings"]["f2l"]["delay"]["base"] == 0.05
         poll(lambda: (r := rows(rec)) is not None and r["wall"][-1] > t_change + 1.5, 20, "rows after the change")
@@ -56,10 +57,13 @@ def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_pat
             stop(p)
     R = rows(rec)
     assert R is not None
-    before = (R["wall"] < t_change) & (R["wall"] > R["wall"][0] + 1.0)
+    before = (R["wall"] < t_ask) & (R["wall"] > R["wall"][0] + 1.0)
     after = R["wall"] > t_change + 0.5
     rtt_before, rtt_after = np.nanmedian(R["rtt"][before]), np.nanmedian(R["rtt"][after])
-    assert abs(rtt_before - 0.200) < 0.002, rtt_before
+    # Never below the configured 200 ms (nothing released early); above it only by the
+    # transport: four zenoh-python hops (~0.25 ms each) and two release residuals. Run
+    # alone this is 201.5-202 ms; the bound leaves room for this test's own polling load.
+    assert 0.200 <= rtt_before < 0.203, rtt_before
     # The change took effect (looser: the polling and CLI processes load the 2 cores).
     assert abs(rtt_after - 0.100) < 0.005, rtt_after
     assert (R["margin"] >= -1e-9).all()
