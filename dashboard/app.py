@@ -19,7 +19,6 @@ import io
 import json
 import math
 import secrets
-import signal
 import sys
 import threading
 import time
@@ -35,6 +34,7 @@ import zenoh
 from dashboard.buffers import Store
 from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+from teleop.signals import stop_on_signals
 
 WINDOWS = ("5", "10", "30", "60")
 MAX_POINTS = 300  # per series per frame
@@ -501,8 +501,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     keys = Keys(args.session)
     connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
     conf = zenoh_config((), connect, args.zenoh_config)
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     session = server = dash = None
     try:
         session = open_session(conf)
@@ -524,8 +523,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             server.stop()
         if session is not None:
             session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals()
     return 0
 
 

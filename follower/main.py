@@ -9,35 +9,12 @@ stabilizer (velocity PC, drift compensation), on its own clock ΔT_F, over Zenoh
 
 from __future__ import annotations
 
-import argparse
 import sys
-from collections.abc import Sequence
 
 from follower.node import FIELDS, FollowerNode
-from teleop.config import ConfigError
-from teleop.process import add_process_args, load_process_config, run_process
+from teleop.process import role_entry
 
-
-def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or argparse.ArgumentParser(prog="teleop-follower", description=__doc__.splitlines()[0])
-    add_process_args(p, "follower")
-    p.set_defaults(func=cmd_follower)
-    return p
-
-
-def cmd_follower(args: argparse.Namespace) -> int:
-    cfg = load_process_config(args)
-    return run_process("follower", FollowerNode(cfg), cfg, args, FIELDS, rx_kind="l2f", tx_kind="f2l")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return cmd_follower(args)
-    except ConfigError as e:
-        print(f"teleop follower: error: {e}", file=sys.stderr)
-        return 2
-
+build_parser, main = role_entry("follower", FollowerNode, FIELDS, rx_kind="l2f", tx_kind="f2l", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -9,35 +9,12 @@ on its own clock ΔT_L, publishing over Zenoh::
 
 from __future__ import annotations
 
-import argparse
 import sys
-from collections.abc import Sequence
 
 from leader.node import FIELDS, LeaderNode
-from teleop.config import ConfigError
-from teleop.process import add_process_args, load_process_config, run_process
+from teleop.process import role_entry
 
-
-def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or argparse.ArgumentParser(prog="teleop-leader", description=__doc__.splitlines()[0])
-    add_process_args(p, "leader")
-    p.set_defaults(func=cmd_leader)
-    return p
-
-
-def cmd_leader(args: argparse.Namespace) -> int:
-    cfg = load_process_config(args)
-    return run_process("leader", LeaderNode(cfg), cfg, args, FIELDS, rx_kind="f2l", tx_kind="l2f")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return cmd_leader(args)
-    except ConfigError as e:
-        print(f"teleop leader: error: {e}", file=sys.stderr)
-        return 2
-
+build_parser, main = role_entry("leader", LeaderNode, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

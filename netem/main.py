@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 import time
@@ -23,6 +22,7 @@ from netem import settings as st
 from netem.proxy import Proxy, open_log
 from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, default_endpoints, open_session, zenoh_config
+from teleop.signals import stop_on_signals
 
 
 def _zenoh_args(p: argparse.ArgumentParser) -> None:
@@ -72,8 +72,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         listen, connect = args.listen or [], args.connect or []
     conf = zenoh_config(listen, connect, args.zenoh_config)
     log = open_log(args.log)
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     session = None
     proxy = None
     try:
@@ -100,8 +99,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             log.close()
         if session is not None:
             session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals()
     return 0
 
 

@@ -99,12 +99,5 @@ def load(path: str | None, sets: list[str]) -> NetemSettings:
     """Settings from a YAML file plus ``key=value`` overrides."""
     tree: dict[str, Any] = cfgmod.read_yaml(path) if path else {}
     for item in sets:
-        key, value = cfgmod.parse_set(item)
-        node = tree
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {key}: {p!r} is not a section")
-        node[parts[-1]] = value
+        cfgmod.set_dotted(tree, *cfgmod.parse_set(item))
     return build(tree)

@@ -277,7 +277,8 @@ def _default(f: dataclasses.Field[Any]) -> Any:
     return None
 
 
-def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
+def set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``tree["a"]["b"] = value`` for ``dotted = "a.b"``, creating sections."""
     keys = dotted.split(".")
     node = tree
     for k in keys[:-1]:
@@ -350,7 +351,7 @@ def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: 
         _merge(tree, read_yaml(path))
     for item in sets:
         key, value = parse_set(item)
-        _set_dotted(tree, key, value)
+        set_dotted(tree, key, value)
     return from_dict(tree)
 
 

@@ -15,11 +15,11 @@ import ctypes
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 from teleop.config import ConfigError
+from teleop.signals import stop_on_signals
 
 #: The demo's network: the paper's hardware-experiment delay each way.
 DEMO_NETEM = [
@@ -69,8 +69,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("netem", ["netem", *s, *net, "--quiet"]),
         ("dashboard", ["dashboard", *s, *dash]),
     ]
-    stop = threading.Event()
-    old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
         for name, a in specs:
@@ -99,6 +98,5 @@ def cmd_demo(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        restore_signals()
         print("teleop demo: stopped", flush=True)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import math
 import resource
-import signal
 import sys
 import threading
 import time
@@ -28,6 +27,7 @@ from teleop.config import Config, ConfigError
 from teleop.link import Keys, default_endpoints, open_session, zenoh_config
 from teleop.realtime import Rate
 from teleop.recording import Recorder
+from teleop.signals import stop_on_signals
 from teleop.wire import Kind, Packet, Receiver
 
 #: Shipped scenario of the live processes (used when --config is not given).
@@ -174,8 +174,7 @@ def run_process(
         except OSError as e:
             raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
     receiver = DelayedReceiver(rx_kind, dof, _rx_delay(cfg))
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     session = None
     try:
         session = open_session(conf)
@@ -234,9 +233,43 @@ def run_process(
             recorder.close()
         if session is not None:
             session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals()
     return 0
+
+
+def role_entry(
+    role: str,
+    make_node: Callable[[Config], Node],
+    fields: Sequence[tuple[str, bool]],
+    rx_kind: Kind,
+    tx_kind: Kind,
+    doc: str,
+) -> tuple[Callable[..., argparse.ArgumentParser], Callable[..., int]]:
+    """``build_parser`` and ``main`` of a live process (``teleop leader``, ``teleop follower``).
+
+    ``build_parser(p=None)`` adds the options to ``p`` (a ``teleop`` subcommand) or a new
+    parser; ``main(argv)`` runs the process and returns its exit code (2: bad input).
+    """
+
+    def cmd(args: argparse.Namespace) -> int:
+        cfg = load_process_config(args)
+        return run_process(role, make_node(cfg), cfg, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
+
+    def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+        p = p or argparse.ArgumentParser(prog=f"teleop-{role}", description=doc.splitlines()[0])
+        add_process_args(p, role)
+        p.set_defaults(func=cmd)
+        return p
+
+    def main(argv: Sequence[str] | None = None) -> int:
+        args = build_parser().parse_args(argv)
+        try:
+            return cmd(args)
+        except ConfigError as e:
+            print(f"teleop {role}: error: {e}", file=sys.stderr)
+            return 2
+
+    return build_parser, main
 
 
 def _cpu_seconds() -> float:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import threading
 import time
@@ -21,6 +20,7 @@ import msgpack
 
 from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+from teleop.signals import stop_on_signals
 
 ROLES = ("leader", "follower", "netem", "dashboard")
 
@@ -137,8 +137,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
     conf = zenoh_config((), connect, args.zenoh_config)
     col = Collector()
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     session = open_session(conf)
     try:
         session.liveliness().declare_subscriber(keys.alive("*"), col.on_alive, history=True)
@@ -153,8 +152,7 @@ def cmd_status(args: argparse.Namespace) -> int:
                 break
     finally:
         session.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        restore_signals()
     return 0
 
 
