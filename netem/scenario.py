@@ -114,8 +114,15 @@ def load(path: str, base: NetemSettings) -> list[Step]:
 
 
 def run(steps: list[Step], apply: Any, start: float, clock: Any, stop: threading.Event) -> None:
-    """Apply ``steps`` at ``start + step.at`` until done or ``stop`` is set."""
+    """Apply ``steps`` at ``start + step.at`` until done or ``stop`` is set.
+
+    Blackouts carry their own start time, so they are registered at once: a message
+    decided just before the blackout begins is still dropped if it is due inside it.
+    """
     for s in steps:
+        if "blackout" in s.update:
+            apply(s.update)
+    for s in (s for s in steps if "blackout" not in s.update):
         while not stop.is_set():
             wait = start + s.at - clock()
             if wait <= 0:
