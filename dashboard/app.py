@@ -412,7 +412,8 @@ class Dashboard:
                 pad = np.repeat(seg[:1], self.trail_n - len(seg), axis=0) if len(seg) < self.trail_n else seg[:0]
                 self.trail.points = np.concatenate([pad, seg[-self.trail_n :]]).astype(np.float32)
         env = (self.store.meta.get("follower") or {}).get("environment")
-        if isinstance(env, dict) and env.get("kind") == "wall":
+        if isinstance(env, dict) and env.get("kind") == "wall" and not self.wall.visible:
+            self.wall.position = tuple(self.follower_origin + np.array([float(env.get("position", 0.0)), 0.0, 0.0]))
             self.wall.visible = True
 
     def _update_text(self, start: float) -> None:

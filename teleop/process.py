@@ -124,6 +124,8 @@ class Telemetry:
         self.batch = cfg.live.telemetry_batch
         self.head = {"v": 1, "role": role, "run": node.run, "session": cfg.live.session,
                      "stabilizer": cfg.stabilizer.name, "dt": node.dt, "dof": node.dof}  # fmt: skip
+        if role == "follower":  # lets the dashboard draw the environment (wall, spring anchor)
+            self.head["environment"] = cfgmod.to_dict(cfg.follower.environment)
         self.rows: list[dict[str, object]] = []
         self.published = 0
 
