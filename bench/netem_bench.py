@@ -49,9 +49,9 @@ with zenoh.open(conf) as z:
     t0 = time.monotonic(); k = 0; pad = b"x" * 80
     while time.monotonic() - t0 < seconds:
         k += 1
-        due = t0 + k / rate
-        if due > time.monotonic():
-            time.sleep(due - time.monotonic())
+        wait = t0 + k / rate - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         msg = f"{time.monotonic():20.9f}".encode() + pad
         for p in pubs.values():
             p.put(msg)

@@ -181,18 +181,23 @@ class Proxy:
                         lead = min(1e-3, max(0.0, 0.9 * lead + 0.1 * woke_late))
                 if not self.running:
                     return
-                due, _, direction, data, index = heapq.heappop(self.heap)
-                if self.engines[direction].in_outage(due):  # a blackout that began while queued
-                    self.stats[direction].dropped += 1
-                    if self.log is not None:
-                        self.log.write(json.dumps({"dir": direction, "i": index, "dropped": True,
-                                                   "at_release": round(due - self.start, 9)}) + "\n")  # fmt: skip
-                    continue
-            self.pubs[direction].put(data)
-            sent = self.clock()
-            s = self.stats[direction]
-            s.sent += 1
-            s.residual.append(sent - due)
+                batch = []
+                now = self.clock()
+                while self.heap and self.heap[0][0] <= now:  # everything due goes out together
+                    due, _, direction, data, index = heapq.heappop(self.heap)
+                    if self.engines[direction].in_outage(due):  # a blackout that began while queued
+                        self.stats[direction].dropped += 1
+                        if self.log is not None:
+                            self.log.write(json.dumps({"dir": direction, "i": index, "dropped": True,
+                                                       "at_release": round(due - self.start, 9)}) + "\n")  # fmt: skip
+                        continue
+                    batch.append((due, direction, data))
+            for due, direction, data in batch:
+                self.pubs[direction].put(data)
+                sent = self.clock()
+                s = self.stats[direction]
+                s.sent += 1
+                s.residual.append(sent - due)
 
     # ------------------------------------------------------------------ control
     def apply(self, update: dict[str, Any]) -> NetemSettings:
