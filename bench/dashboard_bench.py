@@ -100,6 +100,9 @@ def main() -> None:
         time.sleep(args.seconds - 5)
         cpu = (cpu_seconds(dash.pid) - c0) / (time.monotonic() - t0)
         drawn = np.array(page.evaluate("() => window.__bench"))
+        page.get_by_role("tab", name="Status").click(force=True)
+        time.sleep(2.0)
+        status = page.evaluate("() => document.body.innerText")
         b.close()
     l1.communicate()
     f1.communicate()
@@ -111,13 +114,15 @@ def main() -> None:
     idx = np.searchsorted(e, drawn[:, 1] - 1e-9)
     ok = idx < len(e)
     lat = drawn[ok, 0] / 1e3 - t_epoch[idx[ok]]
-    span = (drawn[-1, 0] - drawn[0, 0]) / 1e3
+    span = max((drawn[-1, 0] - drawn[0, 0]) / 1e3, 1e-9)
+    pushed = status.split("Dashboard update rate:")[1].split("Hz")[0].strip(" *") if "update rate" in status else "?"
     print(f"# {os.cpu_count()} CPUs; leader + follower + dashboard + headless Chromium on this machine\n")
     print("| metric | value |")
     print("|---|---:|")
     print(f"| sample → drawn latency p50 | {np.median(lat) * 1e3:.0f} ms |")
     print(f"| sample → drawn latency p95 | {np.percentile(lat, 95) * 1e3:.0f} ms |")
-    print(f"| plot updates reaching the browser | {len(drawn) / span:.1f} Hz |")
+    print(f"| plot updates pushed by the server (its status tab) | {pushed} Hz |")
+    print(f"| plot updates seen by the page's 2 ms poll | {len(drawn) / span:.1f} Hz |")
     print(f"| dashboard CPU | {cpu:.0%} of a core |")
     print(f"| leader p99 lateness without / with dashboard | {p99_lateness(tmp / 'l0.rec'):.2f} / "
           f"{p99_lateness(tmp / 'l1.rec'):.2f} ms |")  # fmt: skip

@@ -37,7 +37,8 @@ from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
 WINDOWS = ("5", "10", "30", "60")
-MAX_POINTS = 300  # per series per frame
+MAX_POINTS = 200  # per series per frame
+SCENE_EVERY = 3  # frames per 3D-scene update (software WebGL renders each change)
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 PLOTS: dict[str, list[tuple[str, str, str, str]]] = {
     # title: [(label, role, field, kind)]; kind "dof" uses the selected axis, "sum" the first axis.
@@ -359,7 +360,12 @@ class Dashboard:
         return t, v[:, a : a + 1]
 
     def update(self) -> None:
-        """Push one frame: plots, scene, status, statistics, alerts."""
+        """Push one frame: plots, scene, status, statistics, alerts (skipped if no
+        telemetry arrived since the last frame: nothing would change but the x axis)."""
+        seen = sum(r.n for r in list(self.store.rings.values()))
+        if seen == getattr(self, "_seen", -1):
+            return
+        self._seen = seen
         now = time.monotonic()
         start = now - self.window
         frames = {}
@@ -389,7 +395,8 @@ class Dashboard:
         with self.server.atomic():
             for title, data in frames.items():
                 self.plots[title].data = tuple(np.ascontiguousarray(d, dtype=np.float64) for d in data)
-            self._update_scene(start)
+            if self.updates % SCENE_EVERY == 0:
+                self._update_scene(start)
         self.updates += 1
         if self.updates % max(1, int(self.rate / 2)) == 0:
             self._update_text(start)
