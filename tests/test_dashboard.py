@@ -95,6 +95,7 @@ def browser() -> Iterator[Any]:
 
 def open_page(browser: Any, url: str) -> Any:
     page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    page.set_default_timeout(90_000)  # software WebGL on 2 shared cores makes every action slow
     deadline = time.monotonic() + 30
     while True:  # the dashboard process may still be starting its server
         try:
@@ -138,9 +139,7 @@ def field(page: Any, label: str) -> Any:
 
 def set_number(page: Any, label: str, value: float) -> None:
     """Type ``value`` into the number box of the slider labelled ``label``."""
-    box = field(page, label)
-    box.fill(str(value))
-    box.press("Enter")
+    field(page, label).fill(str(value))  # the number box sends its value on input
 
 
 def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any) -> None:
