@@ -9,6 +9,7 @@ motion; a positive environment force ``f3`` opposes positive robot motion, so
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,25 +132,50 @@ class ForceProfile:
         raise ValueError(f"unknown force kind {self.kind!r}")
 
     def _square(self, t: Array, axis: int) -> Array:
-        rng = np.random.default_rng([self.seed, axis])
         t_end = float(np.max(t, initial=0.0)) + self.hold_max
-        n = int(t_end / max(self.hold_min, 1e-6)) + 2
-        edges = np.concatenate([[0.0], np.cumsum(rng.uniform(self.hold_min, self.hold_max, n))])
+        need = int(t_end / max(self.hold_min, 1e-6)) + 2
+        # Cached, and grown in powers of two: a live leader asks one tick at a time.
+        edges = _square_edges(self.seed, axis, self.hold_min, self.hold_max, 1 << max(need - 1, 1).bit_length())
         level = np.searchsorted(edges, t, side="right") - 1
         return np.where(level % 2 == 0, self.amplitude, -self.amplitude)
 
 
+@functools.lru_cache(maxsize=64)
+def _square_edges(seed: int, axis: int, hold_min: float, hold_max: float, n: int) -> Array:
+    """Switching times (s) of one axis of the aperiodic square wave: its first ``n`` holds.
+
+    The uniform draws of a seeded generator are prefix-stable, so a longer table only
+    appends edges; the wave at any time is the same whatever ``n``.
+    """
+    rng = np.random.default_rng([seed, axis])
+    edges = np.concatenate([[0.0], np.cumsum(rng.uniform(hold_min, hold_max, n))])
+    edges.setflags(write=False)
+    return edges
+
+
 def load_trace(path: str | None) -> Array:
-    """A 2-D float table from ``path`` (``.npy`` or comma/space separated text)."""
+    """A 2-D float table from ``path`` (``.npy`` or comma/space separated text).
+
+    Read once per file version (path, mtime, size): a live tick or a netem decision may
+    ask for it every time. The returned array is read-only.
+    """
     if path is None:
         raise ValueError("trace needs a path")
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"trace file not found: {p}")
+    st = p.stat()
+    return _read_trace(str(p.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=32)
+def _read_trace(path: str, mtime_ns: int, size: int) -> Array:
+    p = Path(path)
     data = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
     data = np.atleast_2d(np.asarray(data, dtype=float))
     if data.shape[0] < 2 or data.shape[1] < 2 or not np.all(np.diff(data[:, 0]) > 0):
         raise ValueError(f"trace {p}: need >= 2 rows, >= 2 columns and increasing times in column 0")
+    data.setflags(write=False)
     return data
 
 

@@ -175,7 +175,7 @@ def run_process(
                                 flush_interval=cfg.live.flush_interval)  # fmt: skip
         except OSError as e:
             raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
-    receiver = DelayedReceiver(rx_kind, dof, _rx_delay(cfg))
+    receiver = DelayedReceiver(rx_kind, dof, cfg.live.rx_delay)
     stop, restore_signals = stop_on_signals()
     session = None
     try:
@@ -278,8 +278,3 @@ def _cpu_seconds() -> float:
     """User + system CPU time of this process (all threads), s."""
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
-
-
-def _rx_delay(cfg: Config) -> float:
-    """In-process fixed receive delay (``live.rx_delay``), s."""
-    return cfg.live.rx_delay

@@ -11,14 +11,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import threading
 import time
 from typing import Any
 
 import msgpack
 
-from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
@@ -154,14 +152,3 @@ def cmd_status(args: argparse.Namespace) -> int:
         session.close()
         restore_signals()
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:  # pragma: no cover - via teleop status
-    p = argparse.ArgumentParser(prog="teleop-status", description=__doc__.splitlines()[0])
-    add_args(p)
-    args = p.parse_args(argv)
-    try:
-        return cmd_status(args)
-    except ConfigError as e:
-        print(f"teleop status: error: {e}", file=sys.stderr)
-        return 2
