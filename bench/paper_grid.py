@@ -15,9 +15,9 @@ import time
 import numpy as np
 
 from teleop import config
+from teleop.sim import METRIC_RECORD as RECORD
 from teleop.sim import simulate
 
-RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3", "follower.x2", "follower.x3")
 GROUPS = {
     "resistive": ((0.0, 90.0), ("tbps2", "tdpa", "tdpa-cf", "tdpa-ps", "tdpa-eng", "tdpa-rad", "none")),
     "assistive": ((-90.0, 0.0), ("tbps2", "tdpa-rad")),

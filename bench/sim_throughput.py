@@ -16,9 +16,8 @@ import time
 import numpy as np
 
 from teleop import config
+from teleop.sim import METRIC_RECORD as RECORD
 from teleop.sim import simulate
-
-RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3", "follower.x2", "follower.x3")
 
 
 def run(stabilizer: str, batch: int, duration: float) -> float:

@@ -202,6 +202,12 @@ class LinkParams:
     order: Literal["timestamp", "fifo"] = "timestamp"
     outages: tuple[tuple[float, float], ...] = ()
 
+    @property
+    def deterministic(self) -> bool:
+        """True when no draw affects :meth:`arrivals` (no jitter, loss or duplication)."""
+        j = self.delay.jitter
+        return (j.dist == "none" or j.scale == 0.0) and self.loss.kind == "none" and self.duplicate == 0.0
+
     def arrivals(self, t_send_ns: IntArray, rng: np.random.Generator) -> IntArray:
         """Arrival times (ns) of messages sent at ``t_send_ns``: shape ``(n, 2)``.
 

@@ -12,7 +12,6 @@ import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.stats import rankdata
 
 if TYPE_CHECKING:
     from teleop.sim import SimResult
@@ -31,20 +30,59 @@ METRICS = (
 )
 
 
+#: Trials ranked together: small enough that the temporaries stay in cache.
+_RANK_BLOCK = 4
+
+
+def _doubled_ranks(x: np.ndarray) -> np.ndarray:
+    """Twice the average ranks (1-based, ties averaged) along axis 1 of a 2-D array.
+
+    The values are ranked as float32: each becomes an order-preserving int32 key
+    packed with its index into an int64, so one integer sort gives both order and
+    ties. Doubling keeps tied averages integral.
+    """
+    b, n = x.shape
+    i = (x.astype(np.float32) + np.float32(0.0)).view(np.int32)  # + 0 turns −0 into +0
+    key = (i ^ ((i >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
+    key <<= 32
+    key |= np.arange(n, dtype=np.int64)
+    key.sort(axis=1)
+    order = key & np.int64(0xFFFFFFFF)
+    key >>= 32
+    brk = np.ones((b, n), bool)
+    np.not_equal(key[:, 1:], key[:, :-1], out=brk[:, 1:])
+    starts = np.flatnonzero(brk)
+    sizes = np.diff(starts, append=b * n)
+    # Tie group at sorted positions s..s+m−1 (0-based in its row): doubled rank 2s + m + 1.
+    val = (2 * (starts % n) + sizes + 1).astype(np.int32)
+    out = np.empty((b, n), np.int32)
+    np.put_along_axis(out, order, np.repeat(val, sizes).reshape(b, n), axis=1)
+    return out
+
+
 def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Spearman rank correlation along axis 0, for every other index.
 
     ``a`` and ``b`` have shape ``(n, ...)``; the result has shape ``(...)``. Ties get
-    average ranks (as ``scipy.stats.spearmanr``); constant columns give NaN.
+    average ranks (as ``scipy.stats.spearmanr``), values are ranked at float32
+    precision; constant columns and columns holding NaN give NaN.
     """
-    ra = rankdata(a, axis=0)
-    rb = rankdata(b, axis=0)
-    ra -= ra.mean(axis=0)
-    rb -= rb.mean(axis=0)
-    num = (ra * rb).sum(axis=0)
-    den = np.sqrt((ra * ra).sum(axis=0) * (rb * rb).sum(axis=0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+    shape = a.shape[1:]
+    at = np.ascontiguousarray(a.reshape(a.shape[0], -1).T)
+    bt = np.ascontiguousarray(b.reshape(b.shape[0], -1).T)
+    out = np.empty(at.shape[0])
+    for lo in range(0, at.shape[0], _RANK_BLOCK):
+        ra = _doubled_ranks(at[lo : lo + _RANK_BLOCK]).astype(np.float64)
+        rb = _doubled_ranks(bt[lo : lo + _RANK_BLOCK]).astype(np.float64)
+        ra -= ra.mean(axis=1, keepdims=True)
+        rb -= rb.mean(axis=1, keepdims=True)
+        num = np.einsum("ij,ij->i", ra, rb)
+        den = np.sqrt(np.einsum("ij,ij->i", ra, ra) * np.einsum("ij,ij->i", rb, rb))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[lo : lo + _RANK_BLOCK] = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+    bad = np.isnan(at).any(axis=1) | np.isnan(bt).any(axis=1)
+    out[bad] = np.nan
+    return out.reshape(shape)
 
 
 def _clean(x: float) -> float | None:
@@ -63,10 +101,10 @@ def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
     * ``max_abs_f0_n`` / ``max_abs_v3_mps``: bounds of rendered force and velocity.
     """
     lf, ff = res.leader, res.follower
-    for name, d in (("f1", lf), ("f0", lf), ("v2", ff), ("v3", ff), ("x2", ff), ("x3", ff)):
+    for name, d in (("f1", lf), ("f0", lf), ("v2", ff), ("v3", ff)):
         if name not in d:
             raise ValueError(f"metrics need the recorded series {name!r}")
-    drift = np.abs(ff["x2"].astype(float) - ff["x3"]).mean(axis=(0, 2))
+    drift = res.drift_mean
     with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
         warnings.simplefilter("ignore", RuntimeWarning)
         sv = (
@@ -75,8 +113,8 @@ def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
         sf = (
             np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1) if lf["f1"].shape[0] > 1 else np.full(drift.shape, np.nan)
         )
-    max_x3 = np.abs(ff["x3"]).max(axis=(0, 2))
-    final_v3 = np.abs(ff["v3"][-1]).max(axis=-1)
+    max_x3 = res.max_abs_x3
+    final_v3 = res.final_abs_v3
     out = []
     for b in range(drift.shape[0]):
         out.append(

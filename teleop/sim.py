@@ -42,8 +42,10 @@ FOLLOWER_SERIES = (
     "v2", "v3", "x2", "x3", "f3", "beta", "v_fc", "e2_out", "e_fc", "e_ret",
     "e_in_rx", "e_hand_rx", "e_lc_rx", "margin", "rx_age",
 )  # fmt: skip
-#: What the metrics need.
-METRIC_SERIES = (("f1", "f0"), ("v2", "v3", "x2", "x3"))
+#: What :meth:`SimResult.metrics` needs recorded (the Spearman coefficients rank whole series).
+METRIC_RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3")
+#: Ticks buffered in float64 before reductions run and recordings are stored.
+CHUNK = 256
 
 
 @dataclass
@@ -59,6 +61,9 @@ class SimResult:
         min_follower_margin: Same for the follower invariant, J.
         max_abs_f0: Per trial, max rendered force magnitude, N.
         max_abs_v3: Per trial, max commanded velocity magnitude, m/s.
+        drift_mean: Per trial, mean over follower ticks and DoF of ``|x2 − x3|``, m.
+        max_abs_x3: Per trial, max follower position magnitude, m.
+        final_abs_v3: Per trial, max over DoF of ``|v3|`` at the last follower tick, m/s.
         configs: The trial configurations.
     """
 
@@ -70,6 +75,9 @@ class SimResult:
     min_follower_margin: np.ndarray
     max_abs_f0: np.ndarray
     max_abs_v3: np.ndarray
+    drift_mean: np.ndarray
+    max_abs_x3: np.ndarray
+    final_abs_v3: np.ndarray
     configs: list[Config] = field(default_factory=list)
 
     def metrics(self) -> list[dict[str, float | None]]:
@@ -88,29 +96,90 @@ def _check_batch(configs: Sequence[Config]) -> None:
             raise ValueError("all trials of a batch need the same stabilizer, leader and follower period")
 
 
-def _ring_size(arrivals: list[np.ndarray], t_send_ns: np.ndarray, period_ns: int) -> int:
-    """Ticks a sent message must be kept so that every first delivery finds it."""
-    worst = 0
-    for a in arrivals:
-        ok = a[:, 0] != NEVER
-        lags = [a[ok, 0] - t_send_ns[ok]]
-        ok1 = a[:, 1] != NEVER
-        lags.append(a[ok1, 1] - t_send_ns[ok1])
-        for lag in lags:
-            if lag.size:
-                worst = max(worst, int(lag.max()))
-    return worst // period_ns + 3
+def _max_lag(arrivals: np.ndarray, t_send_ns: np.ndarray) -> int:
+    """Longest time (ns) from sending a message to its first delivered copy."""
+    first = arrivals.min(axis=1)
+    ok = first != NEVER
+    return int((first[ok] - t_send_ns[ok]).max()) if ok.any() else 0
 
 
-def _link_indices(
+class _Inbox:
+    """What one receiver gets, precomputed for every tick of a trial batch.
+
+    Attributes:
+        take: Per tick, flat ring-buffer rows (``slot·batch + trial``) of the freshest
+            message held, shape ``(n_recv, batch)``.
+        new: Per tick, which trials hold a newer message than at the previous tick.
+        any_new: Per tick, whether any trial does (Python bools, for the event loop).
+        all_new: Per tick, whether every trial does.
+        held: Per tick, index of the held message (−1: none yet), shape ``(n_recv, batch)``.
+        ring: Ring-buffer length, in sender ticks.
+    """
+
+    def __init__(self, idx: np.ndarray, ring: int) -> None:
+        batch = idx.shape[1]
+        self.new = np.empty(idx.shape, bool)
+        self.new[0] = idx[0] >= 0
+        np.greater(idx[1:], idx[:-1], out=self.new[1:])
+        self.any_new = self.new.any(axis=1).tolist()
+        self.all_new = self.new.all(axis=1).tolist()
+        self.take = np.maximum(idx, 0)
+        self.take %= ring
+        self.take *= batch
+        self.take += np.arange(batch, dtype=np.int32)
+        self.held = idx
+        self.ring = ring
+
+
+def _inbox(
     link: Sequence[LinkParams], seeds: Sequence[int], direction: int, t_send_ns: np.ndarray,
     recv_period_ns: int, n_recv: int, sender_first: bool, send_period_ns: int,
-) -> tuple[np.ndarray, int]:  # fmt: skip
-    arrivals = [
-        lp.arrivals(t_send_ns, np.random.default_rng([seed, direction])) for lp, seed in zip(link, seeds, strict=True)
-    ]
-    idx = np.stack([freshest_index(a, recv_period_ns, n_recv, sender_first) for a in arrivals], axis=1)
-    return idx, _ring_size(arrivals, t_send_ns, send_period_ns)
+) -> _Inbox:  # fmt: skip
+    """Per trial, the freshest message index at each receiver tick; deterministic links are computed once."""
+    cache: dict[LinkParams, int] = {}
+    cols: list[np.ndarray] = []
+    which = np.empty(len(link), np.intp)
+    worst = 0
+    for b, (lp, seed) in enumerate(zip(link, seeds, strict=True)):
+        hit = cache.get(lp) if lp.deterministic else None
+        if hit is None:
+            arr = lp.arrivals(t_send_ns, np.random.default_rng([seed, direction]))
+            hit = len(cols)
+            cols.append(freshest_index(arr, recv_period_ns, n_recv, sender_first).astype(np.int32))
+            worst = max(worst, _max_lag(arr, t_send_ns))
+            if lp.deterministic:
+                cache[lp] = hit
+        which[b] = hit
+    uniq = np.ascontiguousarray(np.stack(cols).T)  # (n_recv, distinct), -1 before the first message
+    idx = uniq if len(cols) == len(link) else uniq[:, which]
+    return _Inbox(idx, worst // send_period_ns + 3)
+
+
+class _Recorder:
+    """Per-tick series of one side: float64 chunks, reduced and stored every :data:`CHUNK` ticks."""
+
+    def __init__(self, names: Iterable[str], keep: set[str], n: int, shape: tuple[int, int], dtype: type) -> None:
+        self.chunks = {name: np.zeros((CHUNK, *shape)) for name in names}
+        self.items = list(self.chunks.items())
+        # Stored trial-major, (batch, dof, n), so that per-trial analysis (ranking) reads
+        # contiguous memory; :meth:`series` gives the documented (n, batch, dof) views.
+        self._kept = {name: np.zeros((*shape, n), dtype) for name in self.chunks if name in keep}
+        self.done = 0
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Recorded series as ``(n, batch, dof)`` views."""
+        return {name: arr.transpose(2, 0, 1) for name, arr in self._kept.items()}
+
+    def flush(self, upto: int, reduce: Callable[[dict[str, np.ndarray]], None]) -> None:
+        """Store and reduce ticks ``done..upto`` (exclusive) held in the chunks."""
+        m = upto - self.done
+        if m <= 0:
+            return
+        view = {name: arr[:m] for name, arr in self.chunks.items()}
+        for name, arr in self._kept.items():
+            arr[:, :, self.done : upto] = view[name].transpose(1, 2, 0)
+        reduce(view)
+        self.done = upto
 
 
 def simulate(
@@ -148,8 +217,8 @@ def simulate(
     tf_ns = np.arange(n_f, dtype=np.int64) * dtf_ns
     seeds = [c.seed for c in configs]
 
-    idx_l2f, ring_l = _link_indices([c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns)
-    idx_f2l, ring_f = _link_indices([c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns)
+    in_f = _inbox([c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns)
+    in_l = _inbox([c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns)
 
     stab = get(c0.stabilizer.name)
     leader, follower = stab.make(dtl, dtf, c0.leader.xi, c0.stabilizer.build_options())
@@ -160,79 +229,102 @@ def simulate(
     shape = (batch, dof)
     ls, fs = leader.init(shape), follower.init(shape)
     op, robot = operator_init(shape), robot_init(shape)
-    rx_l, rx_f = F2L(*(np.zeros(shape) for _ in F2L._fields)), L2F(*(np.zeros(shape) for _ in L2F._fields))
-    last_l, last_f = np.full(batch, -1), np.full(batch, -1)
-    buf_l = np.zeros((ring_l, batch, len(L2F._fields), dof))
-    buf_f = np.zeros((ring_f, batch, len(F2L._fields), dof))
-    rows = np.arange(batch)
+    n_l2f, n_f2l = len(L2F._fields), len(F2L._fields)
+    rx_l_arr = np.zeros((batch, n_f2l, dof))
+    rx_f_arr = np.zeros((batch, n_l2f, dof))
+    rx_l = F2L(*(rx_l_arr[:, n] for n in range(n_f2l)))
+    rx_f = L2F(*(rx_f_arr[:, n] for n in range(n_l2f)))
+    buf_l = np.zeros((in_f.ring * batch, n_l2f, dof))
+    buf_f = np.zeros((in_l.ring * batch, n_f2l, dof))
 
     want = set(record) if record is not None else None
-    rec_l = {n: np.zeros((n_l, batch, dof), dtype) for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
-    rec_f = {n: np.zeros((n_f, batch, dof), dtype) for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
+    keep_l = {n for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
+    keep_f = {n for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
+    names_l = [n for n in LEADER_SERIES if n in keep_l or n in ("f0", "margin")]
+    names_f = [n for n in FOLLOWER_SERIES if n in keep_f or n in ("v3", "x2", "x3", "margin")]
+    rec_l = _Recorder(names_l, keep_l, n_l, shape, dtype)
+    rec_f = _Recorder(names_f, keep_f, n_f, shape, dtype)
+    age_l, age_f = "rx_age" in names_l, "rx_age" in names_f
     min_ml = np.full(batch, np.inf)
     min_mf = np.full(batch, np.inf)
     max_f0 = np.zeros(batch)
     max_v3 = np.zeros(batch)
+    drift_sum = np.zeros(batch)
+    max_x3 = np.zeros(batch)
+
+    def reduce_l(v: dict[str, np.ndarray]) -> None:
+        np.minimum(min_ml, v["margin"].min(axis=(0, 2)), out=min_ml)
+        np.maximum(max_f0, np.abs(v["f0"]).max(axis=(0, 2)), out=max_f0)
+
+    def reduce_f(v: dict[str, np.ndarray]) -> None:
+        np.minimum(min_mf, v["margin"].min(axis=(0, 2)), out=min_mf)
+        np.maximum(max_v3, np.abs(v["v3"]).max(axis=(0, 2)), out=max_v3)
+        np.maximum(max_x3, np.abs(v["x3"]).max(axis=(0, 2)), out=max_x3)
+        drift_sum[:] += np.abs(v["x2"] - v["x3"]).sum(axis=(0, 2))
 
     times = np.concatenate([tl_ns, tf_ns])
     kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
-    order = np.lexsort((kinds, times))
-    is_f = kinds[order].astype(bool)
+    is_f = kinds[np.lexsort((kinds, times))].tolist()
     k_l = k_f = 0
-    every = max(1, len(order) // 100)
+    every = max(1, len(is_f) // 100)
+    chl, chf = rec_l.items, rec_f.items
     for i, f_event in enumerate(is_f):
         if not f_event:
             k = k_l
-            j = idx_f2l[k]
-            new = j > last_f
-            if new.any():
-                got = buf_f[j % ring_f, rows]
-                rx_l = F2L(*(np.where(new[:, None], got[:, n], old) for n, old in enumerate(rx_l)))
-                last_f = np.maximum(last_f, j)
+            if in_l.any_new[k]:
+                got = buf_f.take(in_l.take[k], axis=0)
+                rx_l_arr = got if in_l.all_new[k] else np.where(in_l.new[k][:, None, None], got, rx_l_arr)
+                rx_l = F2L(*(rx_l_arr[:, n] for n in range(n_f2l)))
             v0 = op.v
             ls, out = leader.step(ls, v0, rx_l)
             op = operator_step(op_params, op, f_star[k], out.f0, dtl)
-            buf_l[k % ring_l] = np.stack(out.msg, axis=1)
-            min_ml = np.minimum(min_ml, out.margin.min(axis=1))
-            max_f0 = np.maximum(max_f0, np.abs(out.f0).max(axis=1))
-            if rec_l:
-                vals = {"x0": op.x, "v0": v0, "f_star": f_star[k], "f1": rx_l.f, "f0": out.f0,
-                        "alpha": out.alpha, "e1_in": ls.e1_in, "e1_out": ls.e1_out,
-                        "e_hand": ls.e_hand, "e_lc": ls.e_lc, "e_ret_rx": rx_l.e_ret,
-                        "margin": out.margin}  # fmt: skip
-                if "rx_age" in rec_l:
-                    age = np.where(last_f >= 0, (tl_ns[k] - last_f * dtf_ns) * 1e-9, np.nan)
-                    vals["rx_age"] = age[:, None]
-                for n, arr in rec_l.items():
-                    arr[k] = vals[n]
+            base = (k % in_f.ring) * batch
+            row = buf_l[base : base + batch]
+            for n, x in enumerate(out.msg):
+                row[:, n] = x
+            c = k % CHUNK
+            vals = {"x0": op.x, "v0": v0, "f_star": f_star[k], "f1": rx_l.f, "f0": out.f0, "alpha": out.alpha,
+                    "e1_in": ls.e1_in, "e1_out": ls.e1_out, "e_hand": ls.e_hand, "e_lc": ls.e_lc,
+                    "e_ret_rx": rx_l.e_ret, "margin": out.margin}  # fmt: skip
+            if age_l:
+                held = in_l.held[k]
+                vals["rx_age"] = np.where(held >= 0, (tl_ns[k] - held * dtf_ns) * 1e-9, np.nan)[:, None]
+            for n, arr in chl:
+                arr[c] = vals[n]
             k_l += 1
+            if c == CHUNK - 1:
+                rec_l.flush(k_l, reduce_l)
         else:
             k = k_f
-            j = idx_l2f[k]
-            new = j > last_l
-            if new.any():
-                got = buf_l[j % ring_l, rows]
-                rx_f = L2F(*(np.where(new[:, None], got[:, n], old) for n, old in enumerate(rx_f)))
-                last_l = np.maximum(last_l, j)
+            if in_f.any_new[k]:
+                got = buf_l.take(in_f.take[k], axis=0)
+                rx_f_arr = got if in_f.all_new[k] else np.where(in_f.new[k][:, None, None], got, rx_f_arr)
+                rx_f = L2F(*(rx_f_arr[:, n] for n in range(n_l2f)))
             f3 = env.force(robot, dtf)
             fs, out_f = follower.step(fs, f3, rx_f)
             robot = env.step(robot, out_f.v3, dtf)
-            buf_f[k % ring_f] = np.stack(out_f.msg, axis=1)
-            min_mf = np.minimum(min_mf, out_f.margin.min(axis=1))
-            max_v3 = np.maximum(max_v3, np.abs(out_f.v3).max(axis=1))
-            if rec_f:
-                vals = {"v2": rx_f.v, "v3": out_f.v3, "x2": fs.x2, "x3": fs.x3, "f3": f3,
-                        "beta": out_f.beta, "v_fc": out_f.v_fc, "e2_out": fs.e2_out, "e_fc": fs.e_fc,
-                        "e_ret": fs.e_ret, "e_in_rx": rx_f.e_in, "e_hand_rx": rx_f.e_hand,
-                        "e_lc_rx": rx_f.e_lc, "margin": out_f.margin}  # fmt: skip
-                if "rx_age" in rec_f:
-                    age = np.where(last_l >= 0, (tf_ns[k] - last_l * dtl_ns) * 1e-9, np.nan)
-                    vals["rx_age"] = age[:, None]
-                for n, arr in rec_f.items():
-                    arr[k] = vals[n]
+            base = (k % in_l.ring) * batch
+            row = buf_f[base : base + batch]
+            for n, x in enumerate(out_f.msg):
+                row[:, n] = x
+            c = k % CHUNK
+            vals = {"v2": rx_f.v, "v3": out_f.v3, "x2": fs.x2, "x3": fs.x3, "f3": f3, "beta": out_f.beta,
+                    "v_fc": out_f.v_fc, "e2_out": fs.e2_out, "e_fc": fs.e_fc, "e_ret": fs.e_ret,
+                    "e_in_rx": rx_f.e_in, "e_hand_rx": rx_f.e_hand, "e_lc_rx": rx_f.e_lc,
+                    "margin": out_f.margin}  # fmt: skip
+            if age_f:
+                held = in_f.held[k]
+                vals["rx_age"] = np.where(held >= 0, (tf_ns[k] - held * dtl_ns) * 1e-9, np.nan)[:, None]
+            for n, arr in chf:
+                arr[c] = vals[n]
             k_f += 1
+            if c == CHUNK - 1:
+                rec_f.flush(k_f, reduce_f)
         if progress is not None and i % every == 0:
             progress(i)
+    rec_l.flush(k_l, reduce_l)
+    rec_f.flush(k_f, reduce_f)
+    final_v3 = np.abs(robot.v).max(axis=-1)
 
     def nan_if_none(m: np.ndarray, has_pc: bool) -> np.ndarray:
         return m if has_pc else np.full(batch, math.nan)
@@ -240,11 +332,14 @@ def simulate(
     return SimResult(
         leader_t=tl_ns * 1e-9,
         follower_t=tf_ns * 1e-9,
-        leader=rec_l,
-        follower=rec_f,
+        leader=rec_l.series(),
+        follower=rec_f.series(),
         min_leader_margin=nan_if_none(min_ml, leader.has_pc),
         min_follower_margin=nan_if_none(min_mf, follower.has_pc),
         max_abs_f0=max_f0,
         max_abs_v3=max_v3,
+        drift_mean=drift_sum / max(1, n_f * dof),
+        max_abs_x3=max_x3,
+        final_abs_v3=final_v3,
         configs=configs,
     )

@@ -11,13 +11,13 @@ import pytest
 from scipy.stats import spearmanr, wilcoxon
 
 from teleop import config
+from teleop.sim import METRIC_RECORD as RECORD
 from teleop.sim import simulate
 
 DELAYS = (0.05, 0.15, 0.3)
 RESISTIVE = (0.0, 45.0, 90.0)
 ASSISTIVE = (-90.0, -45.0, 0.0)
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3", "follower.x2", "follower.x3")
 
 
 @cache

@@ -179,11 +179,6 @@ class DriftOptions(Options):
             raise ValueError(f"drift_v_max must be > 0 m/s, got {self.drift_v_max!r}")
 
 
-def _safe_div(num: Array, den: Array, ok: Array) -> Array:
-    """``num/den`` where ``ok``, else 0, without dividing by small numbers."""
-    return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
-
-
 class LeaderHalf:
     """Leader half: energies at terminal T1, a passivity observer, a force PC.
 
@@ -225,32 +220,37 @@ class LeaderHalf:
         ``outflow = ΔT_L·max(−p1, 0)`` is this tick's energy out of the channel (J),
         available to laws that dissipate earlier than required (``tdpa-cf``).
         """
-        return np.where((eta < 0) & (np.abs(v0) > self.options.eps_v), -eta, 0.0)
+        return np.where(np.abs(v0) > self.options.eps_v, np.maximum(-eta, 0.0), 0.0)
 
     def step(self, s: LeaderState, v0: Array, rx: F2L) -> tuple[LeaderState, LeaderOut]:
         """Advance one leader tick; see the class docstring for the equations."""
         dt = self.dt
         f1 = rx.f
         p1 = f1 * v0
-        outflow = dt * np.maximum(-p1, 0.0)
+        p_in = np.maximum(p1, 0.0)
+        outflow = p_in - p1  # = max(−p1, 0)
+        outflow *= dt
+        vv = v0 * v0
         s = LeaderState(
-            e1_in=s.e1_in + dt * np.maximum(p1, 0.0),
+            e1_in=s.e1_in + dt * p_in,
             e1_out=s.e1_out + outflow,
-            e_hand=s.e_hand + dt * self.xi * v0 * v0,
+            e_hand=s.e_hand + (dt * self.xi) * vv,
             e_lc=s.e_lc,
         )
         if self.has_pc:
             eta = self.observe(s, rx)
             d = self.dissipation(eta, v0, outflow)
-            alpha = _safe_div(d, dt * v0 * v0, d > 0)
+            alpha = np.divide(d, dt * vv, out=np.zeros_like(d), where=d > 0)
             margin = eta + d
             s = s._replace(e_lc=s.e_lc + d)
+            f_lc = alpha * v0
+            f0 = f1 + f_lc
         else:
-            alpha = np.zeros_like(v0)
+            alpha = f_lc = np.zeros_like(v0)
             margin = np.full_like(v0, np.nan)
-        f_lc = alpha * v0
+            f0 = f1
         msg = L2F(v=v0, e_in=s.e1_in, e_hand=s.e_hand, e_lc=s.e_lc)
-        return s, LeaderOut(f0=f1 + f_lc, f_lc=f_lc, alpha=alpha, margin=margin, msg=msg)
+        return s, LeaderOut(f0=f0, f_lc=f_lc, alpha=alpha, margin=margin, msg=msg)
 
 
 class FollowerHalf:
@@ -299,7 +299,7 @@ class FollowerHalf:
 
         ``outflow = ΔT_F·max(p2, 0)`` is this tick's energy out of the channel (J).
         """
-        return np.where((eta < 0) & (np.abs(f3) > self.options.eps_f), -eta, 0.0)
+        return np.where(np.abs(f3) > self.options.eps_f, np.maximum(-eta, 0.0), 0.0)
 
     def correction(self, dx: Array) -> Array:
         """Wanted drift correction ``c`` for drift ``dx`` (m), before the energy limit."""
@@ -313,38 +313,51 @@ class FollowerHalf:
         """Advance one follower tick; see the class docstring for the equations."""
         dt = self.dt
         v2 = rx.v
-        outflow = dt * np.maximum(f3 * v2, 0.0)
+        outflow = f3 * v2
+        np.maximum(outflow, 0.0, out=outflow)
+        outflow *= dt
         e2_out = s.e2_out + outflow
         e_fc = s.e_fc
         if self.has_pc:
             budget = self.budget(rx)
-            eta = budget - e2_out + e_fc
+            eta = budget - e2_out
+            eta += e_fc
             d = self.dissipation(eta, f3, outflow)
-            v_fc = _safe_div(d, dt * f3, d > 0)
+            v_fc = np.divide(d, dt * f3, out=np.zeros_like(d), where=d > 0)
             e_fc = e_fc + d
             if self.drift:
                 c = self.correction(s.x2 - s.x3)
-                headroom = eta + d  # ≥ 0 wherever the PC could act
-                limit = _safe_div(headroom, np.abs(f3), np.abs(f3) > 0)
-                limit = np.where(np.abs(f3) > 0, np.maximum(limit, 0.0), np.inf)
-                costly = f3 * c > 0
-                c = np.where(costly, np.sign(c) * np.minimum(np.abs(c), limit), c)
-                c = np.where(eta >= 0, c, 0.0)
+                # |c| ≤ (η_F + d)/|f3| where the correction costs energy (f3·c > 0);
+                # (η_F + d) ≥ 0 wherever the PC could act. Applied only where η_F ≥ 0.
+                cost = f3 * c
+                headroom = np.maximum(eta + d, 0.0)
+                over = (cost > headroom) & (eta >= 0)
+                if over.any():  # shrink the costly correction to what the margin pays
+                    c = np.where(over, c * (headroom / np.where(over, cost, 1.0)), c)
+                    cost = f3 * c
+                keep = eta >= 0
+                if not keep.all():
+                    c = np.where(keep, c, 0.0)
+                    cost = np.where(keep, cost, 0.0)
                 v_fc = v_fc - c / dt
-                e_fc = e_fc - f3 * c
-            margin = budget - e2_out + e_fc
+                e_fc = e_fc - cost
+            margin = budget - e2_out
+            margin += e_fc
         else:
             v_fc = np.zeros_like(v2)
             margin = np.full_like(v2, np.nan)
         v3 = v2 - v_fc
+        p_ret = f3 * v3
+        np.minimum(p_ret, 0.0, out=p_ret)
         s = FollowerState(
             e2_out=e2_out,
             e_fc=e_fc,
-            e_ret=s.e_ret + dt * np.maximum(-f3 * v3, 0.0),
+            e_ret=s.e_ret - dt * p_ret,
             x2=s.x2 + dt * v2,
             x3=s.x3 + dt * v3,
         )
-        beta = _safe_div(v_fc, f3, np.abs(f3) > self.options.eps_f)
+        af3 = np.abs(f3)
+        beta = np.divide(v_fc, f3, out=np.zeros_like(v_fc), where=af3 > self.options.eps_f)
         msg = F2L(f=f3, e_ret=s.e_ret)
         return s, FollowerOut(v3=v3, v_fc=v_fc, beta=beta, margin=margin, msg=msg)
 
