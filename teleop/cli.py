@@ -147,11 +147,169 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_grid(sub: argparse._SubParsersAction) -> None:
+    from teleop.grid import ENV_RANGES, STABILIZERS
+
+    p = sub.add_parser(
+        "grid",
+        help="run the paper's delay × B_e grids: results, statistics, claims, figures",
+        description="Run the paper's Sec. IV delay × B_e grids for each stabilizer (paper Table I settings "
+        "by default) on all cores, then write results.json, arrays.npz, report.md (medians/IQR, "
+        "Kolmogorov–Smirnov, Wilcoxon TBPS² vs each, the paper's claims) and figures/ (PNG and SVG).",
+    )
+    p.add_argument(
+        "--env",
+        default="resistive,assistive",
+        metavar="LIST",
+        help=f"comma-separated environments from {', '.join(ENV_RANGES)} (default: both)",
+    )
+    p.add_argument(
+        "--stabilizers", default=",".join(STABILIZERS), metavar="LIST", help="comma-separated (default: all seven)"
+    )
+    p.add_argument("--n", type=int, default=16, help="grid points per axis (default 16)")
+    p.add_argument("--duration", type=float, default=50.0, metavar="S", help="trial length, s (default 50)")
+    p.add_argument("--delay-max", type=float, default=0.3, metavar="S", help="largest base delay D, s (default 0.3)")
+    p.add_argument("--be-min", type=float, metavar="NS_PER_M", help="smallest B_e (one --env only)")
+    p.add_argument("--be-max", type=float, metavar="NS_PER_M", help="largest B_e (one --env only)")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--config", metavar="FILE", help="base YAML configuration (default: configs/sim.yaml values)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a base config key")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-showcases", action="store_true", help="skip the case and impulse trials")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.set_defaults(func=cmd_grid)
+
+
+def _list(flag: str, text: str) -> tuple[str, ...]:
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not items:
+        raise ConfigError(f"{flag}: give at least one name")
+    return items
+
+
+def out_dir(path: str) -> Path:
+    """``--out DIR``, created now so that a long run cannot fail at the end."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"--out {p}: exists and is not a directory")
+    if not p.parent.is_dir():
+        raise ConfigError(f"--out {p}: directory {p.parent} does not exist")
+    p.mkdir(exist_ok=True)
+    return p
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    """``teleop grid``: see the subcommand's ``--help``."""
+    import os
+    import platform
+    import time
+
+    from teleop import figures, grid, report
+
+    envs = _list("--env", args.env)
+    stabs = _list("--stabilizers", args.stabilizers)
+    if (args.be_min is not None or args.be_max is not None) and len(envs) != 1:
+        raise ConfigError("--be-min/--be-max need exactly one --env")
+    ranges = []
+    for e in envs:
+        lo, hi = grid.ENV_RANGES.get(e, (0.0, 0.0))
+        ranges.append((args.be_min if args.be_min is not None else lo, args.be_max if args.be_max is not None else hi))
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    base = cfgmod.to_dict(cfgmod.load(args.config, args.set))  # validates the base now
+    spec = grid.GridSpec(
+        envs=envs,
+        stabilizers=stabs,
+        n=args.n,
+        duration=args.duration,
+        delay_max=args.delay_max,
+        be_ranges=tuple(ranges),
+        seed=args.seed,
+        showcases=not args.no_showcases,
+        base=base,
+    )
+    out = out_dir(args.out)
+    t0 = time.perf_counter()
+    result = grid.run(spec, workers=args.workers, progress=False if args.no_progress else None)
+    paths = grid.write(result, out)
+    table = grid.table(result)
+    md = report.markdown(table)
+    tmp = out / "report.md.part"
+    tmp.write_text(md + "\n")
+    tmp.replace(out / "report.md")
+    t_fig = time.perf_counter()
+    figs = [] if args.no_figures else figures.all_figures(table, out / "figures")
+    t_end = time.perf_counter()
+    run = {
+        "wall_grid_s": round(result.wall_s, 3),
+        "wall_figures_s": round(t_end - t_fig, 3),
+        "wall_total_s": round(t_end - t0, 3),
+        "workers": result.workers,
+        "trials": len(result.trials),
+        "trial_steps": result.trial_steps,
+        "trial_steps_per_s": round(result.trial_steps / result.wall_s),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+    }
+    (out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
+    for c in report.claims(table):
+        print(f"claim {c.number}: {c.status}")
+    print(
+        f"{len(result.trials)} trials in {result.wall_s:.1f} s on {result.workers} workers "
+        f"({run['trial_steps_per_s']:,} trial-steps/s); figures {t_end - t_fig:.1f} s"
+    )
+    print(f"wrote {paths['results']}, {paths['arrays']}, {out / 'report.md'}, {len(figs)} figures in {out / 'figures'}")
+    return 0
+
+
+def _add_experiment(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="the paper's Sec. V 6-DoF experiment, simulated (TBPS² vs TDPA-CF)",
+        description="Simulate the paper's Sec. V experiment (configs/experiment.yaml): 6 DoF at 1 kHz, "
+        "delay 100 + 20·sin(t) ms, ξ = 6.8 Ns/m, moves along X, Y, Z and rotations about X and Y, "
+        "10 s each, a resisting second operator at the follower. Writes experiment.json, "
+        "experiment.md and position-tracking and drift figures per axis.",
+    )
+    p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.set_defaults(func=cmd_experiment)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """``teleop experiment``: see the subcommand's ``--help``."""
+    import time
+
+    from teleop import experiment
+
+    stabs = _list("--stabilizers", args.stabilizers)
+    experiment.check_stabilizers(stabs)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    cfg = experiment.experiment_config(stabs[0], args.set)  # validates the overrides before the run
+    out = out_dir(args.out)
+    t0 = time.perf_counter()
+    results = experiment.run(stabs, args.set, args.workers)
+    wall = time.perf_counter() - t0
+    paths = experiment.write(results, cfg, out, draw=not args.no_figures)
+    for s, r in results.items():
+        m = r["metrics"]
+        print(f"{s}: drift {m['drift_mean_m']:.3g} m, Spearman v {m['spearman_v']:.3f}, f {m['spearman_f']:.3f}")
+    print(f"simulated in {wall:.1f} s; wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``teleop`` argument parser with all subcommands."""
     parser = _Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_sim(sub)
+    _add_grid(sub)
+    _add_experiment(sub)
     from follower.main import build_parser as follower_parser
     from leader.main import build_parser as leader_parser
 

@@ -20,6 +20,7 @@ robot applies ``v3`` for one ``ΔT_F`` → message stored.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -64,6 +65,7 @@ class SimResult:
         drift_mean: Per trial, mean over follower ticks and DoF of ``|x2 − x3|``, m.
         max_abs_x3: Per trial, max follower position magnitude, m.
         final_abs_v3: Per trial, max over DoF of ``|v3|`` at the last follower tick, m/s.
+        detail: Series kept for the ``detail`` trials only, keyed ``"leader.x0"`` etc.
         configs: The trial configurations.
     """
 
@@ -78,6 +80,7 @@ class SimResult:
     drift_mean: np.ndarray
     max_abs_x3: np.ndarray
     final_abs_v3: np.ndarray
+    detail: dict[str, np.ndarray] = field(default_factory=dict)
     configs: list[Config] = field(default_factory=list)
 
     def metrics(self) -> list[dict[str, float | None]]:
@@ -92,8 +95,11 @@ def _check_batch(configs: Sequence[Config]) -> None:
         for key in same:
             if getattr(c, key) != getattr(c0, key):
                 raise ValueError(f"all trials of a batch need the same {key}")
-        if c.stabilizer != c0.stabilizer or c.leader != c0.leader or c.follower.period != c0.follower.period:
-            raise ValueError("all trials of a batch need the same stabilizer, leader and follower period")
+        same_leader = dataclasses.replace(c.leader, force=c0.leader.force) == c0.leader
+        if c.stabilizer != c0.stabilizer or not same_leader or c.follower.period != c0.follower.period:
+            raise ValueError(
+                "all trials of a batch need the same stabilizer, leader (but for its force) and follower period"
+            )
 
 
 def _max_lag(arrivals: np.ndarray, t_send_ns: np.ndarray) -> int:
@@ -187,6 +193,8 @@ def simulate(
     record: Iterable[str] | None = None,
     dtype: type = np.float64,
     progress: Callable[[int], None] | None = None,
+    detail: Sequence[int] = (),
+    detail_record: Iterable[str] = (),
 ) -> SimResult:
     """Run a batch of trials; one trial per configuration.
 
@@ -199,6 +207,9 @@ def simulate(
             otherwise names prefixed ``leader.`` or ``follower.`` (e.g. ``"leader.f0"``).
         dtype: Storage type of recorded series (``np.float32`` halves memory).
         progress: Called with the number of events done, now and then.
+        detail: Trials (indices into ``configs``) for which ``detail_record`` is also kept.
+        detail_record: Series names as for ``record``, kept only for the ``detail``
+            trials, in :attr:`SimResult.detail` as ``(n, len(detail), dof)`` float64.
 
     Returns:
         A :class:`SimResult`.
@@ -224,7 +235,10 @@ def simulate(
     leader, follower = stab.make(dtl, dtf, c0.leader.xi, c0.stabilizer.build_options())
     env = Environment.stack([c.follower.environment for c in configs])
     op_params = c0.leader.operator
-    f_star = c0.leader.force(tl_ns * 1e-9, dof)
+    forces = list(dict.fromkeys(c.leader.force for c in configs))
+    f_unique = np.stack([f(tl_ns * 1e-9, dof) for f in forces], axis=1)  # (n_l, distinct, dof)
+    which_f = np.array([forces.index(c.leader.force) for c in configs])
+    f_star = f_unique[:, 0] if len(forces) == 1 else None
 
     shape = (batch, dof)
     ls, fs = leader.init(shape), follower.init(shape)
@@ -244,7 +258,15 @@ def simulate(
     names_f = [n for n in FOLLOWER_SERIES if n in keep_f or n in ("v3", "x2", "x3", "margin")]
     rec_l = _Recorder(names_l, keep_l, n_l, shape, dtype)
     rec_f = _Recorder(names_f, keep_f, n_f, shape, dtype)
-    age_l, age_f = "rx_age" in names_l, "rx_age" in names_f
+    sel = np.asarray(detail, dtype=np.intp)
+    det_names = set(detail_record) if len(sel) else set()
+    unknown = det_names - {f"leader.{n}" for n in LEADER_SERIES} - {f"follower.{n}" for n in FOLLOWER_SERIES}
+    if unknown:
+        raise ValueError(f"unknown series {sorted(unknown)}")
+    det_l = [(n, np.zeros((n_l, len(sel), dof))) for n in LEADER_SERIES if f"leader.{n}" in det_names]
+    det_f = [(n, np.zeros((n_f, len(sel), dof))) for n in FOLLOWER_SERIES if f"follower.{n}" in det_names]
+    age_l = "rx_age" in names_l or any(n == "rx_age" for n, _ in det_l)
+    age_f = "rx_age" in names_f or any(n == "rx_age" for n, _ in det_f)
     min_ml = np.full(batch, np.inf)
     min_mf = np.full(batch, np.inf)
     max_f0 = np.zeros(batch)
@@ -277,13 +299,14 @@ def simulate(
                 rx_l = F2L(*(rx_l_arr[:, n] for n in range(n_f2l)))
             v0 = op.v
             ls, out = leader.step(ls, v0, rx_l)
-            op = operator_step(op_params, op, f_star[k], out.f0, dtl)
+            fk = f_star[k] if f_star is not None else f_unique[k][which_f]
+            op = operator_step(op_params, op, fk, out.f0, dtl)
             base = (k % in_f.ring) * batch
             row = buf_l[base : base + batch]
             for n, x in enumerate(out.msg):
                 row[:, n] = x
             c = k % CHUNK
-            vals = {"x0": op.x, "v0": v0, "f_star": f_star[k], "f1": rx_l.f, "f0": out.f0, "alpha": out.alpha,
+            vals = {"x0": op.x, "v0": v0, "f_star": fk, "f1": rx_l.f, "f0": out.f0, "alpha": out.alpha,
                     "e1_in": ls.e1_in, "e1_out": ls.e1_out, "e_hand": ls.e_hand, "e_lc": ls.e_lc,
                     "e_ret_rx": rx_l.e_ret, "margin": out.margin}  # fmt: skip
             if age_l:
@@ -291,6 +314,8 @@ def simulate(
                 vals["rx_age"] = np.where(held >= 0, (tl_ns[k] - held * dtf_ns) * 1e-9, np.nan)[:, None]
             for n, arr in chl:
                 arr[c] = vals[n]
+            for n, arr in det_l:
+                arr[k] = vals[n][sel]
             k_l += 1
             if c == CHUNK - 1:
                 rec_l.flush(k_l, reduce_l)
@@ -317,6 +342,8 @@ def simulate(
                 vals["rx_age"] = np.where(held >= 0, (tf_ns[k] - held * dtl_ns) * 1e-9, np.nan)[:, None]
             for n, arr in chf:
                 arr[c] = vals[n]
+            for n, arr in det_f:
+                arr[k] = vals[n][sel]
             k_f += 1
             if c == CHUNK - 1:
                 rec_f.flush(k_f, reduce_f)
@@ -341,5 +368,6 @@ def simulate(
         drift_mean=drift_sum / max(1, n_f * dof),
         max_abs_x3=max_x3,
         final_abs_v3=final_v3,
+        detail={**{f"leader.{n}": a for n, a in det_l}, **{f"follower.{n}": a for n, a in det_f}},
         configs=configs,
     )
