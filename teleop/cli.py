@@ -206,7 +206,7 @@ def cmd_grid(args: argparse.Namespace) -> int:
     import platform
     import time
 
-    from teleop import figures, grid, report
+    from teleop import grid, report
 
     envs = _list("--env", args.env)
     stabs = _list("--stabilizers", args.stabilizers)
@@ -235,12 +235,8 @@ def cmd_grid(args: argparse.Namespace) -> int:
     result = grid.run(spec, workers=args.workers, progress=False if args.no_progress else None)
     paths = grid.write(result, out)
     table = grid.table(result)
-    md = report.markdown(table)
-    tmp = out / "report.md.part"
-    tmp.write_text(md + "\n")
-    tmp.replace(out / "report.md")
     t_fig = time.perf_counter()
-    figs = [] if args.no_figures else figures.all_figures(table, out / "figures")
+    figs = write_report(table, out, not args.no_figures)
     t_end = time.perf_counter()
     run = {
         "wall_grid_s": round(result.wall_s, 3),
@@ -259,7 +255,43 @@ def cmd_grid(args: argparse.Namespace) -> int:
         f"{len(result.trials)} trials in {result.wall_s:.1f} s on {result.workers} workers "
         f"({run['trial_steps_per_s']:,} trial-steps/s); figures {t_end - t_fig:.1f} s"
     )
-    print(f"wrote {paths['results']}, {paths['arrays']}, {out / 'report.md'}, {len(figs)} figures in {out / 'figures'}")
+    files = ", ".join(str(p) for p in paths.values())
+    print(f"wrote {files}, {out / 'report.md'}, {len(figs)} figures in {out / 'figures'}")
+    return 0
+
+
+def _add_report(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help="re-render report.md and figures of a finished teleop grid run",
+        description="Rebuild DIR/report.md and DIR/figures from DIR/results.json, arrays.npz and "
+        "showcases.npz (no simulation).",
+    )
+    p.add_argument("dir", metavar="DIR", help="the --out directory of teleop grid")
+    p.add_argument("--no-figures", action="store_true", help="only report.md")
+    p.set_defaults(func=cmd_report)
+
+
+def write_report(table: Any, out: Path, figures_too: bool) -> list[Path]:
+    """Write ``report.md`` (atomically) and, if asked, the figures; return the figure paths."""
+    from teleop import figures, report
+
+    tmp = out / "report.md.part"
+    tmp.write_text(report.markdown(table) + "\n")
+    tmp.replace(out / "report.md")
+    return figures.all_figures(table, out / "figures") if figures_too else []
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """``teleop report``: see the subcommand's ``--help``."""
+    from teleop import grid, report
+
+    out = Path(args.dir)
+    table = grid.load_table(out)
+    figs = write_report(table, out, not args.no_figures)
+    for c in report.claims(table):
+        print(f"claim {c.number}: {c.status}")
+    print(f"wrote {out / 'report.md'} and {len(figs)} figures")
     return 0
 
 
@@ -310,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sim(sub)
     _add_grid(sub)
     _add_experiment(sub)
+    _add_report(sub)
     from follower.main import build_parser as follower_parser
     from leader.main import build_parser as leader_parser
 

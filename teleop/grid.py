@@ -396,19 +396,34 @@ def results_json(result: GridResult) -> dict[str, Any]:
         }
         row.update({k: _json_value(r[k]) for k in METRICS})
         out.append(row)
-    return {"format": "tbps-teleop grid results", "version": 1, "args": result.spec.args(), "trials": out}
+    shows = {
+        name: {s: {k: _json_value(v) for k, v in series["metrics"].items()} for s, series in by_stab.items()}
+        for name, by_stab in result.showcases.items()
+    }
+    return {
+        "format": "tbps-teleop grid results",
+        "version": 1,
+        "args": result.spec.args(),
+        "trials": out,
+        "showcases": shows,
+    }
 
 
 def write(result: GridResult, out_dir: Path) -> dict[str, Path]:
-    """Write ``results.json`` and ``arrays.npz`` into ``out_dir``; return the paths.
+    """Write ``results.json``, ``arrays.npz`` and ``showcases.npz`` into ``out_dir``.
 
     ``arrays.npz`` holds ``delays_s``, ``be_<env>_ns_per_m`` and, per environment,
     stabilizer and metric, ``<env>/<stabilizer>/<metric>`` shaped ``(n_delay, n_be)``
-    (NaN where undefined), plus the showcase series ``showcase/<name>/<stabilizer>/<series>``.
-    Files are written under temporary names and renamed.
+    (NaN where undefined). ``showcases.npz`` holds the showcase series,
+    ``<name>/<stabilizer>/<series>`` (float32, uncompressed: tens of MB at 50 s).
+    Files are written under temporary names and renamed; returns the paths.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"results": out_dir / "results.json", "arrays": out_dir / "arrays.npz"}
+    paths = {
+        "results": out_dir / "results.json",
+        "arrays": out_dir / "arrays.npz",
+        "showcases": out_dir / "showcases.npz",
+    }
     tmp = paths["results"].with_suffix(".json.part")
     tmp.write_text(json.dumps(results_json(result), indent=1, sort_keys=True) + "\n")
     tmp.replace(paths["results"])
@@ -418,14 +433,22 @@ def write(result: GridResult, out_dir: Path) -> dict[str, Path]:
         for s in result.spec.stabilizers:
             for m in METRICS:
                 arrays[f"{env}/{s}/{m}"] = result.array(env, s, m)
+    tmpz = out_dir / "arrays.part.npz"
+    np.savez_compressed(tmpz, **arrays)
+    tmpz.replace(paths["arrays"])
+    shows: dict[str, np.ndarray] = {}
     for name, by_stab in result.showcases.items():
         for s, series in by_stab.items():
             for key, arr in series.items():
                 if key != "metrics":
-                    arrays[f"showcase/{name}/{s}/{key}"] = np.asarray(arr)
-    tmpz = out_dir / "arrays.part.npz"
-    np.savez_compressed(tmpz, **arrays)
-    tmpz.replace(paths["arrays"])
+                    with np.errstate(over="ignore"):  # diverged series beyond float32 become ±inf
+                        shows[f"{name}/{s}/{key}"] = np.asarray(arr, np.float64 if key.endswith("_t") else np.float32)
+    if shows:
+        tmpz = out_dir / "showcases.part.npz"
+        np.savez(tmpz, **shows)
+        tmpz.replace(paths["showcases"])
+    else:
+        del paths["showcases"]
     return paths
 
 
@@ -443,21 +466,67 @@ def load_results(path: str | Path) -> dict[str, Any]:
 
 def table(result: GridResult) -> Any:
     """The :class:`teleop.report.Table` of a grid run."""
-    from teleop.report import Table
-
     spec = result.spec
     values = {env: {s: {m: result.array(env, s, m) for m in METRICS} for s in spec.stabilizers} for env in spec.envs}
+    return _table(spec, values, result.showcases, len(result.trials))
+
+
+def _table(spec: GridSpec, values: dict[str, Any], showcases: dict[str, Any], n_trials: int) -> Any:
+    from teleop.report import Table
+
     notes = [
         f"`teleop grid` with {spec.n} × {spec.n} trials per environment and stabilizer, {spec.duration:g} s each "
         f"at the base configuration's rates (paper Table I by default), seed {spec.seed}. "
-        f"Trials: {len(result.trials)} (+ {sum(len(v) for v in result.showcases.values())} showcase). "
-        "Data: `results.json` (per trial), `arrays.npz` (grids and showcase series), figures in `figures/`."
+        f"Trials: {n_trials} (+ {sum(len(v) for v in showcases.values())} showcase). "
+        "Data: `results.json` (per trial), `arrays.npz` (grids), `showcases.npz` (case and impulse series), "
+        "figures in `figures/`."
     ]
     return Table(
         delays=spec.delays,
         bes={env: spec.bes(env) for env in spec.envs},
         values=values,
-        showcases=result.showcases,
+        showcases=showcases,
         title="Delay × B_e grid study",
         notes=notes,
     )
+
+
+def load_table(out_dir: str | Path) -> Any:
+    """The :class:`teleop.report.Table` of a finished ``teleop grid --out DIR``.
+
+    Reads ``results.json`` (arguments, showcase metrics), ``arrays.npz`` and, if
+    present, ``showcases.npz``; :class:`ConfigError` names a missing or bad file.
+    """
+    d = Path(out_dir)
+    data = load_results(d / "results.json")
+    a = data["args"]
+    try:
+        spec = GridSpec(
+            envs=tuple(a["envs"]),
+            stabilizers=tuple(a["stabilizers"]),
+            n=int(a["n"]),
+            duration=float(a["duration_s"]),
+            delay_max=float(a["delay_max_s"]),
+            be_ranges=tuple(tuple(a["be_ranges_ns_per_m"][e]) for e in a["envs"]),  # type: ignore[misc]
+            seed=int(a["seed"]),
+            showcases=bool(a["showcases"]),
+            base=a.get("base", {}),
+        )
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(f"{d / 'results.json'}: bad 'args' ({e})") from e
+    try:
+        arr = np.load(d / "arrays.npz")
+        values = {env: {s: {m: arr[f"{env}/{s}/{m}"] for m in METRICS} for s in spec.stabilizers} for env in spec.envs}
+    except (OSError, KeyError, ValueError) as e:
+        raise ConfigError(f"{d / 'arrays.npz'}: cannot read the grid arrays ({e})") from e
+    shows: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, by_stab in data.get("showcases", {}).items():
+        for s, m in by_stab.items():
+            shows.setdefault(name, {})[s] = {"metrics": m}
+    sp = d / "showcases.npz"
+    if sp.exists():
+        z = np.load(sp)
+        for key in z.files:
+            name, s, series = key.split("/", 2)
+            shows.setdefault(name, {}).setdefault(s, {})[series] = z[key]
+    return _table(spec, values, shows, len(data["trials"]))

@@ -256,7 +256,7 @@ def claims(t: Table) -> list[Claim]:
 
     text = "Assistive, B_e = −100, impulse, 100 ms: CF, PS, Eng diverge; TBPS² converges."
     imp = t.showcases.get("impulse", {})
-    miss_imp = [n for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng") if n not in imp]
+    miss_imp = [n for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng") if "metrics" not in imp.get(n, {})]
     if miss_imp:
         out.append(Claim(4, text, "not evaluated", f"needs the impulse showcase of {', '.join(miss_imp)}"))
     else:
