@@ -42,14 +42,14 @@ follower:
 channel:                # one block per direction
   l2f:
     delay: {kind: paper, base: 0.0, amplitude: 0.0, frequency: 0.15915494309189535, phase: 0.0, path: null,
-            jitter: {dist: none, scale: 0.0, corr: 0.0}}   # paper: D + 0.1·D·cos(t)
+            jitter: {dist: none, scale: 0.0, corr: 0.0, path: null}}   # paper: D + 0.1·D·cos(t); dist: none | uniform | normal | pareto | paretonormal | table
     loss: {kind: none, p: 0.0, r: 1.0, loss_bad: 1.0, loss_good: 0.0}
     duplicate: 0.0
     order: timestamp    # timestamp | fifo
     outages: []         # [[start_s, duration_s], ...]
   f2l:
     delay: {kind: paper, base: 0.0, amplitude: 0.0, frequency: 0.15915494309189535, phase: 0.0, path: null,
-            jitter: {dist: none, scale: 0.0, corr: 0.0}}
+            jitter: {dist: none, scale: 0.0, corr: 0.0, path: null}}
     loss: {kind: none, p: 0.0, r: 1.0, loss_bad: 1.0, loss_good: 0.0}
     duplicate: 0.0
     order: timestamp

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import ndtr
 
 from teleop.channel import JitterParams, LinkParams
 
@@ -60,12 +59,12 @@ class JitterProcess:
         """The next jitter value, s."""
         p = self.params
         eps = self.rng.standard_normal()
-        if p.dist == "none" or p.scale == 0.0:
+        if not p.active:
             return 0.0
         self.z = p.corr * self.z + math.sqrt(1.0 - p.corr * p.corr) * eps
-        if p.dist == "normal":
+        if p.dist == "normal":  # the common case, without array overhead
             return p.scale * self.z
-        return p.scale * (2.0 * float(ndtr(self.z)) - 1.0)
+        return float(p.marginal(self.z))
 
 
 @dataclass

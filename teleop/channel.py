@@ -11,8 +11,10 @@ that tick times and arrivals compare exactly (no floating-point ties).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -27,33 +29,145 @@ IntArray = NDArray[np.int64]
 NEVER = np.iinfo(np.int64).max
 
 
+#: Shape of the ``pareto`` jitter (tc-netem's pareto table uses the same heavy tail).
+PARETO_SHAPE = 3.0
+
+
+def _pareto_std(u_tail: Array) -> Array:
+    """Standardised Pareto(α = 3) quantile at tail probability ``1 − u`` (mean 0, sd 1)."""
+    a = PARETO_SHAPE
+    mean, sd = a / (a - 1.0), math.sqrt(a / ((a - 1.0) ** 2 * (a - 2.0)))
+    return (np.power(u_tail, -1.0 / a) - mean) / sd
+
+
+@functools.cache
+def _paretonormal_table() -> tuple[Array, Array]:
+    """Quantile table of tc-netem's paretonormal mix, ``(0.25·N + 0.75·P)/√0.625``.
+
+    ``P`` is the standardised Pareto above, so the mix has mean 0 and standard deviation
+    1 exactly (the theoretical values: a sample's moments are unstable in this tail).
+    2¹⁸ draws from a fixed seed, sorted: the table through which the Gaussian process is
+    mapped, as netem's own tables are. Returns (probabilities, values).
+    """
+    rng = np.random.default_rng(20260101)
+    n = 1 << 18
+    x = np.sort((0.25 * rng.standard_normal(n) + 0.75 * _pareto_std(rng.random(n))) / math.sqrt(0.625))
+    return _table(x)
+
+
+def _table(sorted_samples: Array) -> tuple[Array, Array]:
+    n = len(sorted_samples)
+    probs = (np.arange(n) + 0.5) / n
+    for a in (probs, sorted_samples):
+        a.setflags(write=False)
+    return probs, sorted_samples
+
+
+def _quantile(table: tuple[Array, Array], u: Array) -> Array:
+    """Empirical quantile: linear between order statistics placed at ``(i + ½)/n``
+    (the grid is uniform, so the position is computed, not searched)."""
+    x = table[1]
+    n = len(x)
+    pos = np.clip(np.asarray(u, dtype=float) * n - 0.5, 0.0, n - 1.0)
+    i = np.minimum(pos.astype(np.intp), n - 2)
+    return x[i] + (pos - i) * (x[i + 1] - x[i])
+
+
+def jitter_samples(path: str | None) -> tuple[Array, Array]:
+    """Quantile table (probabilities, sorted samples in s) of a ``table`` jitter file:
+    every number in it (``.npy``, or text separated by spaces, commas or newlines),
+    read once per file version (path, mtime, size)."""
+    if not path:
+        raise ValueError("jitter dist 'table' needs a path to a sample file")
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"jitter table file not found: {p}")
+    st = p.stat()
+    return _read_samples(str(p.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_samples(path: str, mtime_ns: int, size: int) -> tuple[Array, Array]:
+    p = Path(path)
+    try:
+        raw = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
+    except ValueError as e:
+        raise ValueError(f"jitter table {p}: not numbers ({e})") from None
+    x = np.sort(np.asarray(raw, dtype=float).ravel())
+    if x.size < 2 or not np.isfinite(x).all():
+        raise ValueError(f"jitter table {p}: needs at least 2 finite samples, got {x.size}")
+    return _table(x)
+
+
 @dataclass(frozen=True)
 class JitterParams:
     """Random delay variation added to the nominal delay.
 
     The process is a stationary AR(1) Gaussian ``z`` with lag-1 autocorrelation
-    ``corr``, mapped to the wanted marginal, so the spread is exactly the configured
-    one whatever the correlation (unlike tc-netem's ``(1−ρ)U + ρ·last``):
+    ``corr``, mapped through ``u = Φ(z)`` to the wanted marginal (a Gaussian copula), so
+    the spread is exactly the configured one whatever the correlation (unlike
+    tc-netem's ``(1−ρ)U + ρ·last``). For ``normal`` the values have lag-1 correlation
+    exactly ``corr``; for the other marginals slightly less (the copula's).
 
     * ``normal``: ``scale·z`` (``scale`` = standard deviation, s).
-    * ``uniform``: ``scale·(2Φ(z) − 1)``, uniform on ``±scale`` s.
+    * ``uniform``: ``scale·(2u − 1)``, uniform on ``±scale`` s.
+    * ``pareto``: ``scale·P⁻¹(u)`` with ``P`` a Pareto(α = 3) standardised to mean 0 and
+      standard deviation 1: a heavy right tail, ``scale`` = standard deviation, s.
+    * ``paretonormal``: tc-netem's mix ``0.25·normal + 0.75·pareto``, standardised, times
+      ``scale`` (s), through a fixed quantile table.
+    * ``table``: the empirical distribution of the samples in ``path`` (s, one per row,
+      ``.npy`` or text), used as they are; ``scale`` is ignored.
 
     Attributes:
-        dist: ``none``, ``uniform`` or ``normal``.
-        scale: Standard deviation (normal) or half-width (uniform), s.
+        dist: One of the kinds above, or ``none``.
+        scale: Standard deviation (normal, pareto, paretonormal) or half-width (uniform), s.
         corr: Lag-1 autocorrelation of the Gaussian process, in ``[0, 1)``.
+        path: Sample file of ``table``.
     """
 
-    dist: Literal["none", "uniform", "normal"] = "none"
+    dist: Literal["none", "uniform", "normal", "pareto", "paretonormal", "table"] = "none"
     scale: float = 0.0
     corr: float = 0.0
+    path: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.dist == "table":
+            if not self.path:
+                raise ValueError("jitter dist 'table' needs a path to a sample file")
+            try:
+                jitter_samples(self.path)  # fail at configuration time, not mid-run
+            except OSError as e:
+                raise ValueError(str(e)) from None
+
+    @property
+    def active(self) -> bool:
+        """Whether this adds anything."""
+        if self.dist == "table":
+            return True
+        return self.dist != "none" and self.scale != 0.0
+
+    def marginal(self, z: Array) -> Array:
+        """Jitter values (s) for standard-normal values ``z`` (the copula's mapping)."""
+        from scipy.special import ndtr
+
+        z = np.asarray(z, dtype=float)
+        if self.dist == "normal":
+            return self.scale * z
+        if self.dist == "uniform":
+            return self.scale * (2.0 * ndtr(z) - 1.0)
+        if self.dist == "pareto":
+            return self.scale * _pareto_std(ndtr(-z))  # 1 − Φ(z), accurate in the tail
+        if self.dist == "paretonormal":
+            return self.scale * _quantile(_paretonormal_table(), ndtr(z))
+        if self.dist == "table":
+            return _quantile(jitter_samples(self.path), ndtr(z))
+        return np.zeros_like(z)
 
     def sample(self, n: int, rng: np.random.Generator) -> Array:
         """``n`` consecutive jitter values, s."""
-        if self.dist == "none" or self.scale == 0.0 or n == 0:
+        if not self.active or n == 0:
             return np.zeros(n)
         from scipy.signal import lfilter  # lazy: the live processes rarely need it
-        from scipy.special import ndtr
 
         eps = rng.standard_normal(n)
         rho = self.corr
@@ -62,9 +176,7 @@ class JitterParams:
             z = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], eps, zi=[rho * z0])[0]
         else:
             z = eps
-        if self.dist == "normal":
-            return self.scale * z
-        return self.scale * (2.0 * ndtr(z) - 1.0)
+        return self.marginal(z)
 
 
 @dataclass(frozen=True)
@@ -205,8 +317,7 @@ class LinkParams:
     @property
     def deterministic(self) -> bool:
         """True when no draw affects :meth:`arrivals` (no jitter, loss or duplication)."""
-        j = self.delay.jitter
-        return (j.dist == "none" or j.scale == 0.0) and self.loss.kind == "none" and self.duplicate == 0.0
+        return not self.delay.jitter.active and self.loss.kind == "none" and self.duplicate == 0.0
 
     def arrivals(self, t_send_ns: IntArray, rng: np.random.Generator) -> IntArray:
         """Arrival times (ns) of messages sent at ``t_send_ns``: shape ``(n, 2)``.

@@ -50,6 +50,66 @@ def test_correlated_jitter_keeps_spread_and_lag1_autocorrelation() -> None:
     assert stats.kstest(d[::100], "norm", args=(0.1, 0.005)).pvalue > 0.001
 
 
+PARETO_MEAN, PARETO_SD = 1.5, math.sqrt(0.75)  # Pareto(α = 3, x_m = 1)
+
+
+def test_pareto_jitter_matches_a_standardised_pareto_and_keeps_its_spread() -> None:
+    link = LinkParams(delay=DelayParams("constant", base=0.1, jitter=JitterParams("pareto", 0.005)))
+    d = delays(run(link, n=30_000))
+    back = (d - 0.1) / 0.005 * PARETO_SD + PARETO_MEAN  # undo the standardisation
+    assert stats.kstest(back, "pareto", args=(3.0,)).pvalue > 0.01
+    assert d.std() == pytest.approx(0.005, rel=0.1) and d.mean() == pytest.approx(0.1, abs=2e-4)
+    assert stats.skew(d) > 1.0  # the heavy right tail
+
+
+def test_paretonormal_jitter_matches_tc_netems_mix() -> None:
+    link = LinkParams(delay=DelayParams("constant", base=0.1, jitter=JitterParams("paretonormal", 0.004)))
+    d = delays(run(link, n=20_000))
+    rng = np.random.default_rng(5)
+    pareto = (rng.pareto(3.0, 200_000) + 1 - PARETO_MEAN) / PARETO_SD  # numpy's is Lomax: + 1
+    mix = (0.25 * rng.standard_normal(200_000) + 0.75 * pareto) / math.sqrt(0.625)
+    assert stats.ks_2samp((d - 0.1) / 0.004, mix).pvalue > 0.01
+    assert d.std() == pytest.approx(0.004, rel=0.1)
+
+
+def test_table_jitter_follows_the_samples_and_correlation_stays_high(tmp_path) -> None:
+    samples = np.random.default_rng(9).exponential(0.01, 2000)
+    path = tmp_path / "jitter.txt"
+    np.savetxt(path, samples)
+    link = LinkParams(delay=DelayParams("constant", base=0.05, jitter=JitterParams("table", path=str(path))))
+    d = delays(run(link, n=20_000))
+    assert stats.ks_2samp(d - 0.05, samples).pvalue > 0.01
+    corr = LinkParams(delay=DelayParams("constant", base=0.05, jitter=JitterParams("table", corr=0.9, path=str(path))))
+    dc = delays(run(corr, n=20_000))
+    assert 0.75 < np.corrcoef(dc[:-1], dc[1:])[0, 1] < 0.9  # the copula's, a little under ρ
+    assert stats.ks_2samp(dc[::50] - 0.05, samples).pvalue > 0.001
+
+
+def test_batch_and_sequential_jitter_share_one_marginal(tmp_path) -> None:
+    np.savetxt(tmp_path / "j.txt", [0.0, 0.001, 0.004])
+    z = np.linspace(-3, 3, 7)
+    for p in (
+        JitterParams("normal", 0.01),
+        JitterParams("uniform", 0.01),
+        JitterParams("pareto", 0.01),
+        JitterParams("paretonormal", 0.01),
+        JitterParams("table", path=str(tmp_path / "j.txt")),
+    ):
+        m = p.marginal(z)
+        assert np.all(np.diff(m) >= 0), p.dist  # monotone in z: the copula keeps the order
+        assert p.sample(5000, np.random.default_rng(0)).std() > 0
+
+
+def test_table_jitter_without_a_usable_file_is_a_config_error(tmp_path) -> None:
+    from teleop import config
+
+    with pytest.raises(ConfigError, match="needs a path"):
+        config.load(None, ["channel.l2f.delay.jitter.dist=table"])
+    missing = f"channel.l2f.delay.jitter.path={tmp_path}/no_such.txt"
+    with pytest.raises(ConfigError, match=r"no_such\.txt"):
+        config.load(None, ["channel.l2f.delay.jitter.dist=table", missing])
+
+
 def test_sinusoidal_delay_recovered_by_least_squares() -> None:
     link = LinkParams(delay=DelayParams("sine", base=0.1, amplitude=0.02, frequency=0.5, phase=0.3,
                                         jitter=JitterParams("normal", 0.001)))  # fmt: skip
