@@ -260,6 +260,57 @@ def cmd_grid(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_study(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "study",
+        help="live fault/jitter study: real leader, follower and proxy through a scenario, per stabilizer",
+        description="Run the real leader, follower and netem proxy headless through a study scenario "
+        "(see teleop/study.py) once per stabilizer and repeat, then write results.json, arrays.npz, "
+        "report.md and figures like teleop grid. Runs are sequential (live processes need the cores).",
+    )
+    p.add_argument("--scenario", required=True, metavar="FILE", help="study scenario YAML")
+    p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
+    p.add_argument("--repeat", type=int, default=1, metavar="N", help="runs per stabilizer (proxy seeds differ)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.set_defaults(func=cmd_study)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """``teleop study``: see the subcommand's ``--help``."""
+    from teleop import figures, study
+    from teleop.experiment import check_stabilizers
+
+    stabs = _list("--stabilizers", args.stabilizers)
+    check_stabilizers(stabs)
+    if args.repeat < 1:
+        raise ConfigError(f"--repeat must be >= 1, got {args.repeat}")
+    scn = study.load_scenario(args.scenario)
+    out = out_dir(args.out)
+    try:
+        result = study.run(scn, stabs, args.repeat, out, progress=False if args.no_progress else None)
+    except study.StudyError as e:
+        print(f"teleop study: error: {e}", file=sys.stderr)
+        return 1
+    tmp = out / "results.json.part"
+    tmp.write_text(json.dumps(study.results_json(result), indent=1, sort_keys=True) + "\n")
+    tmp.replace(out / "results.json")
+    table = study.table(result)
+    arrays = {f"{env}/{s}/{m}": v for env, by in table.values.items() for s, ms in by.items() for m, v in ms.items()}
+    np.savez_compressed(out / "arrays.part.npz", **arrays)
+    (out / "arrays.part.npz").replace(out / "arrays.npz")
+    figs = write_report(table, out, figures_too=False)
+    if not args.no_figures:
+        figs = figures.box_plots(table, out / "figures") + study.tracking_figures(result, out / "figures")
+    for s in stabs:
+        m = result.runs[s][0]["metrics"]
+        print(f"{s}: drift {m['drift_mean_m']:.3g} m, Spearman v {m['spearman_v']:.3f}, f {m['spearman_f']:.3f}")
+    print(f"{len(stabs) * args.repeat} live runs in {result.wall_s:.1f} s; wrote {out / 'report.md'}, "
+          f"{out / 'results.json'}, {len(figs)} figures")  # fmt: skip
+    return 0
+
+
 def _add_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
@@ -343,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid(sub)
     _add_experiment(sub)
     _add_report(sub)
+    _add_study(sub)
     from follower.main import build_parser as follower_parser
     from leader.main import build_parser as leader_parser
 

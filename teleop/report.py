@@ -56,6 +56,8 @@ class Table:
         showcases: ``showcases[name][stabilizer]`` with at least ``"metrics"``.
         title: First line of the report.
         notes: Lines added under the title (what was run, how).
+        axes: Per environment, a description of the rows/columns replacing the grid's.
+        evaluate_claims: Whether the paper's claims are evaluated (Sec. IV grids only).
     """
 
     delays: np.ndarray
@@ -64,6 +66,8 @@ class Table:
     showcases: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     title: str = "Study report"
     notes: list[str] = field(default_factory=list)
+    axes: dict[str, str] = field(default_factory=dict)
+    evaluate_claims: bool = True
 
     def get(self, env: str, stabilizer: str, metric: str) -> np.ndarray | None:
         """The grid of one metric, or ``None`` if that part was not run."""
@@ -307,19 +311,23 @@ def markdown(t: Table) -> str:
     """The whole report as Markdown."""
     lines = [f"# {t.title}", ""]
     lines += t.notes + ([""] if t.notes else [])
-    lines += ["## The paper's claims on this run", ""]
-    lines += ["| # | claim | on this run | evidence |", "|---:|---|---|---|"]
-    for c in claims(t):
-        ev = c.evidence.replace("|", "\\|")
-        lines.append(f"| {c.number} | {c.text} | **{c.status}** | {ev} |")
-    lines.append("")
+    if t.evaluate_claims:
+        lines += ["## The paper's claims on this run", ""]
+        lines += ["| # | claim | on this run | evidence |", "|---:|---|---|---|"]
+        for c in claims(t):
+            ev = c.evidence.replace("|", "\\|")
+            lines.append(f"| {c.number} | {c.text} | **{c.status}** | {ev} |")
+        lines.append("")
     for env, by_stab in t.values.items():
         bes = t.bes[env]
-        lines += [
-            f"## {env.capitalize()} grid",
-            "",
+        axes = t.axes.get(env) or (
             f"{len(t.delays)} × {len(bes)} trials: D ∈ [{t.delays[0]:g}, {t.delays[-1]:g}] s, "
-            f"B_e ∈ [{bes[0]:g}, {bes[-1]:g}] Ns/m. Median [Q1, Q3] over the finite values; "
+            f"B_e ∈ [{bes[0]:g}, {bes[-1]:g}] Ns/m"
+        )
+        lines += [
+            f"## {env[:1].upper() + env[1:]}" + ("" if env in t.axes else " grid"),
+            "",
+            f"{axes}. Median [Q1, Q3] over the finite values; "
             f"'diverged' counts trials whose follower left ±{DIVERGED_M:g} m.",
             "",
         ]
