@@ -1,7 +1,7 @@
 # Default scenario of the live processes (teleop leader / follower / demo): both load
 # this file so they agree on stabilizer and DoF. Leader 1 kHz, follower 800 Hz.
 dof: 1
-stabilizer: {name: tbps2}
+stabilizer: {name: tbps2, options: {f_max: 500.0, v_max: 10.0}}   # device limits, N and m/s
 leader:
   period: 0.001
   xi: 25.0

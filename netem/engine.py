@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.special  # noqa: F401  # loaded now: a lazy first import would stall the proxy ~0.4 s mid-run
 
 from teleop.channel import JitterParams, LinkParams
 

@@ -102,6 +102,8 @@ class Proxy:
         }
         self.stats = {d: DirectionStats() for d in DIRECTIONS}
         self.log = log
+        if log is not None:  # one header line: the proxy clock's zero on this machine's monotonic clock
+            log.write(json.dumps({"dir": "meta", "start_monotonic": self.start}) + "\n")
         self.running = True
         self.pubs = {
             d: session.declare_publisher(

@@ -16,6 +16,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 import msgpack
@@ -30,8 +31,15 @@ from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
 from teleop.wire import Kind, Packet, Receiver
 
+#: Received packets held between two ticks at most (newest kept); a peer sends one or two.
+RX_RING = 16
+
 #: Shipped scenario of the live processes (used when --config is not given).
-LIVE_DEFAULTS: dict[str, Any] = {"follower": {"period": 0.00125}}
+LIVE_DEFAULTS: dict[str, Any] = {
+    "follower": {"period": 0.00125},
+    # Device limits (N, m/s): what a real haptic device and robot would saturate at.
+    "stabilizer": {"options": {"f_max": 500.0, "v_max": 10.0}},
+}
 
 
 class Node(Protocol):
@@ -169,18 +177,25 @@ def run_process(
     dof = node.dof
     fields_w = [(n, dof if per else 0) for n, per in fields]
     recorder = None
-    if args.record:
-        try:
-            recorder = Recorder(args.record, fields_w, {"role": role, "config": cfgmod.to_dict(cfg)},
-                                flush_interval=cfg.live.flush_interval)  # fmt: skip
-        except OSError as e:
-            raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
+    if args.record:  # checked now, created once the session is up: a failed start leaves no file
+        parent = Path(args.record).resolve().parent
+        if not parent.is_dir():
+            raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
     receiver = DelayedReceiver(rx_kind, dof, cfg.live.rx_delay)
     stop, restore_signals = stop_on_signals()
     session = None
     try:
         session = open_session(conf)
-        session.declare_subscriber(keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic()))
+        if args.record:
+            try:
+                recorder = Recorder(args.record, fields_w, {"role": role, "config": cfgmod.to_dict(cfg)},
+                                    flush_interval=cfg.live.flush_interval)  # fmt: skip
+            except OSError as e:
+                raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
+        # Received samples wait in a small ring in zenoh's (Rust) runtime and are drained by
+        # the control loop each tick: a flood then costs no Python work per packet beyond
+        # RX_RING per tick (the ring keeps the newest), so it cannot starve the loop.
+        sub = session.declare_subscriber(keys.rx(rx_kind), zenoh.handlers.RingChannel(RX_RING))
         out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
         pub = session.declare_publisher(
             out_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
@@ -212,6 +227,12 @@ def run_process(
         while not stop.is_set() and k < n_ticks:
             lateness = rate.wait()
             now = time.monotonic()
+            drained = 0
+            while drained < RX_RING and (sample := sub.try_recv()) is not None:
+                receiver.offer(sample.payload.to_bytes(), now)
+                drained += 1
+            if drained == RX_RING:  # the ring was full: a flood, the oldest were dropped
+                receiver.stats.overrun += 1
             receiver.release(now)
             pkt, arrival = receiver.latest()
             data, row = node.tick(k, now, pkt, arrival)

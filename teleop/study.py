@@ -131,8 +131,9 @@ class StudyError(RuntimeError):
     """A run failed (a process exited with an error); the message says which and why."""
 
 
-def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path) -> dict[str, Path]:
-    """One live run: proxy, follower, leader through the scenario; returns recording paths."""
+def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: bool = False) -> dict[str, Path]:
+    """One live run: proxy, follower, leader through the scenario; returns the file paths
+    (``log``: also the proxy's decision log, ``netem.jsonl``)."""
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = json.loads(json.dumps(scn.config))
     cfg["stabilizer"] = {"name": stabilizer, "options": cfg.get("stabilizer", {}).get("options", {})}
@@ -143,6 +144,8 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path) -> dic
         "leader": workdir / "leader.rec",
         "follower": workdir / "follower.rec",
     }
+    if log:
+        files["log"] = workdir / "netem.jsonl"
     for key in ("leader", "follower"):
         files[key].unlink(missing_ok=True)
     pl, pf = _free_port(), _free_port()
@@ -154,7 +157,7 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path) -> dic
     specs = [
         ("netem", ["netem", *session, *ep_n, "--config", str(files["netem"]), "--scenario",
                    str(files["timeline"]), "--seed", str(scn.seed + run), "--duration", f"{dur + 2 * TAIL}",
-                   "--quiet"]),
+                   "--quiet", *(["--log", str(files["log"])] if log else [])]),
         ("follower", ["follower", *session, *ep_f, "--config", str(files["config"]), "--link", "proxy",
                       "--record", str(files["follower"]), "--duration", f"{dur + TAIL}", "--quiet"]),
         ("leader", ["leader", *session, *ep_l, "--config", str(files["config"]), "--link", "proxy",

@@ -195,6 +195,7 @@ class LinkStats:
     malformed: int = 0
     lost: int = 0
     restarts: int = 0
+    overrun: int = 0
     last_error: str = ""
 
     def as_dict(self) -> dict[str, int | str]:
@@ -209,6 +210,10 @@ class Receiver:
     blocking); ``latest`` runs on the control loop. The rule is the stabilizers'
     one: the highest sequence number of the current run wins; a packet from a new
     ``run`` (the peer restarted) replaces everything and is counted in ``restarts``.
+
+    The live processes bound the work a flood can cause before ``offer``: packets wait
+    in a small ring (``teleop.process.RX_RING``) drained once per tick; ``overrun``
+    counts the ticks that found the ring full (the transport then dropped the oldest).
 
     Attributes:
         kind: Direction received.

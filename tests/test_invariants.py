@@ -186,3 +186,27 @@ def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:
     res = simulate(build("tbps2", sc, duration=10.0))
     check_invariants("tbps2", res)
     assert np.abs(res.leader["x0"]).max() < 5.0
+
+
+def test_device_limits_bound_commands_and_the_margin_tells_the_truth() -> None:
+    """f_max / v_max saturate what is rendered and commanded; the PC energies count what
+    was actually rendered, so the leader margin equals the true port energy identity
+    Σ f0·v0·ΔT + Ê_hand (TBPS²) at every tick, even while the limit binds."""
+    from teleop import config
+    from teleop.sim import simulate
+
+    cfg = config.load(
+        None,
+        ["duration=5", "channel.l2f.delay.base=0.2", "channel.f2l.delay.base=0.2",
+         "stabilizer.options.f_max=60", "stabilizer.options.v_max=0.8"],
+    )  # fmt: skip
+    free = simulate([config.load(None, ["duration=5", "channel.l2f.delay.base=0.2", "channel.f2l.delay.base=0.2"])])
+    res = simulate([cfg])
+    L, F = res.leader, res.follower
+    assert np.abs(free.leader["f0"]).max() > 60 and np.abs(free.follower["v3"]).max() > 0.8  # the limits bind
+    assert np.abs(L["f0"]).max() <= 60.0 + 1e-12
+    assert np.abs(F["v3"]).max() <= 0.8 + 1e-12
+    port = np.cumsum(L["f0"] * L["v0"], axis=0) * cfg.leader.period + L["e_hand"]
+    assert np.allclose(port, L["margin"], atol=1e-9)
+    x3 = np.cumsum(F["v3"], axis=0) * cfg.follower.period
+    assert np.allclose(x3, F["x3"], atol=1e-9)  # the follower's x3 is the saturated motion

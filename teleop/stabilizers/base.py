@@ -28,6 +28,7 @@ lost, duplicated or reordered packet can only make the receiver more conservativ
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
@@ -147,15 +148,30 @@ class Options:
         eps_v: Leader PC acts only where ``|v0| > eps_v`` (m/s); below it the
             (rounding-sized) deficit is carried to the next tick.
         eps_f: Follower PC acts only where ``|f3| > eps_f`` (N); likewise carried.
+        f_max: Device force limit, N: the rendered ``f0`` is clipped to ``±f_max``
+            per axis (``inf``: none).
+        v_max: Robot velocity limit, m/s: the commanded ``v3`` is clipped to ``±v_max``
+            per axis (``inf``: none).
+
+    A limit is a saturation of the device, accounted as such: the PC energies count what
+    was actually rendered or commanded (``E_Lc += ΔT_L·(f0_sat − f1)·v0``,
+    ``E_Fc += ΔT_F·f3·(v2 − v3_sat)``), so the reported margin is the true port's and a
+    saturation that keeps the PC from dissipating shows as a negative margin, which the
+    PC then works off on the following ticks.
     """
 
     eps_v: float = 1e-9
     eps_f: float = 1e-9
+    f_max: float = math.inf
+    v_max: float = math.inf
 
     def __post_init__(self) -> None:
         for name in ("eps_v", "eps_f"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("f_max", "v_max"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -241,14 +257,21 @@ class LeaderHalf:
             eta = self.observe(s, rx)
             d = self.dissipation(eta, v0, outflow)
             alpha = np.divide(d, dt * vv, out=np.zeros_like(d), where=d > 0)
-            margin = eta + d
-            s = s._replace(e_lc=s.e_lc + d)
             f_lc = alpha * v0
             f0 = f1 + f_lc
+            f_max = self.options.f_max
+            if f_max < math.inf and (np.abs(f0) > f_max).any():  # device saturation: count what is rendered
+                f0 = np.clip(f0, -f_max, f_max)
+                d = dt * (f0 - f1) * v0
+                f_lc = f0 - f1
+            margin = eta + d
+            s = s._replace(e_lc=s.e_lc + d)
         else:
             alpha = f_lc = np.zeros_like(v0)
             margin = np.full_like(v0, np.nan)
             f0 = f1
+            if self.options.f_max < math.inf:
+                f0 = np.clip(f0, -self.options.f_max, self.options.f_max)
         msg = L2F(v=v0, e_in=s.e1_in, e_hand=s.e_hand, e_lc=s.e_lc)
         return s, LeaderOut(f0=f0, f_lc=f_lc, alpha=alpha, margin=margin, msg=msg)
 
@@ -341,11 +364,18 @@ class FollowerHalf:
                     cost = np.where(keep, cost, 0.0)
                 v_fc = v_fc - c / dt
                 e_fc = e_fc - cost
+            v_max = self.options.v_max
+            if v_max < math.inf and (np.abs(v2 - v_fc) > v_max).any():  # robot saturation
+                v3_sat = np.clip(v2 - v_fc, -v_max, v_max)
+                e_fc = e_fc + dt * f3 * (v2 - v_fc - v3_sat)  # E_Fc counts the velocity removed
+                v_fc = v2 - v3_sat
             margin = budget - e2_out
             margin += e_fc
         else:
             v_fc = np.zeros_like(v2)
             margin = np.full_like(v2, np.nan)
+            if self.options.v_max < math.inf:
+                v_fc = v2 - np.clip(v2, -self.options.v_max, self.options.v_max)
         v3 = v2 - v_fc
         p_ret = f3 * v3
         np.minimum(p_ret, 0.0, out=p_ret)

@@ -1,0 +1,176 @@
+"""Hostile input on every key the leader and follower subscribe to, from a real Zenoh
+peer on loopback, while they run: nothing crashes, nothing malformed reaches a
+controller, the counters say what was dropped, and a flood does not stall the loop."""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from teleop.link import zenoh_config
+from teleop.recording import load
+
+from .conftest import ROOT
+from .live import free_port, poll, rows
+
+
+def spawn(role: str, *args: str) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, "-m", "teleop", role, *args], cwd=ROOT, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def link_stats(stderr: str) -> dict[str, object]:
+    m = re.search(r"link (\{.*\})", stderr)
+    assert m, stderr
+    return ast.literal_eval(m.group(1))
+
+
+def hostile_payloads(real: bytes) -> list[bytes]:
+    """Malformed or hostile variants of a captured real packet, plus junk."""
+    obj = msgpack.unpackb(real, raw=False)
+    rng = np.random.default_rng(3)
+    out = [rng.bytes(n) for n in (0, 1, 7, 64, 1000)]  # random bytes
+    out += [real[: len(real) // 2], real[:-1]]  # truncated msgpack
+    out.append(msgpack.packb([1, 2, 3]))  # not a map
+    out.append(msgpack.packb("hello"))
+    for field, value in [
+        ("ver", 2),
+        ("ver", "1"),
+        ("seq", "x"),
+        ("seq", -5),
+        ("run", 1.5),
+        ("t", "now"),
+        ("dt", float("nan")),
+        ("k", "zzz"),
+        ("echo", [1]),
+        ("echo", "x"),
+    ]:  # wrong types, wrong version
+        bad = dict(obj)
+        bad[field] = value
+        out.append(msgpack.packb(bad))
+    signal_keys = [k for k, v in obj.items() if isinstance(v, list) and k != "echo"]
+    for key in signal_keys:
+        for value in (
+            [1.0, 2.0, 3.0],
+            [float("nan")],
+            [float("inf")],
+            [-float("inf")],
+            ["a"],
+            5.0,
+            [0.0] * 1_000_000,
+        ):  # wrong DoF, NaN, ±inf, wrong type, huge array
+            bad = dict(obj)
+            bad[key] = value
+            out.append(msgpack.packb(bad))
+    far = dict(obj)
+    far["seq"] = obj["seq"] + 10**9  # far-future sequence number of the live run
+    out.append(msgpack.packb(far))
+    future_run = dict(obj)
+    future_run["run"] = obj["run"] + 10**15  # a run id from the far future
+    out.append(msgpack.packb(future_run))
+    return out
+
+
+@pytest.mark.live
+def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Path) -> None:
+    pl, pf = free_port(), free_port()
+    s = ["--session", "hostile"]
+    lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
+    fol = spawn("follower", *s, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}",
+                "--record", str(frec))  # fmt: skip
+    lead = spawn("leader", *s, "--listen", f"tcp/127.0.0.1:{pl}", "--record", str(lrec))
+    sess = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{pl}", f"tcp/127.0.0.1:{pf}"]))
+    captured: dict[str, bytes] = {}
+    subs = [
+        sess.declare_subscriber(
+            f"teleop/hostile/{d}/rx", lambda smp, d=d: captured.__setitem__(d, smp.payload.to_bytes())
+        )
+        for d in ("l2f", "f2l")
+    ]
+    try:
+        poll(lambda: len(captured) == 2 and rows(lrec) is not None, 30, "both sides publishing")
+        pubs = {d: sess.declare_publisher(f"teleop/hostile/{d}/rx") for d in ("l2f", "f2l")}
+        target = sess.declare_publisher("teleop/hostile/leader/target")
+        sent = 0
+        for d in ("l2f", "f2l"):
+            for i, payload in enumerate(hostile_payloads(captured[d])):
+                pubs[d].put(payload)
+                sent += 1
+                if i % 4 == 3:
+                    time.sleep(0.002)  # pacing (below RX_RING per tick), not synchronisation
+            pubs[d].put(captured[d])  # a replay of a real packet: stale or duplicate
+        for junk in (b"", b"\x00\xff", msgpack.packb({"x": [1, 2], "k": 10, "enabled": True}),
+                     msgpack.packb({"x": [float("nan")] * 3, "k": 10, "enabled": True}),
+                     msgpack.packb({"x": [0, 0, 0], "k": 1e9, "enabled": True})):  # fmt: skip
+            target.put(junk)
+        # Flood: replays of the latest real packets on both inputs at 50× the 1 kHz rate
+        # (50,000 packets/s per key, paced in 10 ms slots), for 2 s.
+        t_flood = time.monotonic()
+        n_flood = 0
+        stop = threading.Event()
+
+        def flood(d: str) -> None:
+            nonlocal n_flood
+            slot = time.monotonic()
+            while not stop.is_set():
+                for _ in range(500):
+                    pubs[d].put(captured[d])
+                n_flood += 500
+                slot += 0.01
+                time.sleep(max(0.0, slot - time.monotonic()))
+
+        threads = [threading.Thread(target=flood, args=(d,)) for d in ("l2f", "f2l")]
+        for th in threads:
+            th.start()
+        time.sleep(2.0)  # the flood's length, not a synchronisation
+        stop.set()
+        for th in threads:
+            th.join()
+        t_end = time.monotonic()
+        flood_rate = n_flood / (t_end - t_flood)
+        poll(lambda: (r := rows(lrec)) is not None and r["wall"][-1] > t_end + 1.0, 20, "a second after the flood")
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        sess.close()
+        for p in (lead, fol):
+            p.send_signal(signal.SIGTERM)
+    outs = [p.communicate(timeout=30) for p in (lead, fol)]
+    assert lead.returncode == 0 and fol.returncode == 0, outs
+    stats = {"leader": link_stats(outs[0][1]), "follower": link_stats(outs[1][1])}
+    for role, st in stats.items():
+        assert st["malformed"] >= 20, (role, st)  # the malformed variants, counted (test_wire checks each)
+        assert st["stale"] + st["duplicate"] >= 1000, (role, st)  # flood packets decoded and dropped
+        assert st["overrun"] >= 100, (role, st)  # ticks that found the ring full: the rest dropped undecoded
+    L, F = load(lrec), load(frec)
+    for rec, fields in ((L, ("f1", "f0", "margin", "x0")), (F, ("v2", "v3", "margin", "x3"))):
+        for f in fields:
+            assert np.isfinite(rec[f]).all(), f  # nothing malformed reached a controller
+        assert np.nanmin(rec["margin"]) >= -1e-9
+        k = np.round(rec["t"] / np.median(np.diff(rec["t"]))).astype(int)
+        assert np.all(np.diff(k) == 1)  # no tick lost, flood or not
+    assert np.abs(F["v2"]).max() < 10.0  # the wrong-DoF and huge packets never set a velocity
+    during = (L["wall"] >= t_flood) & (L["wall"] <= t_end)
+    p99 = float(np.percentile(L["lateness"][during], 99))
+    before = (L["wall"] < t_flood) & (L["wall"] > L["wall"][0] + 0.5)
+    p99_before = float(np.percentile(L["lateness"][before], 99))
+    late = L["lateness"][during]
+    print(f"flood {flood_rate:,.0f} msg/s, leader lateness p99 {p99 * 1e3:.2f} ms during it "
+          f"({p99_before * 1e3:.2f} ms before), max {late.max() * 1e3:.1f} ms, >2 ms: {(late > 0.002).sum()}, "
+          f"stats {stats}")  # fmt: skip
+    assert p99 < 0.005  # the loop keeps its deadline under a flood (generous for 2 shared cores)

@@ -1,0 +1,133 @@
+"""Isolation and access: TLS between leader and follower on loopback with certificates
+made here, a peer with the wrong CA cannot join, two sessions on one machine never see
+each other's data, and bad process input exits 2 with nothing started."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .live import finish, free_port, poll, rows, start, stop
+
+
+def openssl(*args: str, cwd: Path) -> None:
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+def make_ca(d: Path, name: str) -> None:
+    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.pem",
+            "-days", "2", "-subj", f"/CN={name}", cwd=d)  # fmt: skip
+
+
+def make_leader_cert(d: Path, ca: str) -> None:
+    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "leader.key", "-out", "leader.csr",
+            "-subj", "/CN=leader", cwd=d)  # fmt: skip
+    (d / "san.cnf").write_text("subjectAltName=IP:127.0.0.1\n")
+    openssl("x509", "-req", "-in", "leader.csr", "-CA", f"{ca}.pem", "-CAkey", f"{ca}.key", "-CAcreateserial",
+            "-out", "leader.pem", "-days", "2", "-extfile", "san.cnf", cwd=d)  # fmt: skip
+
+
+def json5(path: Path, body: str) -> Path:
+    path.write_text(body)
+    return path
+
+
+@pytest.mark.live
+def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path) -> None:
+    make_ca(tmp_path, "ca")
+    make_ca(tmp_path, "other-ca")
+    make_leader_cert(tmp_path, "ca")
+    port = free_port()
+    lead_conf = json5(
+        tmp_path / "leader.json5",
+        f"""{{
+      mode: "peer", scouting: {{ multicast: {{ enabled: false }} }},
+      listen: {{ endpoints: ["tls/127.0.0.1:{port}"] }},
+      transport: {{ link: {{ tls: {{ listen_certificate: "{tmp_path}/leader.pem",
+                                    listen_private_key: "{tmp_path}/leader.key" }} }} }} }}""",
+    )
+
+    def follower_conf(ca: str) -> Path:
+        return json5(
+            tmp_path / f"follower-{ca}.json5",
+            f"""{{
+          mode: "peer", scouting: {{ multicast: {{ enabled: false }} }},
+          connect: {{ endpoints: ["tls/127.0.0.1:{port}"],
+                      retry: {{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }} }},
+          transport: {{ link: {{ tls: {{ root_ca_certificate: "{tmp_path}/{ca}.pem" }} }} }} }}""",
+        )
+
+    lrec, good, bad = tmp_path / "l.rec", tmp_path / "good.rec", tmp_path / "bad.rec"
+    lead = start("leader", "--session", "tls", "--zenoh-config", str(lead_conf), "--record", str(lrec))
+    intruder = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("other-ca")),
+                     "--record", str(bad))  # fmt: skip
+    try:
+        # The intruder never gets a packet through the TLS handshake ...
+        poll(lambda: (r := rows(bad)) is not None and len(r["t"]) > 3000, 30, "intruder running 3 s")
+        assert not (rows(bad)["fresh"] > 0).any()  # type: ignore[index]
+        assert not (rows(lrec)["fresh"] > 0).any()  # type: ignore[index]
+        # ... while the follower with the right CA connects and teleoperates.
+        fol = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("ca")), "--record", str(good))
+        try:
+            poll(lambda: (r := rows(good)) is not None and r["fresh"].sum() > 500, 30, "TLS follower fresh")
+            poll(lambda: (r := rows(lrec)) is not None and r["fresh"].sum() > 500, 30, "leader fresh over TLS")
+        finally:
+            assert stop(fol)[0] == 0
+    finally:
+        for p in (lead, intruder):
+            stop(p)
+    assert not (rows(bad)["fresh"] > 0).any()  # type: ignore[index]
+
+
+@pytest.mark.live
+def test_two_sessions_on_one_machine_never_see_each_other(tmp_path: Path) -> None:
+    """Two pairs share one Zenoh mesh (the second pair connects to the first leader)."""
+    p1 = free_port()
+    recs = {n: tmp_path / f"{n}.rec" for n in ("l1", "f1", "l2", "f2")}
+    procs = [
+        start("leader", "--session", "one", "--listen", f"tcp/127.0.0.1:{p1}", "--record", str(recs["l1"])),
+        start("follower", "--session", "one", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["f1"]),
+              "--set", "follower.environment.damping=30"),
+        start("leader", "--session", "two", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["l2"]),
+              "--set", "leader.force.amplitude=20"),
+        start("follower", "--session", "two", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["f2"])),
+    ]  # fmt: skip
+    try:
+        for n in recs:
+            poll(lambda n=n: (r := rows(recs[n])) is not None and r["fresh"].sum() > 1500, 40, f"{n} fresh")
+    finally:
+        for p in procs:
+            assert stop(p)[0] == 0
+    f1, f2 = rows(recs["f1"]), rows(recs["f2"])
+    l1, l2 = rows(recs["l1"]), rows(recs["l2"])
+    assert f1 is not None and f2 is not None and l1 is not None and l2 is not None
+    # Each follower tracks its own leader only: session two's hand is pushed 5× less hard.
+    assert np.abs(l2["x0"]).max() < 0.5 * np.abs(l1["x0"]).max()
+    assert np.abs(f2["x3"]).max() < 0.5 * np.abs(f1["x3"]).max()
+    assert np.abs(f2["v2"]).max() < 0.5 * np.abs(f1["v2"]).max()
+
+
+@pytest.mark.parametrize(
+    ("role", "args", "needle"),
+    [
+        ("leader", ["--config", "/nonexistent.yaml"], "/nonexistent.yaml"),
+        ("follower", ["--set", "follower.period=-1"], "follower.period"),
+        ("leader", ["--set", "leader.nope=1"], "leader.nope"),
+        ("follower", ["--listen", "tcp/10.255.255.1:7447"], "10.255.255.1"),  # not an address of this machine
+        ("leader", ["--connect", "not-an-endpoint"], "not-an-endpoint"),
+        ("netem", ["--set", "l2f.delay.base=-1"], "l2f.delay.base"),
+        ("netem", ["--config", "/nonexistent-netem.yaml"], "/nonexistent-netem.yaml"),
+        ("dashboard", ["--host", "0.0.0.0"], "--token"),
+        ("leader", ["--zenoh-config", "/nonexistent.json5"], "/nonexistent.json5"),
+    ],
+)
+def test_bad_process_input_exits_2_with_one_message(role: str, args: list[str], needle: str, tmp_path: Path) -> None:
+    rec = tmp_path / "r.rec"
+    extra = ["--record", str(rec)] if role in ("leader", "follower") else []
+    code, err = finish(start(role, "--session", "bad", *args, *extra), 60)
+    assert code == 2, err
+    assert needle in err and err.strip().count("\n") < 3, err  # one clear message
+    assert not rec.exists()  # nothing started
