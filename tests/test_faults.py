@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from teleop.reliability import FAULTS, LIMITS, fault_config, run_fault
@@ -27,3 +28,23 @@ def test_fault_keeps_invariants_bounds_safe_state_and_resumes(fault, tmp_path: P
     if fault.outage is not None and fault.outage[1] - fault.outage[0] > TIMEOUT + 0.02:
         for side in (lead, fol):  # the gap is longer than the timeout: safe state, in time
             assert side["safe_s"] is not None and side["safe_s"] <= TIMEOUT + 0.03, r
+
+
+@pytest.mark.live
+def test_sigkill_leaves_a_recording_that_loads_up_to_its_last_flush(tmp_path: Path) -> None:
+    import time
+
+    from teleop.recording import load
+
+    from .live import free_port, poll, rows, start
+
+    rec = tmp_path / "l.rec"
+    p = start("leader", "--listen", f"tcp/127.0.0.1:{free_port()}", "--record", str(rec), "--session", "kill9")
+    poll(lambda: (r := rows(rec)) is not None and len(r["t"]) > 1500, 30, "1.5 s recorded")
+    t_kill = time.monotonic()
+    p.kill()
+    p.wait()
+    r = load(rec)  # the truncated tail (a partial row or block) is ignored, the rest loads
+    flush = fault_config()["live"]["flush_interval"]
+    assert t_kill - r["wall"][-1] <= flush + 0.1  # lost at most one flush interval
+    assert np.all(np.diff(r["t"]) > 0) and np.isfinite(r["margin"]).all()
