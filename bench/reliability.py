@@ -32,8 +32,10 @@ def main() -> None:
     results += [run_kill(v, root / f"kill-{v}") for v in ("leader", "follower", "netem")]
     (root / "results.json").write_text(json.dumps(results, indent=1))
     print(f"Limits: |f0| ≤ {LIMITS['f_max']:g} N, |v3| ≤ {LIMITS['v_max']:g} m/s; times in ms.\n")
-    print("| fault | leader → safe | leader resumed | follower → safe | follower resumed | min margin L / F, J "
-          "| max \\|f0\\| N / \\|v3\\| m/s | killed side: recording lost |")
+    print(
+        "| fault | leader → safe | leader resumed | follower → safe | follower resumed | min margin L / F, J "
+        "| max \\|f0\\| N / \\|v3\\| m/s | killed side: recording lost |"
+    )
     print("|---|---:|---:|---:|---:|---|---|---|")
     for r in results:
         lead, fol = r["leader"], r["follower"]

@@ -40,6 +40,12 @@ def link_stats(stderr: str) -> dict[str, object]:
     return ast.literal_eval(m.group(1))
 
 
+def skipped(stderr: str) -> int:
+    m = re.search(r"skipped (\d+)", stderr)
+    assert m, stderr
+    return int(m.group(1))
+
+
 def hostile_payloads(real: bytes) -> list[bytes]:
     """Malformed or hostile variants of a captured real packet, plus junk."""
     obj = msgpack.unpackb(real, raw=False)
@@ -157,13 +163,14 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
         assert st["malformed"] >= 20, (role, st)  # the malformed variants, counted (test_wire checks each)
         assert st["stale"] + st["duplicate"] >= 1000, (role, st)  # flood packets decoded and dropped
         assert st["overrun"] >= 100, (role, st)  # ticks that found the ring full: the rest dropped undecoded
+    assert skipped(outs[0][1]) == 0 and skipped(outs[1][1]) == 0, outs  # no tick dropped by the loop
     L, F = load(lrec), load(frec)
     for rec, fields in ((L, ("f1", "f0", "margin", "x0")), (F, ("v2", "v3", "margin", "x3"))):
         for f in fields:
             assert np.isfinite(rec[f]).all(), f  # nothing malformed reached a controller
         assert np.nanmin(rec["margin"]) >= -1e-9
         k = np.round(rec["t"] / np.median(np.diff(rec["t"]))).astype(int)
-        assert np.all(np.diff(k) == 1)  # no tick lost, flood or not
+        assert np.all(np.diff(k) == 1)  # every tick recorded
     assert np.abs(F["v2"]).max() < 10.0  # the wrong-DoF and huge packets never set a velocity
     during = (L["wall"] >= t_flood) & (L["wall"] <= t_end)
     p99 = float(np.percentile(L["lateness"][during], 99))

@@ -4,6 +4,7 @@ each other's data, and bad process input exits 2 with nothing started."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -36,6 +37,7 @@ def json5(path: Path, body: str) -> Path:
 
 
 @pytest.mark.live
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl (.ci/run installs it)")
 def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path) -> None:
     make_ca(tmp_path, "ca")
     make_ca(tmp_path, "other-ca")
