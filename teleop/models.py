@@ -254,6 +254,11 @@ class Environment:
     position: Array | float
     yield_tau: float = 2.0
 
+    @functools.cached_property
+    def massless(self) -> bool:
+        """True when every trial's ``mass`` is 0 (the acceleration term is skipped)."""
+        return not np.any(self.mass)
+
     @classmethod
     def stack(cls, params: list[EnvironmentParams]) -> Environment:
         """One batched environment from per-trial parameters (same ``kind``)."""
@@ -279,8 +284,10 @@ class Environment:
     def force(self, s: RobotState, dt: float) -> Array:
         """Measured environment force ``f3`` (N) at the start of a follower tick."""
         if self.kind == "spring_damper":
-            a = (s.v - s.v_prev) / dt
-            return self.stiffness * s.x + self.damping * s.v + self.mass * a
+            f = self.stiffness * s.x + self.damping * s.v
+            if self.massless:
+                return f
+            return f + self.mass * ((s.v - s.v_prev) / dt)
         if self.kind == "wall":
             depth = s.x - self.position
             return np.where(depth > 0, np.maximum(self.stiffness * depth + self.damping * s.v, 0.0), 0.0)

@@ -28,6 +28,7 @@ lost, duplicated or reordered packet can only make the receiver more conservativ
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
@@ -325,12 +326,17 @@ class FollowerHalf:
         return np.where(np.abs(f3) > self.options.eps_f, np.maximum(-eta, 0.0), 0.0)
 
     def correction(self, dx: Array) -> Array:
-        """Wanted drift correction ``c`` for drift ``dx`` (m), before the energy limit."""
+        """Wanted drift correction ``c`` for drift ``dx`` (m), before the energy limit:
+        ``clip(Δx·min(1, ΔT_F/τ), ±v_max·ΔT_F)``."""
+        gain, cap = self._drift_law
+        return np.minimum(np.maximum(dx * gain, -cap), cap)
+
+    @functools.cached_property
+    def _drift_law(self) -> tuple[float, float]:
         opts = self.options
         assert isinstance(opts, DriftOptions)
         gain = 1.0 if opts.drift_tau <= self.dt else self.dt / opts.drift_tau
-        cap = opts.drift_v_max * self.dt
-        return np.clip(dx * gain, -cap, cap)
+        return gain, opts.drift_v_max * self.dt
 
     def step(self, s: FollowerState, f3: Array, rx: L2F) -> tuple[FollowerState, FollowerOut]:
         """Advance one follower tick; see the class docstring for the equations."""
@@ -354,11 +360,11 @@ class FollowerHalf:
                 # (η_F + d) ≥ 0 wherever the PC could act. Applied only where η_F ≥ 0.
                 cost = f3 * c
                 headroom = np.maximum(eta + d, 0.0)
-                over = (cost > headroom) & (eta >= 0)
+                keep = eta >= 0
+                over = (cost > headroom) & keep
                 if over.any():  # shrink the costly correction to what the margin pays
                     c = np.where(over, c * (headroom / np.where(over, cost, 1.0)), c)
                     cost = f3 * c
-                keep = eta >= 0
                 if not keep.all():
                     c = np.where(keep, c, 0.0)
                     cost = np.where(keep, cost, 0.0)
