@@ -133,3 +133,60 @@ def test_bad_process_input_exits_2_with_one_message(role: str, args: list[str], 
     assert code == 2, err
     assert needle in err and err.strip().count("\n") < 3, err  # one clear message
     assert not rec.exists()  # nothing started
+
+
+@pytest.mark.live
+def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path: Path) -> None:
+    """The leader authenticates peers by user/password and denies ``put`` in the session
+    to the ``viewer`` user: a wrong password never joins, a viewer sees the leader's
+    stream but cannot steer it, the follower with its credentials teleoperates."""
+    (tmp_path / "users.txt").write_text("follower:f-pass\nviewer:v-pass\n")
+    port = free_port()
+    acl = (
+        '{ enabled: true, default_permission: "allow",'
+        '  rules: [{ id: "no-steer", messages: ["put"], flows: ["ingress"], permission: "deny",'
+        '            key_exprs: ["teleop/acl/**"] }],'
+        '  subjects: [{ id: "viewers", usernames: ["viewer"] }],'
+        '  policies: [{ rules: ["no-steer"], subjects: ["viewers"] }] }'
+    )
+    lead_conf = json5(
+        tmp_path / "leader.json5",
+        f"""{{
+      mode: "peer", scouting: {{ multicast: {{ enabled: false }} }},
+      listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},
+      transport: {{ auth: {{ usrpwd: {{ dictionary_file: "{tmp_path}/users.txt" }} }} }},
+      access_control: {acl} }}""",
+    )
+
+    def peer_conf(user: str, password: str) -> Path:
+        return json5(
+            tmp_path / f"{user}-{password}.json5",
+            f"""{{
+          mode: "peer", scouting: {{ multicast: {{ enabled: false }} }},
+          connect: {{ endpoints: ["tcp/127.0.0.1:{port}"],
+                      retry: {{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }} }},
+          transport: {{ auth: {{ usrpwd: {{ user: "{user}", password: "{password}" }} }} }} }}""",
+        )
+
+    recs = {n: tmp_path / f"{n}.rec" for n in ("leader", "intruder", "viewer", "follower")}
+    s = ["--session", "acl"]
+    lead = start("leader", *s, "--zenoh-config", str(lead_conf), "--record", str(recs["leader"]))
+    intruder = start("follower", *s, "--zenoh-config", str(peer_conf("follower", "guess")),
+                     "--record", str(recs["intruder"]))  # fmt: skip
+    viewer = start(
+        "follower", *s, "--zenoh-config", str(peer_conf("viewer", "v-pass")), "--record", str(recs["viewer"])
+    )
+    try:
+        poll(lambda: (r := rows(recs["viewer"])) is not None and r["fresh"].sum() > 1000, 30, "viewer sees the leader")
+        poll(lambda: (r := rows(recs["intruder"])) is not None and len(r["t"]) > 2000, 30, "intruder running")
+        assert not (rows(recs["intruder"])["fresh"] > 0).any()  # type: ignore[index]  # never joined
+        assert not (rows(recs["leader"])["fresh"] > 0).any()  # type: ignore[index]  # nobody steered it
+        fol = start("follower", *s, "--zenoh-config", str(peer_conf("follower", "f-pass")),
+                    "--record", str(recs["follower"]))  # fmt: skip
+        try:
+            poll(lambda: (r := rows(recs["leader"])) is not None and r["fresh"].sum() > 500, 30, "follower steers")
+        finally:
+            assert stop(fol)[0] == 0
+    finally:
+        for p in (lead, intruder, viewer):
+            stop(p)
