@@ -122,7 +122,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     _check_env(args, cfg)
     if args.out is not None:  # validate before the (possibly long) run
         check_out(args.out)
-    res = simulate([cfg])
+    from tqdm import tqdm
+
+    n_events = round(cfg.duration / cfg.leader.period) + round(cfg.duration / cfg.follower.period)
+    with tqdm(total=n_events, desc="sim", unit="tick", unit_scale=True, disable=None, leave=False) as bar:
+        res = simulate([cfg], progress=lambda i: bar.update(i - bar.n))
     row: dict[str, Any] = {
         "stabilizer": cfg.stabilizer.name,
         "delay_s": cfg.channel.l2f.delay.base,
