@@ -169,9 +169,7 @@ class _Recorder:
         self.items = list(self.chunks.items())
         # Stored trial-major, (batch, dof, n), so that per-trial analysis (ranking) reads
         # contiguous memory; :meth:`series` gives the documented (n, batch, dof) views.
-        # np.full, not np.zeros: touch the pages once, sequentially, instead of faulting them
-        # in one at a time from the scattered flush writes (10× slower on a 50 s trial).
-        self._kept = {name: np.full((*shape, n), 0.0, dtype) for name in self.chunks if name in keep}
+        self._kept = {name: np.zeros((*shape, n), dtype) for name in self.chunks if name in keep}
         self.done = 0
 
     def series(self) -> dict[str, np.ndarray]:
