@@ -31,12 +31,6 @@ from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
 from teleop.wire import Kind, Packet, Receiver
 
-#: Received packets held in zenoh's ring (newest kept) and decoded per tick at most; a
-#: legitimate peer sends one or two per tick.
-RX_RING = 16
-#: While waiting for the next tick the ring is drained every RX_POLL s (arrival-time precision).
-RX_POLL = 0.00025
-
 #: Shipped scenario of the live processes (used when --config is not given).
 LIVE_DEFAULTS: dict[str, Any] = {
     "follower": {"period": 0.00125},
@@ -195,10 +189,9 @@ def run_process(
                                     flush_interval=cfg.live.flush_interval)  # fmt: skip
             except OSError as e:
                 raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
-        # Received samples wait in a small ring in zenoh's (Rust) runtime and are drained by
-        # the control loop while it waits for its next tick: a flood then costs no Python work
-        # beyond RX_RING decodes per tick (the ring keeps the newest), so it cannot starve the loop.
-        sub = session.declare_subscriber(keys.rx(rx_kind), zenoh.handlers.RingChannel(RX_RING))
+        # The callback stamps the arrival and hands the bytes to the receiver, whose flood
+        # guard drops what exceeds a sane packet rate before decoding (teleop.wire.Receiver).
+        session.declare_subscriber(keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic()))
         out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
         pub = session.declare_publisher(
             out_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
@@ -224,22 +217,11 @@ def run_process(
         def extra() -> dict[str, Any]:
             return {"loop": rate.stats.summary(), "link": receiver.stats.as_dict()}
 
-        budget = [RX_RING]  # decodes left in this tick
-
-        def drain() -> None:
-            while budget[0] > 0 and (sample := sub.try_recv()) is not None:
-                budget[0] -= 1
-                receiver.offer(sample.payload.to_bytes(), time.monotonic())
-
         k = 0
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
         cpu0, wall0 = _cpu_seconds(), time.monotonic()
         while not stop.is_set() and k < n_ticks:
-            lateness = rate.wait(idle=drain, every=RX_POLL)
-            drain()
-            if budget[0] == 0:  # this tick's decode budget is spent: a flood, the ring drops the oldest
-                receiver.stats.overrun += 1
-            budget[0] = RX_RING
+            lateness = rate.wait()
             now = time.monotonic()
             receiver.release(now)
             pkt, arrival = receiver.latest()

@@ -98,25 +98,12 @@ class Rate:
         """Due time of the next tick, s."""
         return self.t0 + self._k * self.period
 
-    def wait(self, idle: Callable[[], None] | None = None, every: float = 0.00025) -> float:
-        """Sleep until the next tick is due; return its lateness (s, ≥ 0).
-
-        With ``idle``, the sleep is cut in slices of at most ``every`` s and ``idle()`` runs
-        between them (the live processes drain their receive ring there, so arrival times
-        are known to ``every`` s rather than to a tick).
-        """
+    def wait(self) -> float:
+        """Sleep until the next tick is due; return its lateness (s, ≥ 0)."""
         due = self.deadline
         now = self.clock()
         if now < due:
-            if idle is None:
-                self._sleep(due - now)
-            else:
-                while True:
-                    idle()
-                    now = self.clock()
-                    if now >= due:
-                        break
-                    self._sleep(min(every, due - now))
+            self._sleep(due - now)
             now = self.clock()
         behind = int((now - due) / self.period)
         if behind > self.max_catchup:

@@ -211,24 +211,39 @@ class Receiver:
     one: the highest sequence number of the current run wins; a packet from a new
     ``run`` (the peer restarted) replaces everything and is counted in ``restarts``.
 
-    The live processes bound the work a flood can cause before ``offer``: packets wait
-    in a small ring (``teleop.process.RX_RING``) drained once per tick; ``overrun``
-    counts the ticks that found the ring full (the transport then dropped the oldest).
+    A flood guard runs before any decoding: a token bucket of ``burst`` packets refilled
+    at ``max_rate`` packets/s. Packets beyond it are dropped undecoded and counted in
+    ``overrun``, so a flood costs the transport thread a counter update per packet
+    instead of a decode (a legitimate peer sends at most a few kHz, duplicates included).
 
     Attributes:
         kind: Direction received.
         dof: Expected degrees of freedom.
+        max_rate: Packets per second decoded at most, sustained.
+        burst: Packets decoded at most in one burst.
     """
 
     kind: Kind
     dof: int
+    max_rate: float = 5000.0
+    burst: float = 200.0
     stats: LinkStats = field(default_factory=LinkStats)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _best: Packet | None = field(default=None, repr=False)
     _arrival: float = field(default=-math.inf, repr=False)
+    _tokens: float = field(default=-1.0, repr=False)
+    _refilled: float = field(default=0.0, repr=False)
 
     def offer(self, data: bytes, now: float) -> bool:
         """Consider one raw packet received at ``now`` (s); True if it became the freshest."""
+        if self._tokens < 0:  # the first packet finds a full bucket
+            self._tokens, self._refilled = self.burst, now
+        self._tokens = min(self.burst, self._tokens + (now - self._refilled) * self.max_rate)
+        self._refilled = now
+        if self._tokens < 1.0:  # (offer runs on one transport thread: no lock needed here)
+            self.stats.overrun += 1
+            return False
+        self._tokens -= 1.0
         try:
             pkt = decode(data, self.kind, self.dof)
         except MalformedPacket as e:

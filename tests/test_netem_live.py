@@ -52,20 +52,29 @@ def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_pat
         poll(lambda: (r := rows(rec)) is not None and r["wall"][-1] > t_change + 1.5, 20, "rows after the change")
         got = json.loads(netem_cli("get", "--session", "rtt", "--connect", ep).stdout)
         assert got["stats"]["l2f"]["received"] > 1000 and got["stats"]["l2f"]["configured_delay_s"] == 0.05
+        # No delay: the round trip of transport and processing alone, measured the same way.
+        t_ask0 = time.monotonic()
+        assert netem_cli("set", "--session", "rtt", "--connect", ep, "--delay", "0").returncode == 0
+        t_zero = time.monotonic()
+        poll(lambda: (r := rows(rec)) is not None and r["wall"][-1] > t_zero + 1.5, 20, "rows without delay")
     finally:
         for p in (lead, fol, net):
             stop(p)
     R = rows(rec)
     assert R is not None
     before = (R["wall"] < t_ask) & (R["wall"] > R["wall"][0] + 1.0)
-    after = R["wall"] > t_change + 0.5
+    after = (R["wall"] > t_change + 0.5) & (R["wall"] < t_ask0)
+    base = R["wall"] > t_zero + 0.5
     rtt_before, rtt_after = np.nanmedian(R["rtt"][before]), np.nanmedian(R["rtt"][after])
-    # Never below the configured 200 ms (nothing released early); above it only by the
-    # transport: four zenoh-python hops (~0.25 ms each) and two release residuals. Run
-    # alone this is 201.5-202 ms; the bound leaves room for this test's own polling load.
-    assert 0.200 <= rtt_before < 0.203, rtt_before
-    # The change took effect (looser: the polling and CLI processes load the 2 cores).
-    assert abs(rtt_after - 0.100) < 0.005, rtt_after
+    rtt_base = np.nanmedian(R["rtt"][base])
+    # Never below the configured 200 ms (nothing released early). Above it by the
+    # transport and processing (four zenoh-python hops and two release residuals: about
+    # 1.5 ms here when idle, more when these 2 cores are loaded), which the zero-delay
+    # round trip measures: the delay the proxy added is 200 ms ± 2 ms.
+    assert rtt_before >= 0.200, rtt_before
+    assert rtt_base < 0.010, rtt_base
+    assert abs((rtt_before - rtt_base) - 0.200) <= 0.002, (rtt_before, rtt_base)
+    assert abs((rtt_after - rtt_base) - 0.100) <= 0.002, (rtt_after, rtt_base)
     assert (R["margin"] >= -1e-9).all()
 
 
