@@ -41,13 +41,13 @@ def _pareto_std(u_tail: Array) -> Array:
 
 
 @functools.cache
-def _paretonormal_table() -> tuple[Array, Array]:
+def _paretonormal_table() -> Array:
     """Quantile table of tc-netem's paretonormal mix, ``(0.25·N + 0.75·P)/√0.625``.
 
     ``P`` is the standardised Pareto above, so the mix has mean 0 and standard deviation
     1 exactly (the theoretical values: a sample's moments are unstable in this tail).
     2¹⁸ draws from a fixed seed, sorted: the table through which the Gaussian process is
-    mapped, as netem's own tables are. Returns (probabilities, values).
+    mapped, as netem's own tables are.
     """
     rng = np.random.default_rng(20260101)
     n = 1 << 18
@@ -55,26 +55,24 @@ def _paretonormal_table() -> tuple[Array, Array]:
     return _table(x)
 
 
-def _table(sorted_samples: Array) -> tuple[Array, Array]:
-    n = len(sorted_samples)
-    probs = (np.arange(n) + 0.5) / n
-    for a in (probs, sorted_samples):
-        a.setflags(write=False)
-    return probs, sorted_samples
+def _table(sorted_samples: Array) -> Array:
+    """A quantile table: the sorted samples, read-only (order statistic ``i`` at ``(i + ½)/n``)."""
+    sorted_samples.setflags(write=False)
+    return sorted_samples
 
 
-def _quantile(table: tuple[Array, Array], u: Array) -> Array:
+def _quantile(table: Array, u: Array) -> Array:
     """Empirical quantile: linear between order statistics placed at ``(i + ½)/n``
     (the grid is uniform, so the position is computed, not searched)."""
-    x = table[1]
+    x = table
     n = len(x)
     pos = np.clip(np.asarray(u, dtype=float) * n - 0.5, 0.0, n - 1.0)
     i = np.minimum(pos.astype(np.intp), n - 2)
     return x[i] + (pos - i) * (x[i + 1] - x[i])
 
 
-def jitter_samples(path: str | None) -> tuple[Array, Array]:
-    """Quantile table (probabilities, sorted samples in s) of a ``table`` jitter file:
+def jitter_samples(path: str | None) -> Array:
+    """Quantile table (sorted samples, s) of a ``table`` jitter file:
     every number in it (``.npy``, or text separated by spaces, commas or newlines),
     read once per file version (path, mtime, size)."""
     if not path:
@@ -87,7 +85,7 @@ def jitter_samples(path: str | None) -> tuple[Array, Array]:
 
 
 @functools.lru_cache(maxsize=8)
-def _read_samples(path: str, mtime_ns: int, size: int) -> tuple[Array, Array]:
+def _read_samples(path: str, mtime_ns: int, size: int) -> Array:
     p = Path(path)
     try:
         raw = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None)
