@@ -32,6 +32,7 @@ import viser.uplot as up
 import zenoh
 
 from dashboard.buffers import Store
+from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
 from teleop.signals import stop_on_signals
@@ -82,11 +83,13 @@ class Dashboard:
         server: viser server.
         token: Control token (None: controls open, which ``--host`` forbids when public).
         rate: Plot update rate, Hz.
+        auth: Signs the controls sent (gizmo target, netem requests).
     """
 
     def __init__(self, session: zenoh.Session, keys: Keys, server: viser.ViserServer, token: str | None,
-                 rate: float = 25.0) -> None:  # fmt: skip
+                 rate: float = 25.0, auth: Authenticator | None = None) -> None:  # fmt: skip
         self.session, self.keys, self.server, self.token = session, keys, server, token
+        self.auth = auth if auth is not None else Authenticator(keys.session)
         self.rate = rate
         self.store = Store()
         self.alive: dict[str, bool] = {}
@@ -247,7 +250,8 @@ class Dashboard:
         assert client is not None
         try:
             replies = list(self.session.get(f"teleop/{self.keys.session}/netem/config",
-                                            payload=json.dumps(update).encode(), timeout=2.0))  # fmt: skip
+                                            payload=seal_request(self.auth, "netem", {"update": update}),
+                                            timeout=2.0))  # fmt: skip
         except Exception as e:
             client.add_notification(title="netem", body=str(e), color="red", auto_close_seconds=4.0)
             return
@@ -268,7 +272,8 @@ class Dashboard:
     def _publish_target(self) -> None:
         drive = getattr(self, "drive", {"enabled": False, "k": 200.0})
         pos = np.asarray(self.gizmo.position, dtype=float) - self.leader_origin
-        self.target_pub.put(msgpack.packb({"v": 1, "x": pos.tolist(), **drive}))
+        body = msgpack.packb({"v": 2, "x": pos.tolist(), **drive, "ts": time.time()})
+        self.target_pub.put(self.auth.seal("target", body))
 
     def _send_csv(self, client: viser.ClientHandle | None) -> None:
         if client is None:
@@ -494,6 +499,7 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh endpoint")
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    add_key_args(p)
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
@@ -509,6 +515,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     keys = Keys(args.session)
     connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
     conf = zenoh_config((), connect, args.zenoh_config)
+    auth = session_auth(args, keys.session, connect)
     stop, restore_signals = stop_on_signals()
     session = server = dash = None
     try:
@@ -518,7 +525,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         except OSError as e:
             raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
         server.gui.set_panel_label(f"teleop {args.session}")
-        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate)
+        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth)
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf

@@ -13,6 +13,7 @@ import time
 import msgpack
 import numpy as np
 
+from teleop.auth import Authenticator, ReplayGuard
 from teleop.config import Config
 from teleop.models import operator_init, operator_step
 from teleop.stabilizers import F2L, get
@@ -38,9 +39,12 @@ class LeaderNode:
 
     Args:
         cfg: The scenario; uses ``dof``, ``stabilizer``, ``leader`` and ``live``.
+        auth: Tags the packets sent and checks the gizmo targets received.
     """
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, auth: Authenticator) -> None:
+        self.auth = auth
+        self.replay = ReplayGuard()
         self.cfg = cfg
         self.dof = cfg.dof
         self.dt = cfg.leader.period
@@ -60,14 +64,22 @@ class LeaderNode:
         self.targets_refused = 0
 
     def on_target(self, data: bytes) -> None:
-        """A gizmo message ``{"x": [x, y, z], "k": N/m, "enabled": bool}`` (msgpack).
+        """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,
+        "ts": s since the epoch}`` (msgpack; :mod:`teleop.auth`).
 
         While enabled the exogenous force is a virtual spring ``f* = k·(x_target − x0)``
-        on the first three axes (others zero) instead of the scripted profile. Malformed
-        messages are counted in ``targets_refused`` and ignored.
+        on the first three axes (others zero) instead of the scripted profile. Messages
+        with a wrong tag, replayed or malformed are counted in ``targets_refused`` and
+        ignored.
         """
+        body = self.auth.open("target", data) if len(data) <= 1024 else None
+        if body is None:
+            self.targets_refused += 1
+            return
         try:
-            msg = msgpack.unpackb(data, raw=False)
+            msg = msgpack.unpackb(body, raw=False)
+            if not isinstance(msg, dict) or self.replay.check(data[:16], msg.get("ts")) is not None:
+                raise ValueError("stale or replayed target")
             x = np.asarray(msg["x"], dtype=float)
             k = float(msg["k"])
             enabled = msg["enabled"]
@@ -107,11 +119,11 @@ class LeaderNode:
         v0 = self.op.v
         t = k * self.dt
         f_star = self.force(t)
-        self.state, out = self.half.step(self.state, v0, rx)
+        self.state, out = self.half.step(self.state, v0, rx, self.op.x)
         self.op = operator_step(self.cfg.leader.operator, self.op, f_star, out.f0, self.dt)
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = encode("l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
+        data = encode(self.auth, "l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
         self.seq += 1
         row: dict[str, object] = {
             "t": t, "wall": now, "fresh": float(fresh), "gain": self.gain,

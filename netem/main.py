@@ -20,6 +20,7 @@ from typing import Any
 from netem import scenario as scen
 from netem import settings as st
 from netem.proxy import Proxy, open_log
+from teleop.auth import add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import DEFAULT_PORTS, Keys, default_endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
@@ -30,6 +31,7 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help="zenoh listen endpoint")
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh connect endpoint")
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    add_key_args(p)
 
 
 def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -71,13 +73,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.listen is not None or args.connect is not None or args.zenoh_config is not None:
         listen, connect = args.listen or [], args.connect or []
     conf = zenoh_config(listen, connect, args.zenoh_config)
+    auth = session_auth(args, keys.session, [*listen, *connect])
     log = open_log(args.log)
     stop, restore_signals = stop_on_signals()
     session = None
     proxy = None
     try:
         session = open_session(conf)
-        proxy = Proxy(session, keys, settings, log=log)
+        proxy = Proxy(session, keys, settings, log=log, auth=auth)
         if not args.quiet:
             print(f"teleop netem: session {args.session!r}, listening {listen} connecting {connect}",
                   file=sys.stderr, flush=True)  # fmt: skip
@@ -135,11 +138,14 @@ def _update_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return upd
 
 
-def query(args: argparse.Namespace, payload: bytes | None) -> dict[str, Any]:
-    """Send one query to the session's proxy; return its JSON reply."""
+def query(args: argparse.Namespace, update: dict[str, Any] | None) -> dict[str, Any]:
+    """Send one signed request (an update, or None to read) to the session's proxy;
+    return its JSON reply."""
     connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
     conf = zenoh_config((), connect, args.zenoh_config)
     keys = Keys(args.session)
+    auth = session_auth(args, keys.session, connect)
+    payload = seal_request(auth, "netem", {} if update is None else {"update": update})
     with open_session(conf) as z:
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
@@ -155,7 +161,7 @@ def cmd_set(args: argparse.Namespace) -> int:
     upd = _update_from_args(args)
     if not upd:
         raise ConfigError("netem set: nothing to change (see --help)")
-    rep = query(args, json.dumps(upd).encode())
+    rep = query(args, upd)
     print(json.dumps(rep) if args.json else json.dumps(rep["settings"], indent=1))
     return 0
 

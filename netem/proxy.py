@@ -29,6 +29,7 @@ from netem import settings as st
 from netem.engine import Decision, Impairer
 from netem.settings import DIRECTIONS, NetemSettings
 from teleop import config as cfgmod
+from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import ConfigError
 from teleop.link import Keys
 
@@ -81,8 +82,12 @@ class Proxy:
         settings: NetemSettings,
         log: TextIO | None = None,
         clock: Callable[[], float] = time.monotonic,
+        auth: Authenticator | None = None,
     ) -> None:
         self.session = session
+        self.auth = auth if auth is not None else Authenticator(keys.session)
+        self.replay = ReplayGuard()
+        self.refused = 0  # requests refused for a bad tag, a stale time or a replay
         self.keys = keys
         self.clock = clock
         self.start = clock()
@@ -231,6 +236,7 @@ class Proxy:
             return {
                 "settings": cfgmod.to_dict(self.settings),
                 "t": rel,
+                "refused": self.refused,
                 "stats": {
                     d: self.stats[d].summary(
                         queued[d], float(getattr(self.settings, d).delay.nominal(np.array([rel]))[0])
@@ -243,11 +249,14 @@ class Proxy:
         with query:
             try:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
-                if raw.strip():
-                    try:
-                        update = json.loads(raw)
-                    except ValueError as e:
-                        raise ConfigError(f"update: not JSON: {e}") from None
+                try:
+                    req = open_request(self.auth, "netem", raw, self.replay)
+                except ConfigError as e:
+                    if str(e).startswith("auth:"):
+                        self.refused += 1
+                    raise
+                update = req.get("update")
+                if update is not None:
                     self.apply(update)
                 query.reply(query.key_expr, json.dumps(self.snapshot()).encode())
             except ConfigError as e:

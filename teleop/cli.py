@@ -416,7 +416,27 @@ def build_parser() -> argparse.ArgumentParser:
     demo_args(sub.add_parser("demo", help="leader + follower + netem + dashboard on this machine"))
 
     status_args(sub.add_parser("status", help="who is alive in a session, live (like ros2 topic echo)"))
+    _add_keygen(sub)
     return parser
+
+
+def _add_keygen(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "keygen",
+        help="write a new session key file (hex, mode 0600)",
+        description="Write a new random 32-byte session key to FILE (hex, readable by its owner only). Copy it to "
+        "every machine of the session and give it to each process with --key-file FILE or TELEOP_KEY_FILE.",
+    )
+    p.add_argument("file", metavar="FILE", help="key file to create (refused if it exists)")
+    p.set_defaults(func=_cmd_keygen)
+
+
+def _cmd_keygen(args: argparse.Namespace) -> int:
+    from teleop.auth import write_key_file
+
+    path = write_key_file(args.file)
+    print(f"teleop keygen: wrote {path}; give it to every process of the session with --key-file {path}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -43,8 +43,9 @@ class StabilizerConfig:
         for key in self.options:
             if key not in known:
                 raise ConfigError(_unknown(f"stabilizer.options.{key}", key, known, f"for {self.name}"))
+        kinds = {f.name: str if isinstance(f.default, str) else float for f in dataclasses.fields(stab.options)}
         try:
-            return stab.options(**{k: _coerce(f"stabilizer.options.{k}", float, v) for k, v in self.options.items()})
+            return stab.options(**{k: _coerce(f"stabilizer.options.{k}", kinds[k], v) for k, v in self.options.items()})
         except ValueError as e:
             if isinstance(e, ConfigError):
                 raise

@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key
 from teleop.config import ConfigError
 from teleop.signals import stop_on_signals
 
@@ -37,6 +39,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
     p.add_argument("--token", help="dashboard control token (needed with a public --host)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
+    p.add_argument("--key-file", metavar="FILE", help="session key file (default: a new key for this run)")
     p.set_defaults(func=cmd_demo)
 
 
@@ -45,9 +48,10 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child before e
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
-def _spawn(args: list[str], quiet: bool = True) -> subprocess.Popen[bytes]:
+def _spawn(args: list[str], env: dict[str, str], quiet: bool = True) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
         [sys.executable, "-m", "teleop", *args],
+        env=env,
         preexec_fn=_die_with_parent,
         stdout=None if not quiet else subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -69,11 +73,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("netem", ["netem", *s, *net, "--quiet"]),
         ("dashboard", ["dashboard", *s, *dash]),
     ]
+    # One session key per run (unless the user gave one): every packet, gizmo target and
+    # netem request of the demo is authenticated, with nothing to set up.
+    env = dict(os.environ)
+    if load_key(getattr(args, "key_file", None)) is None:
+        env[ENV_KEY] = generate_key().hex()
+    elif args.key_file is not None:
+        env[ENV_KEY_FILE] = args.key_file
+        env.pop(ENV_KEY, None)
     stop, restore_signals = stop_on_signals()
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
         for name, a in specs:
-            procs[name] = _spawn(a)
+            procs[name] = _spawn(a, env)
         url = f"http://{args.host}:{args.port}/"
         print(f"teleop demo: session {args.session!r}, {args.stabilizer}, delay 100 + 20 sin(t) ms each way")
         print(f"teleop demo: dashboard at {url}  (Ctrl-C stops everything)", flush=True)

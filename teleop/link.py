@@ -101,6 +101,19 @@ def zenoh_config(
     return conf
 
 
+def config_endpoints(conf: zenoh.Config) -> list[str]:
+    """Every listen and connect endpoint a zenoh configuration names (per-mode lists included)."""
+    out: list[str] = []
+    for key in ("listen/endpoints", "connect/endpoints"):
+        try:
+            value = json.loads(conf.get_json(key))
+        except Exception:  # an absent key
+            continue
+        lists = value.values() if isinstance(value, dict) else [value]
+        out += [str(e) for eps in lists if isinstance(eps, list) for e in eps]
+    return out
+
+
 def default_endpoints(role: str, host: str = "127.0.0.1") -> tuple[list[str], list[str]]:
     """Embedded one-machine endpoints of ``role``: (listen, connect)."""
     mine = DEFAULT_PORTS.get(role)

@@ -19,6 +19,9 @@ if TYPE_CHECKING:
 #: Metric names in the order ``teleop sim --json`` prints them.
 METRICS = (
     "drift_mean_m",
+    "tracking_error_mean_m",
+    "tracking_error_p95_m",
+    "tracking_error_max_m",
     "spearman_v",
     "spearman_f",
     "max_abs_x3_m",
@@ -89,10 +92,35 @@ def _clean(x: float) -> float | None:
     return None if not math.isfinite(x) else float(x)
 
 
+def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, 95th percentile and max of the true tracking error per trial, m.
+
+    Args:
+        abs_err: ``|e| = |x0,rx − x3|`` per trial, shape ``(batch, n)`` (ticks × axes
+            flattened); NaN where the follower held no packet yet (not counted).
+
+    Returns:
+        Three arrays of shape ``(batch,)``; NaN for a trial with no packet at all.
+    """
+    b = abs_err.shape[0]
+    mean, p95, mx = (np.full(b, np.nan) for _ in range(3))
+    for i in range(b):
+        row = abs_err[i]
+        v = row[~np.isnan(row)] if np.isnan(row[0]) or np.isnan(row[-1]) else row
+        if len(v):
+            mean[i] = float(v.mean(dtype=np.float64))
+            p95[i] = float(np.percentile(v, 95))
+            mx[i] = float(v.max())
+    return mean, p95, mx
+
+
 def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
     """Per-trial metrics from a simulation that recorded the metric series.
 
-    * ``drift_mean_m``: mean over follower ticks of ``|x2 − x3|``, m.
+    * ``drift_mean_m``: mean over follower ticks of ``|x2 − x3|``, m (the paper's Δx).
+    * ``tracking_error_mean_m`` / ``_p95_m`` / ``_max_m``: the true leader–follower
+      error ``|x0,rx − x3|`` over follower ticks and axes (``x0,rx``: the leader
+      position carried by the packet in use; ticks before the first packet excluded), m.
     * ``spearman_v``: Spearman(``v2``, ``v3``) over follower ticks.
     * ``spearman_f``: Spearman(``f1``, ``f0``) over leader ticks.
     * ``max_abs_x3_m``: max ``|x3|``, m. ``final_abs_v3_mps``: ``|v3|`` at the end, m/s.
@@ -120,6 +148,9 @@ def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
         out.append(
             {
                 "drift_mean_m": _clean(drift[b]),
+                "tracking_error_mean_m": _clean(res.tracking_error_mean[b]),
+                "tracking_error_p95_m": _clean(res.tracking_error_p95[b]),
+                "tracking_error_max_m": _clean(res.tracking_error_max[b]),
                 "spearman_v": _clean(sv[b]),
                 "spearman_f": _clean(sf[b]),
                 "max_abs_x3_m": _clean(max_x3[b]),

@@ -9,6 +9,8 @@ validates and stores the freshest packet (:class:`teleop.wire.Receiver`).
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import math
 import resource
 import sys
@@ -24,11 +26,13 @@ import numpy as np
 import zenoh
 
 from teleop import config as cfgmod
+from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
 from teleop.link import Keys, default_endpoints, open_session, zenoh_config
 from teleop.realtime import Rate
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
+from teleop.stabilizers import get as get_stabilizer
 from teleop.wire import Kind, Packet, Receiver
 
 #: Shipped scenario of the live processes (used when --config is not given).
@@ -37,6 +41,20 @@ LIVE_DEFAULTS: dict[str, Any] = {
     # Device limits (N, m/s): what a real haptic device and robot would saturate at.
     "stabilizer": {"options": {"f_max": 500.0, "v_max": 10.0}},
 }
+#: Live drift reference of the drift-compensating stabilizers: the follower is pulled to
+#: where the leader is (the received position), not only to the integral of the
+#: received velocities, so start-up offsets, loss and delay variation are corrected.
+LIVE_DRIFT_REF = "position"
+
+
+def live_defaults(stabilizer: str) -> dict[str, Any]:
+    """The live processes' defaults for ``stabilizer`` (:data:`LIVE_DEFAULTS`, plus
+    :data:`LIVE_DRIFT_REF` where the stabilizer compensates drift)."""
+    tree = copy.deepcopy(LIVE_DEFAULTS)
+    opts = get_stabilizer(stabilizer).options
+    if any(f.name == "drift_ref" for f in dataclasses.fields(opts)):
+        tree["stabilizer"]["options"]["drift_ref"] = LIVE_DRIFT_REF
+    return tree
 
 
 class Node(Protocol):
@@ -54,8 +72,8 @@ class DelayedReceiver(Receiver):
     delay, for tests and comparisons without the proxy). With ``delay = 0`` it is a
     plain :class:`Receiver`."""
 
-    def __init__(self, kind: Kind, dof: int, delay: float) -> None:
-        super().__init__(kind, dof)
+    def __init__(self, kind: Kind, dof: int, auth: Authenticator, timeout: float, delay: float) -> None:
+        super().__init__(kind, dof, auth, timeout)
         self.delay = delay
         self._queue: deque[tuple[float, bytes]] = deque()
         self._qlock = threading.Lock()
@@ -89,6 +107,7 @@ def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable)")  # fmt: skip
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+    add_key_args(p)
     p.add_argument("--record", metavar="FILE", help="record every tick (load with teleop.recording.load)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S s (0: run until Ctrl-C)")  # fmt: skip
@@ -101,7 +120,15 @@ def load_process_config(args: argparse.Namespace) -> Config:
     for flag, key in (("session", "live.session"), ("stabilizer", "stabilizer.name"), ("link", "live.link")):
         if getattr(args, flag) is not None:
             sets.append(f"{key}={getattr(args, flag)}")
-    return cfgmod.load(args.config, [*sets, *args.set], base=None if args.config else LIVE_DEFAULTS)
+    first = cfgmod.load(args.config, [*sets, *args.set], base=LIVE_DEFAULTS)
+    return cfgmod.load(args.config, [*sets, *args.set], base=live_defaults(first.stabilizer.name))
+
+
+def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """(listen, connect) of a process: the flags if any is given, else the one-machine defaults."""
+    if args.listen is not None or args.connect is not None or getattr(args, "zenoh_config", None) is not None:
+        return list(args.listen or []), list(args.connect or [])
+    return default_endpoints(role)
 
 
 def _flatten(row: dict[str, object], fields: Sequence[tuple[str, bool]], dof: int) -> np.ndarray:
@@ -156,6 +183,7 @@ def run_process(
     role: str,
     node: Node,
     cfg: Config,
+    auth: Authenticator,
     args: argparse.Namespace,
     fields: Sequence[tuple[str, bool]],
     rx_kind: Kind,
@@ -167,9 +195,7 @@ def run_process(
         ConfigError: bad endpoint, port in use, unwritable recording (nothing started).
     """
     keys = Keys(cfg.live.session)
-    listen, connect = default_endpoints(role)
-    if args.listen is not None or args.connect is not None or args.zenoh_config is not None:
-        listen, connect = args.listen or [], args.connect or []
+    listen, connect = process_endpoints(role, args)
     conf = zenoh_config(listen, connect, args.zenoh_config)
     dof = node.dof
     fields_w = [(n, dof if per else 0) for n, per in fields]
@@ -178,7 +204,7 @@ def run_process(
         parent = Path(args.record).resolve().parent
         if not parent.is_dir():
             raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
-    receiver = DelayedReceiver(rx_kind, dof, cfg.live.rx_delay)
+    receiver = DelayedReceiver(rx_kind, dof, auth, cfg.live.timeout, cfg.live.rx_delay)
     stop, restore_signals = stop_on_signals()
     session = None
     try:
@@ -209,6 +235,9 @@ def run_process(
             session.declare_subscriber(keys.target(), lambda s: on_target(s.payload.to_bytes()))
         token = session.liveliness().declare_token(keys.alive(role))
         if not args.quiet:
+            if not auth.keyed:
+                print(f"teleop {role}: no session key: packets are not authenticated (loopback only)",
+                      file=sys.stderr, flush=True)  # fmt: skip
             print(f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "
                   f"{1 / node.dt:.0f} Hz, publishing {out_key}, listening {listen} connecting {connect}",
                   file=sys.stderr, flush=True)  # fmt: skip
@@ -252,7 +281,7 @@ def run_process(
 
 def role_entry(
     role: str,
-    make_node: Callable[[Config], Node],
+    make_node: Callable[[Config, Authenticator], Node],
     fields: Sequence[tuple[str, bool]],
     rx_kind: Kind,
     tx_kind: Kind,
@@ -266,7 +295,9 @@ def role_entry(
 
     def cmd(args: argparse.Namespace) -> int:
         cfg = load_process_config(args)
-        return run_process(role, make_node(cfg), cfg, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
+        listen, connect = process_endpoints(role, args)
+        auth = session_auth(args, cfg.live.session, [*listen, *connect])
+        return run_process(role, make_node(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
 
     def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
         p = p or argparse.ArgumentParser(prog=f"teleop-{role}", description=doc.splitlines()[0])

@@ -40,7 +40,7 @@ LEADER_SERIES = (
 )  # fmt: skip
 #: Per-tick follower series that can be recorded, (n_follower, batch, dof) each.
 FOLLOWER_SERIES = (
-    "v2", "v3", "x2", "x3", "f3", "beta", "v_fc", "e2_out", "e_fc", "e_ret",
+    "v2", "v3", "x2", "x3", "x0_rx", "tracking_error", "f3", "beta", "v_fc", "e2_out", "e_fc", "e_ret",
     "e_in_rx", "e_hand_rx", "e_lc_rx", "margin", "rx_age",
 )  # fmt: skip
 #: What :meth:`SimResult.metrics` needs recorded (the Spearman coefficients rank whole series).
@@ -63,6 +63,10 @@ class SimResult:
         max_abs_f0: Per trial, max rendered force magnitude, N.
         max_abs_v3: Per trial, max commanded velocity magnitude, m/s.
         drift_mean: Per trial, mean over follower ticks and DoF of ``|x2 − x3|``, m.
+        tracking_error_mean: Per trial, mean of the true error ``|x0,rx − x3|``, m
+            (:func:`teleop.metrics.tracking_stats`).
+        tracking_error_p95: Its 95th percentile, m.
+        tracking_error_max: Its maximum, m.
         max_abs_x3: Per trial, max follower position magnitude, m.
         final_abs_v3: Per trial, max over DoF of ``|v3|`` at the last follower tick, m/s.
         detail: Series kept for the ``detail`` trials only, keyed ``"leader.x0"`` etc.
@@ -78,6 +82,9 @@ class SimResult:
     max_abs_f0: np.ndarray
     max_abs_v3: np.ndarray
     drift_mean: np.ndarray
+    tracking_error_mean: np.ndarray
+    tracking_error_p95: np.ndarray
+    tracking_error_max: np.ndarray
     max_abs_x3: np.ndarray
     final_abs_v3: np.ndarray
     detail: dict[str, np.ndarray] = field(default_factory=dict)
@@ -255,7 +262,7 @@ def simulate(
     keep_l = {n for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
     keep_f = {n for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
     names_l = [n for n in LEADER_SERIES if n in keep_l or n in ("f0", "margin")]
-    names_f = [n for n in FOLLOWER_SERIES if n in keep_f or n in ("v3", "x2", "x3", "margin")]
+    names_f = [n for n in FOLLOWER_SERIES if n in keep_f or n in ("v3", "x2", "x3", "tracking_error", "margin")]
     rec_l = _Recorder(names_l, keep_l, n_l, shape, dtype)
     rec_f = _Recorder(names_f, keep_f, n_f, shape, dtype)
     sel = np.asarray(detail, dtype=np.intp)
@@ -272,6 +279,12 @@ def simulate(
     max_f0 = np.zeros(batch)
     max_v3 = np.zeros(batch)
     drift_sum = np.zeros(batch)
+    abs_err = np.zeros((batch, dof, n_f), np.float32)  # |x0,rx − x3|, for the tracking metrics
+    first_f = np.zeros(in_f.held.shape, bool)  # follower ticks where the link comes up
+    first_f[0] = in_f.held[0] >= 0
+    first_f[1:] = (in_f.held[1:] >= 0) & (in_f.held[:-1] < 0)
+    any_first_f = first_f.any(axis=1).tolist()
+    none_yet = in_f.held < 0
     max_x3 = np.zeros(batch)
 
     def reduce_l(v: dict[str, np.ndarray]) -> None:
@@ -283,6 +296,8 @@ def simulate(
         np.maximum(max_v3, np.abs(v["v3"]).max(axis=(0, 2)), out=max_v3)
         np.maximum(max_x3, np.abs(v["x3"]).max(axis=(0, 2)), out=max_x3)
         drift_sum[:] += np.abs(v["x2"] - v["x3"]).sum(axis=(0, 2))
+        m = len(v["x3"])
+        abs_err[:, :, rec_f.done : rec_f.done + m] = np.abs(v["tracking_error"]).transpose(1, 2, 0)
 
     times = np.concatenate([tl_ns, tf_ns])
     kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
@@ -298,7 +313,7 @@ def simulate(
                 rx_l_arr = got if in_l.all_new[k] else np.where(in_l.new[k][:, None, None], got, rx_l_arr)
                 rx_l = F2L(*(rx_l_arr[:, n] for n in range(n_f2l)))
             v0 = op.v
-            ls, out = leader.step(ls, v0, rx_l)
+            ls, out = leader.step(ls, v0, rx_l, op.x)
             fk = f_star[k] if f_star is not None else f_unique[k][which_f]
             op = operator_step(op_params, op, fk, out.f0, dtl)
             base = (k % in_f.ring) * batch
@@ -325,6 +340,9 @@ def simulate(
                 got = buf_l.take(in_f.take[k], axis=0)
                 rx_f_arr = got if in_f.all_new[k] else np.where(in_f.new[k][:, None, None], got, rx_f_arr)
                 rx_f = L2F(*(rx_f_arr[:, n] for n in range(n_l2f)))
+            if any_first_f[k]:  # the link comes up: the reference starts at the leader's position
+                fs = fs._replace(x2=np.where(first_f[k][:, None], rx_f.x, fs.x2))
+            x3_pre = fs.x3
             f3 = env.force(robot, dtf)
             fs, out_f = follower.step(fs, f3, rx_f)
             robot = env.step(robot, out_f.v3, dtf)
@@ -333,7 +351,11 @@ def simulate(
             for n, x in enumerate(out_f.msg):
                 row[:, n] = x
             c = k % CHUNK
-            vals = {"v2": rx_f.v, "v3": out_f.v3, "x2": fs.x2, "x3": fs.x3, "f3": f3, "beta": out_f.beta,
+            err = rx_f.x - x3_pre
+            if none_yet[k].any():
+                err = np.where(none_yet[k][:, None], np.nan, err)
+            vals = {"v2": rx_f.v, "v3": out_f.v3, "x2": fs.x2, "x3": fs.x3, "x0_rx": rx_f.x,
+                    "tracking_error": err, "f3": f3, "beta": out_f.beta,
                     "v_fc": out_f.v_fc, "e2_out": fs.e2_out, "e_fc": fs.e_fc, "e_ret": fs.e_ret,
                     "e_in_rx": rx_f.e_in, "e_hand_rx": rx_f.e_hand, "e_lc_rx": rx_f.e_lc,
                     "margin": out_f.margin}  # fmt: skip
@@ -353,6 +375,8 @@ def simulate(
     rec_f.flush(k_f, reduce_f)
     final_v3 = np.abs(robot.v).max(axis=-1)
 
+    te_mean, te_p95, te_max = metrics.tracking_stats(abs_err.reshape(batch, -1))
+
     def nan_if_none(m: np.ndarray, has_pc: bool) -> np.ndarray:
         return m if has_pc else np.full(batch, math.nan)
 
@@ -366,6 +390,9 @@ def simulate(
         max_abs_f0=max_f0,
         max_abs_v3=max_v3,
         drift_mean=drift_sum / max(1, n_f * dof),
+        tracking_error_mean=te_mean,
+        tracking_error_p95=te_p95,
+        tracking_error_max=te_max,
         max_abs_x3=max_x3,
         final_abs_v3=final_v3,
         detail={**{f"leader.{n}": a for n, a in det_l}, **{f"follower.{n}": a for n, a in det_f}},

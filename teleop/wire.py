@@ -1,24 +1,28 @@
-"""Wire format (msgpack, versioned) and the receiver rule shared by every process.
+"""Wire format (version 2: authenticated fixed-layout msgpack arrays) and the receiver rule.
 
-A packet is one msgpack map (``docs/protocol.md``)::
+A packet is a 16-byte tag (:mod:`teleop.auth`) followed by one msgpack array
+(``docs/protocol.md``)::
 
-    {"ver": 1, "k": "l2f"|"f2l", "run": int, "seq": int, "t": float, "dt": float,
-     "dof": int, <signal fields>: [float × dof], "echo": [t, held]}
+    tag ‖ [ver=2, kind, run, seq, t, dt, dof, [signal values], echo_t, echo_held]
 
-* ``run``: the sender's start time in µs since the epoch (:func:`new_run`); a larger
-  ``run`` means the peer restarted (its sequence numbers and cumulative energies start
-  again from zero). Packets of an older run are stale.
-* ``seq``: per-run sequence number, +1 per tick. ``t``: sender's monotonic clock, s.
-  ``dt``: sender's period, s. ``dof``: 1..6.
-* ``l2f`` signals: ``v`` (m/s), ``e_in``, ``e_hand``, ``e_lc`` (J, cumulative).
-  ``f2l`` signals: ``f`` (N), ``e_ret`` (J, cumulative).
-* ``echo``: the ``t`` of the freshest packet received from the peer and how long it
-  was held before this packet was sent (s): the peer gets its round trip from it.
+* ``kind``: ``"l2f"`` or ``"f2l"``. ``run``: the sender's start time in µs since the
+  epoch (:func:`new_run`): a new ``run`` means the peer restarted (its sequence numbers
+  and cumulative energies start again from zero).
+* ``seq``: per-run sequence number, +1 per tick. ``t``: sender's monotonic clock at
+  send, s. ``dt``: sender's period, s. ``dof``: 1..6.
+* signal values: the signals of the kind, field after field, ``dof`` values each:
+  ``l2f``: ``v`` (m/s), ``e_in``, ``e_hand``, ``e_lc`` (J, cumulative), ``x`` (leader
+  position, m); ``f2l``: ``f`` (N), ``e_ret`` (J, cumulative).
+* ``echo_t``, ``echo_held``: the ``t`` of the freshest packet received from the peer and
+  how long it was held before this send (s), or both nil: the peer gets its round trip.
 
-:func:`decode` checks everything (size, version, kind, types, DoF, finiteness, energy
-signs) and raises :class:`MalformedPacket` naming the field; nothing unchecked reaches
-a controller. :class:`Receiver` keeps the freshest packet per the stabilizer rule:
-highest sequence number wins, stale and duplicate packets are dropped and counted.
+:class:`Receiver` checks the tag before decoding (``auth``), then :func:`decode` checks
+everything else (size, version, kind, types, DoF, finiteness, energy signs) and raises
+:class:`MalformedPacket` naming the field; nothing unchecked reaches a controller.
+The receiver keeps the freshest packet: the highest sequence number of the run it
+follows; another run replaces it only once the followed run has been silent for
+``timeout`` s (a restart, or a run that went away), so no run id, however large, can
+lock the real peer out.
 """
 
 from __future__ import annotations
@@ -32,25 +36,25 @@ from typing import Any, Literal
 import msgpack
 import numpy as np
 
+from teleop.auth import Authenticator
 from teleop.stabilizers.base import F2L, L2F
 
-VERSION = 1
-#: Packets larger than this are refused before they are unpacked, bytes.
-MAX_PACKET = 2048
+VERSION = 2
+#: Packets larger than this are refused before they are checked, bytes.
+MAX_PACKET = 1024
 Kind = Literal["l2f", "f2l"]
 SIGNALS: dict[str, tuple[str, ...]] = {"l2f": L2F._fields, "f2l": F2L._fields}
 ENERGIES = {"e_in", "e_hand", "e_lc", "e_ret"}
+_ARRAY_LEN = 10
 
 
 #: Largest forward jump of ``seq`` accepted within a run (≈ 2.8 h at 1 kHz); larger
 #: jumps are far-future replays and count as malformed.
 MAX_SEQ_JUMP = 10_000_000
-#: How far in the future (µs, receiver's wall clock) a ``run`` may start.
-MAX_RUN_SKEW_US = 3_600_000_000
 
 
 def new_run() -> int:
-    """A run id for a process starting now: wall-clock µs (increases across restarts)."""
+    """A run id for a process starting now: wall-clock µs."""
     return time.time_ns() // 1000
 
 
@@ -85,43 +89,36 @@ class Packet:
         return int(self.signals[0].shape[0])
 
 
-def encode(
+def encode_body(
     kind: Kind,
     run: int,
     seq: int,
     t: float,
     dt: float,
-    signals: L2F | F2L,
+    signals: L2F | F2L | tuple[np.ndarray, ...],
     echo: tuple[float, float] | None = None,
 ) -> bytes:
-    """Serialise one packet (signals: 1-D arrays of length ``dof``)."""
-    body: dict[str, Any] = {
-        "ver": VERSION,
-        "k": kind,
-        "run": run,
-        "seq": seq,
-        "t": float(t),
-        "dt": float(dt),
-        "dof": len(signals[0]),
-    }
-    for name, value in zip(SIGNALS[kind], signals, strict=True):
-        body[name] = [float(x) for x in value]
-    if echo is not None:
-        body["echo"] = [float(echo[0]), float(echo[1])]
-    return msgpack.packb(body)
+    """The msgpack body of one packet (signals: 1-D arrays of length ``dof``), untagged."""
+    flat = np.concatenate(signals).tolist()
+    e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
+    return msgpack.packb([VERSION, kind, run, seq, float(t), float(dt), len(signals[0]), flat, e0, e1])
 
 
-def _number(obj: dict[str, Any], key: str) -> float:
-    v = obj.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise MalformedPacket(f"{key}: expected a number, got {type(v).__name__}")
-    if not math.isfinite(v):
-        raise MalformedPacket(f"{key}: not finite")
-    return float(v)
+def encode(
+    auth: Authenticator,
+    kind: Kind,
+    run: int,
+    seq: int,
+    t: float,
+    dt: float,
+    signals: L2F | F2L | tuple[np.ndarray, ...],
+    echo: tuple[float, float] | None = None,
+) -> bytes:
+    """Serialise and tag one packet: ``tag ‖ body``."""
+    return auth.seal(kind, encode_body(kind, run, seq, t, dt, signals, echo))
 
 
-def _integer(obj: dict[str, Any], key: str, lo: int, hi: int) -> int:
-    v = obj.get(key)
+def _integer(v: Any, key: str, lo: int, hi: int) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise MalformedPacket(f"{key}: expected an integer, got {type(v).__name__}")
     if not lo <= v <= hi:
@@ -129,70 +126,84 @@ def _integer(obj: dict[str, Any], key: str, lo: int, hi: int) -> int:
     return v
 
 
-def decode(data: bytes, kind: Kind, dof: int) -> Packet:
-    """Validate and decode one packet of ``kind`` with ``dof`` degrees of freedom.
+def _number(v: Any, key: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise MalformedPacket(f"{key}: expected a number, got {type(v).__name__}")
+    if not math.isfinite(v):
+        raise MalformedPacket(f"{key}: not finite")
+    return float(v)
+
+
+def decode(body: bytes, kind: Kind, dof: int) -> Packet:
+    """Validate and decode one packet body (the bytes after the tag) of ``kind`` with
+    ``dof`` degrees of freedom.
 
     Raises:
         MalformedPacket: naming the first field that is wrong.
     """
-    if not isinstance(data, (bytes, bytearray, memoryview)):
+    if not isinstance(body, (bytes, bytearray, memoryview)):
         raise MalformedPacket("payload: not bytes")
-    if len(data) > MAX_PACKET:
-        raise MalformedPacket(f"payload: {len(data)} bytes > {MAX_PACKET}")
+    if len(body) > MAX_PACKET:
+        raise MalformedPacket(f"payload: {len(body)} bytes > {MAX_PACKET}")
     try:
         obj = msgpack.unpackb(
-            bytes(data), raw=False, strict_map_key=True, max_array_len=64, max_map_len=32,
-            max_str_len=64, max_bin_len=0, max_ext_len=0,
+            body, raw=False, strict_map_key=True, max_array_len=64, max_map_len=0,
+            max_str_len=8, max_bin_len=0, max_ext_len=0,
         )  # fmt: skip
     except Exception as e:  # msgpack raises several types for bad input
         raise MalformedPacket(f"payload: not msgpack ({type(e).__name__})") from None
-    if not isinstance(obj, dict):
-        raise MalformedPacket("payload: not a map")
-    if obj.get("ver") != VERSION:
-        raise MalformedPacket(f"ver: protocol version {obj.get('ver')!r}, expected {VERSION}")
-    if obj.get("k") != kind:
-        raise MalformedPacket(f"k: kind {obj.get('k')!r}, expected {kind!r}")
-    run = _integer(obj, "run", 0, 2**63 - 1)
-    seq = _integer(obj, "seq", 0, 2**63 - 1)
-    t = _number(obj, "t")
-    dt = _number(obj, "dt")
+    if not isinstance(obj, list) or len(obj) != _ARRAY_LEN:
+        raise MalformedPacket(f"payload: expected an array of {_ARRAY_LEN}")
+    ver, k, run, seq, t, dt, n, flat, e0, e1 = obj
+    if ver != VERSION:
+        raise MalformedPacket(f"ver: protocol version {ver!r}, expected {VERSION}")
+    if k != kind:
+        raise MalformedPacket(f"kind: {k!r}, expected {kind!r}")
+    run = _integer(run, "run", 0, 2**63 - 1)
+    seq = _integer(seq, "seq", 0, 2**63 - 1)
+    t = _number(t, "t")
+    dt = _number(dt, "dt")
     if not 0 < dt <= 1.0:
         raise MalformedPacket(f"dt: {dt} outside (0, 1] s")
-    if _integer(obj, "dof", 1, 6) != dof:
-        raise MalformedPacket(f"dof: {obj['dof']}, expected {dof}")
-    values = []
-    for name in SIGNALS[kind]:
-        arr = obj.get(name)
-        if not isinstance(arr, list) or len(arr) != dof:
-            raise MalformedPacket(f"{name}: expected a list of {dof} numbers")
-        if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in arr):
-            raise MalformedPacket(f"{name}: expected numbers")
-        a = np.array(arr, dtype=float)
-        if not np.isfinite(a).all():
-            raise MalformedPacket(f"{name}: not finite")
-        if name in ENERGIES and (a < 0).any():
+    if _integer(n, "dof", 1, 6) != dof:
+        raise MalformedPacket(f"dof: {n}, expected {dof}")
+    names = SIGNALS[kind]
+    if not isinstance(flat, list) or len(flat) != dof * len(names):
+        raise MalformedPacket(f"signals: expected {dof * len(names)} numbers ({', '.join(names)} × {dof})")
+    for x in flat:
+        if x.__class__ is not float and (isinstance(x, bool) or not isinstance(x, (int, float))):
+            raise MalformedPacket("signals: expected numbers")
+    a = np.array(flat, dtype=float).reshape(len(names), dof)
+    if not np.isfinite(a).all():
+        bad = names[int(np.nonzero(~np.isfinite(a).all(axis=1))[0][0])]
+        raise MalformedPacket(f"{bad}: not finite")
+    for i, name in enumerate(names):
+        if name in ENERGIES and (a[i] < 0).any():
             raise MalformedPacket(f"{name}: negative energy")
-        values.append(a)
     echo = None
-    if "echo" in obj:
-        e = obj["echo"]
-        if not (isinstance(e, list) and len(e) == 2):
-            raise MalformedPacket("echo: expected [t, held]")
-        echo_obj = {"echo.t": e[0], "echo.held": e[1]}
-        echo = (_number(echo_obj, "echo.t"), _number(echo_obj, "echo.held"))
+    if e0 is not None or e1 is not None:
+        echo = (_number(e0, "echo_t"), _number(e1, "echo_held"))
+    values = list(a)
     signals: L2F | F2L = L2F(*values) if kind == "l2f" else F2L(*values)
     return Packet(kind=kind, run=run, seq=seq, t=t, dt=dt, signals=signals, echo=echo)
 
 
 @dataclass
 class LinkStats:
-    """Counters of one receiving direction (all cumulative)."""
+    """Counters of one receiving direction (all cumulative).
+
+    ``auth``: dropped because the tag is wrong (forged, other session or key), before
+    decoding. ``foreign``: valid packets of a run other than the one followed, while
+    that run is alive. ``overrun``: dropped undecoded by the flood guard.
+    """
 
     received: int = 0
     accepted: int = 0
     stale: int = 0
     duplicate: int = 0
     malformed: int = 0
+    auth: int = 0
+    foreign: int = 0
     lost: int = 0
     restarts: int = 0
     overrun: int = 0
@@ -206,25 +217,35 @@ class LinkStats:
 class Receiver:
     """Keeps the freshest valid packet of one direction; thread-safe.
 
-    ``offer`` runs on the transport's thread (decode, validate, compare, store: no
-    blocking); ``latest`` runs on the control loop. The rule is the stabilizers'
-    one: the highest sequence number of the current run wins; a packet from a new
-    ``run`` (the peer restarted) replaces everything and is counted in ``restarts``.
+    ``offer`` runs on the transport's thread (flood guard, tag, decode, compare, store:
+    no blocking); ``latest`` runs on the control loop.
 
-    A flood guard runs before any decoding: a token bucket of ``burst`` packets refilled
-    at ``max_rate`` packets/s. Packets beyond it are dropped undecoded and counted in
-    ``overrun``, so a flood costs the transport thread a counter update per packet
-    instead of a decode (a legitimate peer sends at most a few kHz, duplicates included).
+    Rule: within the run it follows, the highest sequence number wins (equal: a
+    ``duplicate``, lower: ``stale``, a gap adds to ``lost``). A packet of another run is
+    ``foreign`` and dropped while the followed run is alive; once the followed run has
+    sent nothing accepted for ``timeout`` s, the next valid packet of any other run is
+    followed instead (a ``restart``). Run ids are never compared by size, so a forged
+    or future run id cannot keep the real peer out beyond ``timeout``, and a peer whose
+    clock was ahead is taken back after it restarts with a correct one.
+
+    A flood guard runs before anything else: a token bucket of ``burst`` packets
+    refilled at ``max_rate`` packets/s. Packets beyond it are dropped unchecked and
+    counted in ``overrun`` (a legitimate peer sends at most a few kHz, duplicates
+    included).
 
     Attributes:
         kind: Direction received.
         dof: Expected degrees of freedom.
-        max_rate: Packets per second decoded at most, sustained.
-        burst: Packets decoded at most in one burst.
+        auth: Checks each packet's tag before decoding.
+        timeout: Silence of the followed run after which another run is taken, s.
+        max_rate: Packets per second checked at most, sustained.
+        burst: Packets checked at most in one burst.
     """
 
     kind: Kind
     dof: int
+    auth: Authenticator
+    timeout: float = 0.1
     max_rate: float = 5000.0
     burst: float = 200.0
     stats: LinkStats = field(default_factory=LinkStats)
@@ -244,8 +265,15 @@ class Receiver:
             self.stats.overrun += 1
             return False
         self._tokens -= 1.0
+        body = self.auth.open(self.kind, data) if len(data) <= MAX_PACKET + 16 else None
+        if body is None:
+            with self._lock:
+                self.stats.received += 1
+                self.stats.auth += 1
+                self.stats.last_error = "auth: bad tag (forged, or another session or key)"
+            return False
         try:
-            pkt = decode(data, self.kind, self.dof)
+            pkt = decode(body, self.kind, self.dof)
         except MalformedPacket as e:
             with self._lock:
                 self.stats.received += 1
@@ -255,10 +283,6 @@ class Receiver:
         with self._lock:
             self.stats.received += 1
             best = self._best
-            if pkt.run > new_run() + MAX_RUN_SKEW_US:
-                self.stats.malformed += 1
-                self.stats.last_error = "run: starts in the future"
-                return False
             if best is not None and pkt.run == best.run:
                 if pkt.seq == best.seq:
                     self.stats.duplicate += 1
@@ -272,8 +296,8 @@ class Receiver:
                     return False
                 self.stats.lost += pkt.seq - best.seq - 1
             elif best is not None:
-                if pkt.run < best.run:  # a late packet from before the peer restarted
-                    self.stats.stale += 1
+                if now - self._arrival <= self.timeout:  # the followed run is alive
+                    self.stats.foreign += 1
                     return False
                 self.stats.restarts += 1
             self._best, self._arrival = pkt, now

@@ -20,8 +20,8 @@ def f2l(f: float = 0.0, e_ret: float = 0.0) -> F2L:
     return F2L(f=a(f), e_ret=a(e_ret))
 
 
-def l2f(v: float = 0.0, e_in: float = 0.0, e_hand: float = 0.0, e_lc: float = 0.0) -> L2F:
-    return L2F(v=a(v), e_in=a(e_in), e_hand=a(e_hand), e_lc=a(e_lc))
+def l2f(v: float = 0.0, e_in: float = 0.0, e_hand: float = 0.0, e_lc: float = 0.0, x: float = 0.0) -> L2F:
+    return L2F(v=a(v), e_in=a(e_in), e_hand=a(e_hand), e_lc=a(e_lc), x=a(x))
 
 
 def halves(name: str, options: object | None = None, xi: float = 25.0):
@@ -41,7 +41,7 @@ def follower_with_drift(name: str, dx: float, e_fc: float = 0.0, **opts: float):
 def test_channel_leader_pc_activation_dissipates_exactly_the_deficit() -> None:
     # p1 = f1·v0 = −10 W → E1out = 0.01 J; η = E_ret − E1out + E_Lc = −0.01 J.
     lead, _ = halves("tdpa")
-    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0))
+    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0), a(0.0))
     assert s.e1_out[0, 0] == pytest.approx(0.01)
     assert out.alpha[0, 0] == pytest.approx(10.0)  # −η/(ΔT v0²) = 0.01/(1e-3·1)
     assert out.f0[0, 0] == pytest.approx(0.0)  # f1 + α v0 = −10 + 10
@@ -51,7 +51,7 @@ def test_channel_leader_pc_activation_dissipates_exactly_the_deficit() -> None:
 
 def test_channel_leader_uses_received_e_ret() -> None:
     lead, _ = halves("tdpa")
-    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0, e_ret=0.004))
+    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0, e_ret=0.004), a(0.0))
     assert out.alpha[0, 0] == pytest.approx(6.0)  # deficit 0.006 J
     assert out.margin[0, 0] == pytest.approx(0.0, abs=1e-15)
 
@@ -59,7 +59,7 @@ def test_channel_leader_uses_received_e_ret() -> None:
 def test_tbps2_leader_hand_margin_absorbs_the_same_tick() -> None:
     # Ê_hand = ΔT ξ v0² = 1e-3·25·1 = 0.025 J covers E1out = 0.01 J: no PC action.
     lead, _ = halves("tbps2")
-    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0))
+    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-10.0), a(0.0))
     assert s.e_hand[0, 0] == pytest.approx(0.025)
     assert out.alpha[0, 0] == 0.0
     assert out.f0[0, 0] == -10.0
@@ -69,7 +69,7 @@ def test_tbps2_leader_hand_margin_absorbs_the_same_tick() -> None:
 def test_tbps2_leader_activates_beyond_the_hand_margin() -> None:
     # f1 = −40 N: E1out = 0.04, Ê_hand = 0.025 → η = −0.015 → α = 15 Ns/m.
     lead, _ = halves("tbps2")
-    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-40.0))
+    s, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-40.0), a(0.0))
     assert out.alpha[0, 0] == pytest.approx(15.0)
     assert out.f0[0, 0] == pytest.approx(-25.0)
     assert s.e_lc[0, 0] == pytest.approx(0.015)
@@ -78,7 +78,7 @@ def test_tbps2_leader_activates_beyond_the_hand_margin() -> None:
 def test_rad_leader_counts_its_own_input_energy() -> None:
     lead, _ = halves("tdpa-rad")
     s = lead.init((1, 1))._replace(e1_in=a(0.004))
-    s, out = lead.step(s, a(1.0), f2l(f=-10.0, e_ret=100.0))  # E_ret is ignored
+    s, out = lead.step(s, a(1.0), f2l(f=-10.0, e_ret=100.0), a(0.0))  # E_ret is ignored
     assert out.alpha[0, 0] == pytest.approx(6.0)
 
 
@@ -86,7 +86,7 @@ def test_rad_leader_counts_its_own_input_energy() -> None:
 def test_v0_zero_means_no_leader_action_and_no_energy(name: str) -> None:
     lead, _ = halves(name)
     s0 = lead.init((1, 1))._replace(e1_in=a(1.0))
-    s, out = lead.step(s0, a(0.0), f2l(f=-50.0))
+    s, out = lead.step(s0, a(0.0), f2l(f=-50.0), a(0.0))
     assert out.alpha[0, 0] == 0.0 and out.f0[0, 0] == -50.0
     assert s.e1_out[0, 0] == 0.0 and s.e_hand[0, 0] == 0.0 and s.e_lc[0, 0] == 0.0
 
@@ -97,18 +97,18 @@ def test_cf_leader_follows_the_reference_energy_smoothly() -> None:
     lead, _ = halves("tdpa-cf", opts)
     # f1 = −30 N: E_out = 0.03 J this tick; η = 0.04 − 0.03 = 0.01 J.
     s = lead.init((1, 1))._replace(e_lc=a(0.04))
-    s, out = lead.step(s, a(1.0), f2l(f=-30.0))
+    s, out = lead.step(s, a(1.0), f2l(f=-30.0), a(0.0))
     want = min((0.05 - 0.01) * DT / 0.05, DT * 20.0 * 1.0, 0.03)
     assert s.e_lc[0, 0] - 0.04 == pytest.approx(want)
     assert out.alpha[0, 0] == pytest.approx(want / DT)
     # No outflow this tick (f1 = 0): nothing to take back, however far below E_ref.
-    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=0.0))
+    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=0.0), a(0.0))
     assert out.alpha[0, 0] == 0.0
 
 
 def test_none_passes_force_through() -> None:
     lead, _ = halves("none")
-    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-1e6))
+    _, out = lead.step(lead.init((1, 1)), a(1.0), f2l(f=-1e6), a(0.0))
     assert out.f0[0, 0] == -1e6 and np.isnan(out.margin[0, 0])
 
 
@@ -216,30 +216,45 @@ def _cell(i: int, j: int):
     return lambda x: x[i : i + 1, j : j + 1]
 
 
+@pytest.mark.parametrize("ref", ["velocity", "position"])
 @pytest.mark.parametrize("name", sorted(REGISTRY))
-def test_batched_step_equals_elementwise_steps(name: str) -> None:
+def test_batched_step_equals_elementwise_steps(name: str, ref: str) -> None:
     """A (batch, dof) step gives exactly what separate scalar steps give."""
     rng = np.random.default_rng(1)
     stab = get(name)
     opts = stab.options()
     if isinstance(opts, DriftOptions):
-        opts = stab.options(drift_tau=0.0, drift_v_max=10.0)
+        opts = stab.options(drift_tau=0.0, drift_v_max=10.0, drift_ref=ref)
+    elif ref == "position":
+        pytest.skip("no drift compensation")
     lead, fol = stab.make(DT, 1.25e-3, 25.0, opts)
     shape = (4, 6)
     v0, f1, e_ret = rng.normal(size=shape), rng.normal(size=shape) * 20, rng.random(shape) * 0.01
     f3, v2 = rng.normal(size=shape) * 20, rng.normal(size=shape)
     e_in, e_hand, e_lc = (rng.random(shape) * 0.01 for _ in range(3))
-    x2 = rng.normal(size=shape) * 0.01
-    _, lo = lead.step(lead.init(shape), v0, F2L(f1, e_ret))
-    _, fo = fol.step(fol.init(shape)._replace(x2=x2), f3, L2F(v2, e_in, e_hand, e_lc))
+    x2, x0 = rng.normal(size=shape) * 0.01, rng.normal(size=shape) * 0.01
+    _, lo = lead.step(lead.init(shape), v0, F2L(f1, e_ret), x0)
+    _, fo = fol.step(fol.init(shape)._replace(x2=x2), f3, L2F(v2, e_in, e_hand, e_lc, x0))
+    assert np.array_equal(lo.msg.x, x0)
     for i in range(shape[0]):
         for j in range(shape[1]):
             one = _cell(i, j)
-            _, lo1 = lead.step(lead.init((1, 1)), one(v0), F2L(one(f1), one(e_ret)))
+            _, lo1 = lead.step(lead.init((1, 1)), one(v0), F2L(one(f1), one(e_ret)), one(x0))
             _, fo1 = fol.step(
                 fol.init((1, 1))._replace(x2=one(x2)),
                 one(f3),
-                L2F(one(v2), one(e_in), one(e_hand), one(e_lc)),
+                L2F(one(v2), one(e_in), one(e_hand), one(e_lc), one(x0)),
             )
             assert lo1.f0[0, 0] == lo.f0[i, j]
             assert fo1.v3[0, 0] == fo.v3[i, j]
+
+
+def test_position_reference_pulls_the_follower_to_the_received_leader_position() -> None:
+    """``drift_ref = position``: Δx = x0,rx − x3 (not x2 − x3), paid from the margin."""
+    opts = get("tbps2").options(drift_tau=0.0, drift_v_max=100.0, drift_ref="position")
+    _, fol = halves("tbps2", opts)
+    s = fol.init((1, 1))._replace(x2=a(0.0), x3=a(0.0))
+    s, out = fol.step(s, a(0.0), l2f(v=0.0, e_in=1.0, x=0.05))  # free space: the correction is free
+    assert s.x3[0, 0] == pytest.approx(0.05) and s.x2[0, 0] == pytest.approx(0.05)
+    s, out = fol.step(fol.init((1, 1)), a(10.0), l2f(v=0.0, e_in=0.0, x=0.05))  # f3·c > 0 costs: no margin
+    assert out.v3[0, 0] == 0.0 and out.margin[0, 0] >= 0.0

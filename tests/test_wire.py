@@ -12,60 +12,83 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from teleop.auth import Authenticator
 from teleop.realtime import Rate
 from teleop.recording import Recorder, load
 from teleop.stabilizers import F2L, L2F
-from teleop.wire import MAX_SEQ_JUMP, Baseline, MalformedPacket, Receiver, decode, encode, new_run
+from teleop.wire import MAX_SEQ_JUMP, Baseline, MalformedPacket, Receiver, decode, encode, encode_body, new_run
+
+AUTH = Authenticator("s", bytes(range(32)))
 
 
 def l2f(v: float = 0.5, e: float = 1.0, dof: int = 2) -> L2F:
-    return L2F(*(np.full(dof, x) for x in (v, e, e, e)))
+    return L2F(*(np.full(dof, x) for x in (v, e, e, e, 0.25)))
 
 
-def pkt(seq: int, run: int = 1_000, e: float = 1.0, dof: int = 2) -> bytes:
-    return encode("l2f", run, seq, 1.0 + seq * 1e-3, 1e-3, l2f(e=e, dof=dof), echo=(0.5, 1e-4))
+def body(seq: int, run: int = 1_000, e: float = 1.0, dof: int = 2) -> bytes:
+    return encode_body("l2f", run, seq, 1.0 + seq * 1e-3, 1e-3, l2f(e=e, dof=dof), echo=(0.5, 1e-4))
+
+
+def pkt(seq: int, run: int = 1_000, e: float = 1.0, dof: int = 2, auth: Authenticator = AUTH) -> bytes:
+    return encode(auth, "l2f", run, seq, 1.0 + seq * 1e-3, 1e-3, l2f(e=e, dof=dof), echo=(0.5, 1e-4))
 
 
 def test_roundtrip() -> None:
-    p = decode(pkt(7), "l2f", 2)
+    data = pkt(7)
+    assert data[16:] == body(7) and AUTH.open("l2f", data) == body(7)
+    p = decode(body(7), "l2f", 2)
     assert p.seq == 7 and p.run == 1000 and p.dof == 2 and p.echo == (0.5, 1e-4)
-    assert np.array_equal(p.signals.e_hand, [1.0, 1.0])
-    f = decode(encode("f2l", 3, 0, 0.0, 1.25e-3, F2L(np.array([1.0]), np.array([0.0]))), "f2l", 1)
-    assert isinstance(f.signals, F2L) and f.signals.f[0] == 1.0
+    assert np.array_equal(p.signals.e_hand, [1.0, 1.0]) and np.array_equal(p.signals.x, [0.25, 0.25])
+    f = decode(encode_body("f2l", 3, 0, 0.0, 1.25e-3, F2L(np.array([1.0]), np.array([0.0]))), "f2l", 1)
+    assert isinstance(f.signals, F2L) and f.signals.f[0] == 1.0 and f.echo is None
 
 
-def mutate(**changes: object) -> bytes:
-    obj = msgpack.unpackb(pkt(1))
-    for k, v in changes.items():
-        if v is KeyError:
-            del obj[k]
-        else:
-            obj[k] = v
+def test_tags_bind_key_session_and_direction() -> None:
+    data = pkt(1)
+    assert AUTH.open("f2l", data) is None  # another direction
+    assert Authenticator("t", AUTH.key).open("l2f", data) is None  # another session
+    assert Authenticator("s").open("l2f", data) is None  # the public key
+    assert AUTH.open("l2f", data[:-1] + bytes([data[-1] ^ 1])) is None  # one bit of the body
+    assert AUTH.open("l2f", b"short") is None
+
+
+def mutate(index: int, value: object) -> bytes:
+    obj = msgpack.unpackb(body(1))
+    obj[index] = value
     return msgpack.packb(obj)
+
+
+def flat(values: list[object]) -> bytes:
+    return mutate(7, values)
+
+
+GOOD = [0.5, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.25, 0.25]
 
 
 @pytest.mark.parametrize(
     ("data", "field"),
     [
         (b"\x00\x01garbage", "payload"),
-        (pkt(1)[:-3], "payload"),
+        (body(1)[:-3], "payload"),
         (msgpack.packb([1, 2, 3]), "payload"),
+        (msgpack.packb({"ver": 2}), "payload"),
         (b"x" * 5000, "payload"),
-        (mutate(ver=2), "ver"),
-        (mutate(k="f2l"), "k"),
-        (mutate(seq=-1), "seq"),
-        (mutate(seq="1"), "seq"),
-        (mutate(seq=True), "seq"),
-        (mutate(t=math.nan), "t"),
-        (mutate(dt=0.0), "dt"),
-        (mutate(dof=3), "dof"),
-        (mutate(v=[0.1]), "v"),
-        (mutate(v=[0.1, math.inf]), "v"),
-        (mutate(v=[0.1, "a"]), "v"),
-        (mutate(e_in=[-1.0, 0.0]), "e_in"),
-        (mutate(e_lc=KeyError), "e_lc"),
-        (mutate(v=list(range(60))), "v"),
-        (mutate(echo=[1.0]), "echo"),
+        (mutate(0, 1), "ver"),
+        (mutate(1, "f2l"), "kind"),
+        (mutate(3, -1), "seq"),
+        (mutate(3, "1"), "seq"),
+        (mutate(3, True), "seq"),
+        (mutate(4, math.nan), "t"),
+        (mutate(5, 0.0), "dt"),
+        (mutate(6, 3), "dof"),
+        (flat([0.1]), "signals"),
+        (flat([*GOOD[:-1], math.inf]), "x"),
+        (flat([0.1, "a", *GOOD[2:]]), "signals"),
+        (flat([0.1, True, *GOOD[2:]]), "signals"),
+        (flat([*GOOD[:2], -1.0, *GOOD[3:]]), "e_in"),
+        (flat(list(range(60))), "signals"),
+        (mutate(8, "x"), "echo_t"),
+        (mutate(9, None), "echo_held"),
     ],
 )
 def test_malformed_packets_are_refused_naming_the_field(data: bytes, field: str) -> None:
@@ -80,36 +103,59 @@ def test_decoder_never_raises_anything_else(data: bytes) -> None:
         decode(data, "l2f", 2)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=3)), max_size=12))
+def test_decoder_refuses_any_array_cleanly(items: list[object]) -> None:
+    with contextlib.suppress(MalformedPacket):
+        p = decode(msgpack.packb(items), "l2f", 2)
+        assert all(np.isfinite(a).all() for a in p.signals)
+
+
 def test_receiver_keeps_the_freshest_and_counts() -> None:
-    r = Receiver("l2f", 2)
+    r = Receiver("l2f", 2, AUTH)
     assert r.offer(pkt(5), 1.0)
-    assert not r.offer(pkt(5), 1.1)  # duplicate
-    assert not r.offer(pkt(3), 1.2)  # stale
-    assert r.offer(pkt(9), 1.3)  # 3 lost in between
-    assert not r.offer(b"junk", 1.4)
-    assert not r.offer(pkt(9 + MAX_SEQ_JUMP + 1), 1.5)  # far-future seq
+    assert not r.offer(pkt(5), 1.01)  # duplicate
+    assert not r.offer(pkt(3), 1.02)  # stale
+    assert r.offer(pkt(9), 1.03)  # 3 lost in between
+    assert not r.offer(AUTH.seal("l2f", b"junk"), 1.04)  # right tag, malformed body
+    assert not r.offer(pkt(9 + MAX_SEQ_JUMP + 1), 1.05)  # far-future seq
+    assert not r.offer(pkt(10, auth=Authenticator("s")), 1.06)  # forged: the public key
+    assert not r.offer(b"junk", 1.07)
     best, arrival = r.latest()
-    assert best is not None and best.seq == 9 and arrival == 1.3
+    assert best is not None and best.seq == 9 and arrival == 1.03
     s = r.stats
-    assert (s.received, s.accepted, s.duplicate, s.stale, s.lost, s.malformed) == (6, 2, 1, 1, 3, 2)
+    assert (s.received, s.accepted, s.duplicate, s.stale, s.lost, s.malformed, s.auth) == (8, 2, 1, 1, 3, 2, 2)
 
 
-def test_receiver_follows_a_restart_and_ignores_the_old_run() -> None:
-    r = Receiver("l2f", 2)
+def test_receiver_follows_a_restart_once_the_old_run_is_silent() -> None:
+    r = Receiver("l2f", 2, AUTH, timeout=0.1)
     r.offer(pkt(100, run=1000), 0.0)
-    assert r.offer(pkt(0, run=2000), 0.1)  # the peer restarted: seq starts again
-    assert not r.offer(pkt(101, run=1000), 0.2)  # a late packet of the old run
-    assert r.stats.restarts == 1 and r.stats.stale == 1
-    assert not r.offer(pkt(1, run=new_run() + 10**13), 0.3)  # a run from the far future
+    assert not r.offer(pkt(0, run=500), 0.05)  # another run while the followed one is alive
+    assert r.offer(pkt(0, run=500), 0.2)  # the followed run went silent: the other one is taken
+    assert not r.offer(pkt(101, run=1000), 0.25)  # a late packet of the old run
+    assert r.stats.restarts == 1 and r.stats.foreign == 2
+
+
+def test_a_forged_future_run_cannot_lock_the_real_peer_out() -> None:
+    r = Receiver("l2f", 2, AUTH, timeout=0.1)
+    t = 0.0
+    for seq in range(50):  # the real peer
+        t += 0.001
+        assert r.offer(pkt(seq, run=1000), t)
+    assert not r.offer(pkt(0, run=new_run() + 10**13), t + 0.0005)  # far-future run: foreign while the real one runs
+    for seq in range(50, 100):
+        t += 0.001
+        assert r.offer(pkt(seq, run=1000), t)
+    assert r.latest()[0].run == 1000  # type: ignore[union-attr]
 
 
 def test_baseline_first_contact_and_restart() -> None:
     b = Baseline("l2f")
-    first = b.apply(decode(pkt(50, run=1, e=5.0), "l2f", 2))
+    first = b.apply(decode(body(50, run=1, e=5.0), "l2f", 2))
     assert np.array_equal(first.e_in, [0.0, 0.0])  # energy sent before we started is not ours
-    later = b.apply(decode(pkt(60, run=1, e=7.0), "l2f", 2))
+    later = b.apply(decode(body(60, run=1, e=7.0), "l2f", 2))
     assert np.array_equal(later.e_in, [2.0, 2.0])
-    restarted = b.apply(decode(pkt(0, run=2, e=0.5), "l2f", 2))
+    restarted = b.apply(decode(body(0, run=2, e=0.5), "l2f", 2))
     assert np.array_equal(restarted.e_in, [2.5, 2.5])  # keeps what came before, adds the new run
     assert np.array_equal(restarted.v, [0.5, 0.5])  # signals pass through
 

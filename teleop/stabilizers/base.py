@@ -47,12 +47,15 @@ class L2F(NamedTuple):
         e_in: Cumulative ``E1in``, energy the operator pushed into the channel, J.
         e_hand: Cumulative hand margin ``Ê_hand = ΔT_L Σ ξ v0²``, J.
         e_lc: Cumulative energy dissipated by the leader PC ``E_Lc``, J.
+        x: Leader (operator hand) position ``x0`` measured at the tick, m: the true
+            reference of the follower (tracking error, ``drift_ref = position``).
     """
 
     v: Array
     e_in: Array
     e_hand: Array
     e_lc: Array
+    x: Array
 
 
 class F2L(NamedTuple):
@@ -183,13 +186,21 @@ class DriftOptions(Options):
         drift_tau: Drift time constant ``τ``, s. Each tick corrects
             ``c = Δx·min(1, ΔT_F/τ)``; ``τ ≤ ΔT_F`` is the paper's one-step law.
         drift_v_max: Cap on the correction velocity ``|c|/ΔT_F``, m/s.
+        drift_ref: What the follower is pulled to. ``velocity`` (the paper): the
+            integral of the received velocities, ``Δx = x2 − x3``. ``position``
+            (Artigas et al. 2010): the leader position the packet in use carries,
+            ``Δx = x0,rx − x3``, so velocity integrated on a delay-warped clock, loss
+            and start-up offsets are corrected too. Both are energy-limited alike.
     """
 
     drift_tau: float = 0.01
     drift_v_max: float = 2.0
+    drift_ref: str = "velocity"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.drift_ref not in ("velocity", "position"):
+            raise ValueError(f"drift_ref must be velocity or position, got {self.drift_ref!r}")
         if not self.drift_tau >= 0:
             raise ValueError(f"drift_tau must be >= 0 s, got {self.drift_tau!r}")
         if not self.drift_v_max > 0:
@@ -239,8 +250,15 @@ class LeaderHalf:
         """
         return np.where(np.abs(v0) > self.options.eps_v, np.maximum(-eta, 0.0), 0.0)
 
-    def step(self, s: LeaderState, v0: Array, rx: F2L) -> tuple[LeaderState, LeaderOut]:
-        """Advance one leader tick; see the class docstring for the equations."""
+    def step(self, s: LeaderState, v0: Array, rx: F2L, x0: Array) -> tuple[LeaderState, LeaderOut]:
+        """Advance one leader tick; see the class docstring for the equations.
+
+        Args:
+            s: State after the previous tick.
+            v0: Operator velocity measured at this tick, m/s.
+            rx: The held follower message.
+            x0: Operator position measured at this tick, m (only forwarded in the message).
+        """
         dt = self.dt
         f1 = rx.f
         p1 = f1 * v0
@@ -273,7 +291,7 @@ class LeaderHalf:
             f0 = f1
             if self.options.f_max < math.inf:
                 f0 = np.clip(f0, -self.options.f_max, self.options.f_max)
-        msg = L2F(v=v0, e_in=s.e1_in, e_hand=s.e_hand, e_lc=s.e_lc)
+        msg = L2F(v=v0, e_in=s.e1_in, e_hand=s.e_hand, e_lc=s.e_lc, x=x0)
         return s, LeaderOut(f0=f0, f_lc=f_lc, alpha=alpha, margin=margin, msg=msg)
 
 
@@ -293,6 +311,10 @@ class FollowerHalf:
             v_Fc −= c/ΔT_F,  E_Fc −= f3·c      # f3·c ≤ 0 dissipates: free
         v3 = v2 − v_Fc,  x2 += ΔT_F·v2,  x3 += ΔT_F·v3
         E_ret += ΔT_F·max(−f3·v3, 0)
+
+    With ``drift_ref = position`` the desired position is re-anchored to the received
+    leader position every tick, ``x2 := x0,rx`` before ``x2 += ΔT_F·v2``, so
+    ``Δx = x0,rx − x3`` (the true tracking error at the tick's start).
 
     so the follower invariant ``budget − E2out + E_Fc ≥ 0`` holds after every tick.
     The correction is computed with ``v_Fc``, never by dividing by ``f3``: in free
@@ -338,6 +360,11 @@ class FollowerHalf:
         gain = 1.0 if opts.drift_tau <= self.dt else self.dt / opts.drift_tau
         return gain, opts.drift_v_max * self.dt
 
+    @functools.cached_property
+    def position_ref(self) -> bool:
+        """True if drift is measured against the received leader position."""
+        return self.drift and getattr(self.options, "drift_ref", "velocity") == "position"
+
     def step(self, s: FollowerState, f3: Array, rx: L2F) -> tuple[FollowerState, FollowerOut]:
         """Advance one follower tick; see the class docstring for the equations."""
         dt = self.dt
@@ -355,7 +382,7 @@ class FollowerHalf:
             v_fc = np.divide(d, dt * f3, out=np.zeros_like(d), where=d > 0)
             e_fc = e_fc + d
             if self.drift:
-                c = self.correction(s.x2 - s.x3)
+                c = self.correction((rx.x if self.position_ref else s.x2) - s.x3)
                 # |c| ≤ (η_F + d)/|f3| where the correction costs energy (f3·c > 0);
                 # (η_F + d) ≥ 0 wherever the PC could act. Applied only where η_F ≥ 0.
                 cost = f3 * c
@@ -389,7 +416,7 @@ class FollowerHalf:
             e2_out=e2_out,
             e_fc=e_fc,
             e_ret=s.e_ret - dt * p_ret,
-            x2=s.x2 + dt * v2,
+            x2=(rx.x if self.position_ref else s.x2) + dt * v2,
             x3=s.x3 + dt * v3,
         )
         af3 = np.abs(f3)
