@@ -53,8 +53,9 @@ PLOTS: dict[str, list[tuple[str, str, str, str]]] = {
         ("E_ret", "follower", "e_ret", "dof"), ("follower margin", "follower", "margin", "dof"),
     ],
     "Drift Δx = x2 − x3 (m)": [("Δx", "follower", "drift", "all")],
-    "Position (m)": [("leader x0", "leader", "x0", "dof"), ("follower x3", "follower", "xr", "dof"),
-                     ("desired x2", "follower", "x2", "dof")],
+    "True error x0,rx − x3 (m)": [("e", "follower", "tracking_error", "all")],
+    "Position (m)": [("leader x0", "leader", "x0", "dof"), ("leader as received", "follower", "x0_rx", "dof"),
+                     ("follower x3", "follower", "xr", "dof"), ("desired x2", "follower", "x2", "dof")],
     "Force (N)": [("f1", "leader", "f1", "dof"), ("f0", "leader", "f0", "dof"), ("f3", "follower", "f3", "dof")],
     "Velocity (m/s)": [("v0", "leader", "v0", "dof"), ("v2", "follower", "v2", "dof"), ("v3", "follower", "v3", "dof")],
     "PC gains": [("α (Ns/m)", "leader", "alpha", "dof"), ("β·1000 (m/Ns)", "follower", "beta1000", "dof")],
@@ -152,7 +153,7 @@ class Dashboard:
             self.plots: dict[str, Any] = {}
             for title, series in PLOTS.items():
                 n = len(series) if series[0][3] != "all" else 3
-                labels = [s[0] for s in series] if series[0][3] != "all" else ["Δx axis 0", "Δx axis 1", "Δx axis 2"]
+                labels = [s[0] for s in series] if series[0][3] != "all" else [f"{series[0][0]} axis {i}" for i in range(3)]
                 ser = (
                     up.Series(label="t (s)"),
                     *(up.Series(label=labels[i], stroke=COLORS[i % len(COLORS)], width=1.5) for i in range(n)),

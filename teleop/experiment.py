@@ -34,13 +34,16 @@ AXES = ("X", "Y", "Z", "rot X", "rot Y", "rot Z")
 #: Series each trial keeps.
 RECORD = (
     "leader.x0", "leader.v0", "leader.f1", "leader.f0", "follower.x2", "follower.x3",
-    "follower.v2", "follower.v3", "follower.f3",
+    "follower.v2", "follower.v3", "follower.f3", "follower.x0_rx", "follower.tracking_error",
 )  # fmt: skip
 
 
 def experiment_config(stabilizer: str, sets: Sequence[str] = (), path: str | Path | None = None) -> Config:
-    """The Sec. V configuration for ``stabilizer`` (``--set`` overrides applied last)."""
-    return cfgmod.load(path or CONFIG, [f"stabilizer.name={stabilizer}", *sets])
+    """The Sec. V configuration for ``stabilizer`` with the paper's drift law
+    (:data:`teleop.grid.PAPER_DRIFT_LAW`; ``--set`` overrides applied last)."""
+    from teleop.grid import paper_tree
+
+    return cfgmod.load(path or CONFIG, [f"stabilizer.name={stabilizer}", *sets], base=paper_tree({}, stabilizer))
 
 
 def _run_one(cfg: Config) -> dict[str, Any]:
@@ -56,10 +59,12 @@ def _run_one(cfg: Config) -> dict[str, Any]:
 
 
 def axis_metrics(series: dict[str, Any]) -> list[dict[str, float | None]]:
-    """Per axis: drift mean and max (m), Spearman(v2, v3) and Spearman(f1, f0)."""
-    from teleop.metrics import spearman
+    """Per axis: drift mean and max (m), true tracking error mean, p95 and max (m),
+    Spearman(v2, v3) and Spearman(f1, f0)."""
+    from teleop.metrics import spearman, tracking_stats
 
     dx = series["follower.x2"] - series["follower.x3"]
+    te_mean, te_p95, te_max = tracking_stats(np.abs(series["follower.tracking_error"]).T)
     sv = spearman(series["follower.v2"], series["follower.v3"])
     sf = spearman(series["leader.f1"], series["leader.f0"])
     rows = []
@@ -73,6 +78,9 @@ def axis_metrics(series: dict[str, Any]) -> list[dict[str, float | None]]:
                 "axis": AXES[a] if a < len(AXES) else str(a),
                 "drift_mean_m": clean(float(np.abs(dx[:, a]).mean())),
                 "drift_max_m": clean(float(np.abs(dx[:, a]).max())),
+                "tracking_error_mean_m": clean(float(te_mean[a])),
+                "tracking_error_p95_m": clean(float(te_p95[a])),
+                "tracking_error_max_m": clean(float(te_max[a])),
                 "spearman_v": clean(float(sv[a])),
                 "spearman_f": clean(float(sf[a])),
                 "max_abs_x3_m": clean(float(np.abs(series["follower.x3"][:, a]).max())),
@@ -114,18 +122,22 @@ def figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
                 ax = axes[a, j]
                 if kind == "tracking":
                     ax.plot(tl[::step], r["leader.x0"][::step, a], color="k", lw=1, label="leader x0")
+                    ax.plot(tf[::step], r["follower.x0_rx"][::step, a], color="0.6", lw=1, ls="--",
+                            label="leader x0 as received")  # fmt: skip
                     ax.plot(tf[::step], r["follower.x3"][::step, a], color=_color(s), lw=1, label="follower x3")
                 else:
                     dx = r["follower.x2"][:, a] - r["follower.x3"][:, a]
-                    ax.plot(tf[::step], dx[::step], color=_color(s), lw=1)
+                    ax.plot(tf[::step], r["follower.tracking_error"][::step, a], color="0.6", lw=1,
+                            label="true error x0,rx − x3")  # fmt: skip
+                    ax.plot(tf[::step], dx[::step], color=_color(s), lw=1, label="paper Δx = x2 − x3")
                 ax.set_ylabel(AXES[a] if a < len(AXES) else str(a), fontsize=8)
                 ax.grid(alpha=0.3)
                 ax.tick_params(labelsize=7)
             axes[0, j].set_title(s)
             axes[-1, j].set_xlabel("t [s]")
-        if kind == "tracking":
-            axes[0, 0].legend(fontsize=7, loc="upper right")
-        title = "position tracking x0 / x3 [m, rad]" if kind == "tracking" else "drift x2 − x3 [m, rad]"
+        axes[0, 0].legend(fontsize=7, loc="upper right")
+        title = "position tracking x0 / x3" if kind == "tracking" else "drift: paper Δx and true error"
+        title += " [m, rad]"
         fig.suptitle(f"Sec. V experiment, simulated: {title} per axis")
         paths += _save(fig, out, f"experiment_{kind}")
     return paths
@@ -143,8 +155,12 @@ def markdown(results: dict[str, dict[str, Any]], cfg: Config) -> str:
         f"{cfg.leader.force.segment:g} s per axis); environment `{cfg.follower.environment.kind}` "
         f"(K = {cfg.follower.environment.stiffness:g} N/m, B = {cfg.follower.environment.damping:g} Ns/m).",
         "",
-        "| stabilizer | axis | drift mean | drift max | Spearman(v2, v3) | Spearman(f1, f0) |",
-        "|---|---|---:|---:|---:|---:|",
+        "Drift is the paper's Δx = x2 − x3; the true error is x0,rx − x3 (the leader position in the packet in "
+        "use minus the follower's), in m or rad. Drift law: the paper's one step (τ ≤ ΔT_F, no cap).",
+        "",
+        "| stabilizer | axis | drift mean | drift max | true error mean | true error p95 | true error max "
+        "| Spearman(v2, v3) | Spearman(f1, f0) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
     def f(x: float | None) -> str:
@@ -154,7 +170,8 @@ def markdown(results: dict[str, dict[str, Any]], cfg: Config) -> str:
         for row in axis_metrics(r):
             lines.append(
                 f"| `{s}` | {row['axis']} | {f(row['drift_mean_m'])} | {f(row['drift_max_m'])} | "
-                f"{f(row['spearman_v'])} | {f(row['spearman_f'])} |"
+                f"{f(row['tracking_error_mean_m'])} | {f(row['tracking_error_p95_m'])} | "
+                f"{f(row['tracking_error_max_m'])} | {f(row['spearman_v'])} | {f(row['spearman_f'])} |"
             )
     lines += ["", "Spearman is undefined (–) on an axis that never moves. Figures: `experiment_*.png`.", ""]
     return "\n".join(lines)

@@ -27,6 +27,8 @@ import numpy as np
 
 from teleop.report import REPORT_METRICS, Table, stars, wilcoxon_p
 
+#: Metrics in metres, clipped for drawing when a trial diverged.
+POSITION_METRICS = ("drift_mean_m", "tracking_error_mean_m")
 #: Output formats of every figure.
 FORMATS = ("png", "svg")
 #: Pixel density of the PNGs.
@@ -66,8 +68,8 @@ def _label(metric: str) -> str:
 
 
 def _clip(v: np.ndarray, metric: str) -> np.ndarray:
-    """Diverged drift (huge or non-finite) drawn at the top of a readable scale."""
-    if metric != "drift_mean_m":
+    """Diverged drift or error (huge or non-finite) drawn at the top of a readable scale."""
+    if metric not in POSITION_METRICS:
         return v
     return np.where(np.isfinite(v), np.minimum(v, 5.0), 5.0)
 
@@ -133,7 +135,7 @@ def box_plots(t: Table, out: Path) -> list[Path]:
             data = []
             for s in names:
                 v = by_stab[s][metric].ravel()
-                data.append(v[np.isfinite(v)] if metric != "drift_mean_m" else _clip(v, metric))
+                data.append(v[np.isfinite(v)] if metric not in POSITION_METRICS else _clip(v, metric))
             bp = ax.boxplot(data, patch_artist=True, showfliers=True, flierprops={"markersize": 2})
             ax.set_xticks(range(1, len(names) + 1), names, rotation=35, fontsize=8)
             for patch, s in zip(bp["boxes"], names, strict=True):

@@ -140,8 +140,27 @@ class Trial:
     config: Config
 
 
-def _trial_config(base: dict[str, Any], stabilizer: str, delay: float, be: float, duration: float, seed: int) -> Config:
+#: The paper's one-step drift law (c = Δx, τ ≤ ΔT_F, no velocity cap), used by the paper's
+#: study for the stabilizers whose drift law the paper gives; ``--set`` overrides it.
+PAPER_DRIFT_LAW: dict[str, dict[str, float]] = {
+    "tbps2": {"drift_tau": 0.0, "drift_v_max": 1000.0},
+    "tdpa-eng": {"drift_tau": 0.0, "drift_v_max": 1000.0},
+}
+
+
+def paper_tree(base: dict[str, Any], stabilizer: str) -> dict[str, Any]:
+    """A copy of the configuration tree ``base`` for ``stabilizer`` with the paper's drift
+    law (:data:`PAPER_DRIFT_LAW`) where ``base`` does not set it."""
     tree = json.loads(json.dumps(base))
+    law = PAPER_DRIFT_LAW.get(stabilizer, {})
+    opts = tree.setdefault("stabilizer", {}).setdefault("options", {})
+    for key, value in law.items():
+        opts.setdefault(key, value)
+    return tree
+
+
+def _trial_config(base: dict[str, Any], stabilizer: str, delay: float, be: float, duration: float, seed: int) -> Config:
+    tree = paper_tree(base, stabilizer)
     for key, value in (
         ("stabilizer.name", stabilizer),
         ("duration", duration),
@@ -171,6 +190,7 @@ def showcase_config(name: str, stabilizer: str, base: dict[str, Any], duration: 
     """The showcase trial ``name`` (see :data:`SHOWCASES`) for ``stabilizer``."""
     tree = json.loads(json.dumps(base))
     cfgmod._merge(tree, cfgmod.read_yaml(CONFIG_DIR / SHOWCASES[name][0]))
+    tree = paper_tree(tree, stabilizer)
     cfgmod.set_dotted(tree, "stabilizer.name", stabilizer)
     cfgmod.set_dotted(tree, "duration", duration)
     return cfgmod.from_dict(tree)

@@ -106,7 +106,7 @@ def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     mean, p95, mx = (np.full(b, np.nan) for _ in range(3))
     for i in range(b):
         row = abs_err[i]
-        v = row[~np.isnan(row)] if np.isnan(row[0]) or np.isnan(row[-1]) else row
+        v = row[~np.isnan(row)]
         if len(v):
             mean[i] = float(v.mean(dtype=np.float64))
             p95[i] = float(np.percentile(v, 95))

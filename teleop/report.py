@@ -32,6 +32,7 @@ from scipy import stats
 #: Metrics the report tabulates and tests: name → (label, unit, higher is better).
 REPORT_METRICS = {
     "drift_mean_m": ("drift mean ∣x2 − x3∣", "m", False),
+    "tracking_error_mean_m": ("true error mean ∣x0,rx − x3∣", "m", False),
     "spearman_v": ("Spearman(v2, v3)", "", True),
     "spearman_f": ("Spearman(f1, f0)", "", True),
 }

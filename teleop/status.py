@@ -102,6 +102,8 @@ class Collector:
                 if role == "follower":
                     x2, x3 = _last(samples, "x2"), _last(samples, "x3")
                     entry["drift_m"] = [a - b for a, b in zip(x2, x3, strict=True)] if x2 and x3 else None
+                    err = _last(samples, "tracking_error")
+                    entry["tracking_error_m"] = [_num(e) for e in err] if err else None
                 if role == "netem":
                     entry["netem"] = msg.get("netem")
                 out["processes"][role] = entry
@@ -123,6 +125,11 @@ def _line(rep: dict[str, Any]) -> str:
                 s += f" rtt={e['rtt_s'] * 1e3:.2f}ms"
             if e.get("drift_m"):
                 s += f" drift={max(abs(d) for d in e['drift_m']) * 1e3:.2f}mm"
+            errs = [abs(x) for x in e.get("tracking_error_m") or [] if x is not None]
+            if errs:
+                s += f" error={max(errs) * 1e3:.2f}mm"
+            if link.get("auth"):
+                s += f" auth-fail={link['auth']}"
             if e.get("margin_j") is not None:
                 s += f" margin={e['margin_j']:.3g}J"
         parts.append(s)

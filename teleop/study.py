@@ -41,7 +41,7 @@ from netem import scenario as netem_scenario
 from netem import settings as netem_settings
 from teleop import config as cfgmod
 from teleop.config import ConfigError
-from teleop.metrics import METRICS, spearman
+from teleop.metrics import METRICS, spearman, tracking_stats
 from teleop.process import LIVE_DEFAULTS
 from teleop.recording import load as load_recording
 
@@ -198,12 +198,17 @@ def recording_metrics(leader: dict[str, Any], follower: dict[str, Any]) -> dict[
     def nanmin(a: np.ndarray) -> float:
         return float(np.nanmin(a)) if np.isfinite(a).any() else math.nan
 
+    err = follower.get("tracking_error")  # absent in recordings of protocol version 1
+    te = tracking_stats(np.abs(err).reshape(1, -1)) if err is not None else ([math.nan],) * 3
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         sv = np.nanmean(spearman(follower["v2"], follower["v3"])) if len(follower["t"]) > 1 else math.nan
         sf = np.nanmean(spearman(leader["f1"], leader["f0"])) if len(leader["t"]) > 1 else math.nan
     out = {
         "drift_mean_m": clean(float(np.abs(follower["x2"] - follower["x3"]).mean())),
+        "tracking_error_mean_m": clean(float(te[0][0])),
+        "tracking_error_p95_m": clean(float(te[1][0])),
+        "tracking_error_max_m": clean(float(te[2][0])),
         "spearman_v": clean(float(sv)),
         "spearman_f": clean(float(sf)),
         "max_abs_x3_m": clean(float(np.abs(follower["x3"]).max())),

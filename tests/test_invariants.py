@@ -79,7 +79,9 @@ scenario = st.fixed_dictionaries(
 )
 
 
-def build(name: str, sc: dict[str, Any], duration: float = 1.5) -> list[config.Config]:
+def build(
+    name: str, sc: dict[str, Any], duration: float = 1.5, options: dict[str, Any] | None = None
+) -> list[config.Config]:
     dtl, dtf = sc["periods"]
     out = []
     for t in sc["trials"]:
@@ -87,7 +89,7 @@ def build(name: str, sc: dict[str, Any], duration: float = 1.5) -> list[config.C
             "dof": sc["dof"],
             "duration": duration,
             "seed": t["seed"],
-            "stabilizer": {"name": name},
+            "stabilizer": {"name": name, "options": dict(options or {})},
             "leader": {"period": dtl, "force": {"kind": sc["force"], "start": 0.2}},
             "follower": {
                 "period": dtf,
@@ -168,6 +170,23 @@ def check_invariants(name: str, res: SimResult) -> None:
 @given(sc=scenario)
 def test_invariants_hold_at_every_tick(name: str, sc: dict[str, Any]) -> None:
     check_invariants(name, simulate(build(name, sc)))
+
+
+@pytest.mark.parametrize("name", ["tbps2", "tdpa-eng", "tdpa-ps"])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@given(sc=scenario, one_step=st.booleans())
+def test_invariants_hold_with_the_position_reference(name: str, sc: dict[str, Any], one_step: bool) -> None:
+    """The same invariants when drift is measured against the received leader position,
+    with the bounded law and with the paper's one-step law."""
+    opts: dict[str, Any] = {"drift_ref": "position"}
+    if one_step:
+        opts |= {"drift_tau": 0.0, "drift_v_max": 1000.0}
+    res = simulate(build(name, sc, options=opts))
+    check_invariants(name, res)
+    F = res.follower
+    # x2 is the received leader position advanced by one tick of the received velocity.
+    dt = res.configs[0].follower.period
+    assert np.allclose(F["x2"], F["x0_rx"] + dt * F["v2"], atol=1e-12)
 
 
 def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:

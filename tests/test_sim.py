@@ -7,6 +7,8 @@ import numpy as np
 from teleop import config
 from teleop.sim import simulate
 
+from .conftest import ROOT
+
 
 def cfg(**tree: object) -> config.Config:
     return config.from_dict(tree)  # type: ignore[arg-type]
@@ -69,3 +71,38 @@ def test_float32_recording_and_selection() -> None:
     res = simulate([cfg(duration=0.5)], record=["follower.x3", "leader.f0"], dtype=np.float32)
     assert set(res.follower) == {"x3"} and set(res.leader) == {"f0"}
     assert res.follower["x3"].dtype == np.float32
+
+
+def test_true_tracking_error_is_the_held_leader_position_minus_the_follower() -> None:
+    """``tracking_error`` = x0 in the packet in use − x3 at the tick's start; metrics agree."""
+    c = cfg(duration=3.0, follower={"period": 1.25e-3},
+            channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}}, "f2l": {"delay": {"base": 0.1}}})  # fmt: skip
+    res = simulate([c])
+    F, L = res.follower, res.leader
+    held = np.searchsorted(res.leader_t, res.follower_t - 0.1, side="right") - 1
+    ok = held >= 0
+    # The leader sends the position it measured at its tick (before integrating it).
+    x0_sent = np.concatenate([np.zeros((1, 1, 1)), L["x0"][:-1]])
+    assert np.allclose(F["x0_rx"][ok], x0_sent[held[ok]], atol=1e-12)
+    x3_pre = np.concatenate([np.zeros((1, 1, 1)), F["x3"][:-1]])
+    assert np.allclose(F["tracking_error"][ok], F["x0_rx"][ok] - x3_pre[ok], atol=1e-12)
+    assert np.isnan(F["tracking_error"][~ok]).all()
+    m = res.metrics()[0]
+    e = np.abs(F["tracking_error"][ok, 0, 0])
+    assert np.isclose(m["tracking_error_mean_m"], e.mean(), rtol=1e-5)
+    assert np.isclose(m["tracking_error_p95_m"], np.percentile(e, 95), rtol=1e-5)
+    assert np.isclose(m["tracking_error_max_m"], e.max(), rtol=1e-5)
+
+
+def test_position_reference_removes_the_true_error_of_the_case_point() -> None:
+    """Sec. IV case (TBPS², D = 200 ms, B_e = 12): the paper's reference leaves the
+    follower centimetres from the leader; the position reference brings it under 1 cm."""
+    runs = {
+        ref: simulate([config.load(ROOT / "configs" / "case.yaml", [f"stabilizer.options.drift_ref={ref}"])])
+        for ref in ("velocity", "position")
+    }
+    vel, pos = (runs[r].metrics()[0] for r in ("velocity", "position"))
+    assert vel["tracking_error_mean_m"] > 0.05
+    assert pos["tracking_error_mean_m"] < 0.01
+    assert pos["min_leader_margin_j"] >= 0 and pos["min_follower_margin_j"] >= -1e-12
+    assert pos["drift_mean_m"] < 0.01 and pos["spearman_v"] > 0.99

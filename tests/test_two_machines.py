@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from teleop.auth import write_key_file
+
 from .live import finish, rows, start
 from .test_live import check_live_invariants
 
@@ -53,7 +55,12 @@ def netns_pair() -> Iterator[tuple[str, str, str]]:
 def test_leader_and_follower_in_two_namespaces(netns_pair: tuple[str, str, str], tmp_path: Path) -> None:
     ns_a, ns_b, leader_ip = netns_pair
     lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
-    common = ["--session", "two", "--duration", "3"]
+    key = write_key_file(tmp_path / "two.key")
+    # Beyond loopback a process refuses to run without a session key.
+    code, err = finish(start("leader", "--listen", f"tcp/{leader_ip}:7447", "--session", "two",
+                             prefix=("ip", "netns", "exec", ns_a)), 60)  # fmt: skip
+    assert code == 2 and "teleop keygen" in err, err
+    common = ["--session", "two", "--duration", "3", "--key-file", str(key)]
     lead = start("leader", "--listen", f"tcp/{leader_ip}:7447", "--record", str(lrec), *common,
                  prefix=("ip", "netns", "exec", ns_a))  # fmt: skip
     fol = start("follower", "--connect", f"tcp/{leader_ip}:7447", "--record", str(frec), *common,

@@ -104,7 +104,12 @@ def test_decoder_never_raises_anything_else(data: bytes) -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=3)), max_size=12))
+@given(
+    st.lists(
+        st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=3)),
+        max_size=12,
+    )
+)
 def test_decoder_refuses_any_array_cleanly(items: list[object]) -> None:
     with contextlib.suppress(MalformedPacket):
         p = decode(msgpack.packb(items), "l2f", 2)

@@ -1,0 +1,182 @@
+"""A third peer on the mesh attacks a running session: forged packets in both directions,
+forged gizmo targets and netem requests, without and with the session key, and a peer
+whose clock runs an hour ahead. Real leader, follower and proxy processes on loopback."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from teleop.auth import Authenticator, load_key, seal_request, write_key_file
+from teleop.link import Keys, zenoh_config
+from teleop.wire import encode, new_run
+
+from .live import finish, free_port, poll, rows, start
+
+pytestmark = pytest.mark.live
+
+F_FORGED = 400.0  # N: what the attacker wants rendered to the operator's hand
+V_FORGED = 5.0  # m/s: what it wants the robot to do
+
+
+class Telemetry:
+    """The latest telemetry message of each role (read-only subscriber)."""
+
+    def __init__(self, z: zenoh.Session, keys: Keys) -> None:
+        self.last: dict[str, dict[str, Any]] = {}
+        z.declare_subscriber(keys.telemetry("*"), self._on)
+
+    def _on(self, s: zenoh.Sample) -> None:
+        msg = msgpack.unpackb(s.payload.to_bytes(), raw=False)
+        self.last[str(msg.get("role"))] = msg
+
+    def link(self, role: str) -> dict[str, Any]:
+        return dict(self.last.get(role, {}).get("link") or {})
+
+
+def flood(seconds: float, send: Callable[[int], None], rate: float = 1000.0) -> None:
+    """Call ``send(i)`` at ``rate`` Hz for ``seconds``."""
+    t0 = time.monotonic()
+    i = 0
+    while time.monotonic() - t0 < seconds:
+        send(i)
+        i += 1
+        time.sleep(max(0.0, t0 + i / rate - time.monotonic()))
+
+
+def attack_packets(z: zenoh.Session, keys: Keys, auth: Authenticator, run: int) -> Callable[[int], None]:
+    """Well-formed packets of a 'restarted' peer in both directions, tagged with ``auth``."""
+    f2l, l2f = z.declare_publisher(keys.rx("f2l")), z.declare_publisher(keys.rx("l2f"))
+    one = np.ones(1)
+
+    def send(i: int) -> None:
+        t = time.monotonic()
+        f2l.put(encode(auth, "f2l", run, i, t, 1e-3, (F_FORGED * one, 0 * one)))
+        l2f.put(encode(auth, "l2f", run, i, t, 1e-3, (V_FORGED * one, 1e3 * one, 1e3 * one, 0 * one, one)))
+
+    return send
+
+
+def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> None:
+    key_file = write_key_file(tmp_path / "inj.key")
+    real = Authenticator("inj", load_key(key_file))  # type: ignore[arg-type]
+    keys = Keys("inj")
+    pl, pf, pn = free_port(), free_port(), free_port()
+    lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
+    common = ["--session", "inj", "--key-file", str(key_file), "--duration", "14"]
+    lead = start("leader", *common, "--listen", f"tcp/127.0.0.1:{pl}", "--record", str(lrec))
+    fol = start("follower", *common, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}",
+                "--record", str(frec))  # fmt: skip
+    net = start("netem", *common, "--listen", f"tcp/127.0.0.1:{pn}", "--connect", f"tcp/127.0.0.1:{pl}")
+    conf = zenoh_config((), [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)])
+    with zenoh.open(conf) as z:
+        tel = Telemetry(z, keys)
+        poll(lambda: (r := rows(lrec)) is not None and r["fresh"][-200:].min() == 1.0 and r["gain"][-1] == 1.0,
+             30, "teleoperation to run")  # fmt: skip
+        poll(lambda: tel.link("leader") and tel.link("follower"), 10, "telemetry")
+
+        def netem(auth: Authenticator, update: dict[str, Any] | None) -> tuple[bool, str]:
+            req = seal_request(auth, "netem", {} if update is None else {"update": update})
+            for r in z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=2.0):
+                if r.ok is not None:
+                    return True, r.ok.payload.to_bytes().decode()
+                return False, r.err.payload.to_bytes().decode()
+            return False, "no reply"
+
+        # 1. Without the key: tags made with the public key, as a keyless peer would.
+        forger = Authenticator("inj")
+        cut = {"l2f": {"loss": {"kind": "bernoulli", "p": 1.0}}, "f2l": {"loss": {"kind": "bernoulli", "p": 1.0}}}
+        ok, reply = netem(forger, cut)
+        assert not ok and "auth" in reply, reply
+        target = z.declare_publisher(keys.target())
+
+        def forge_target(i: int) -> None:
+            body = msgpack.packb({"v": 2, "x": [2.0, 0.0, 0.0], "k": 5000.0, "enabled": True, "ts": time.time()})
+            target.put(forger.seal("target", body))
+
+        t_forged = time.monotonic()
+        send = attack_packets(z, keys, forger, new_run())
+        flood(2.0, lambda i: (send(i), forge_target(i) if i % 10 == 0 else None))
+        # A captured genuine request, replayed, is refused too.
+        req = seal_request(real, "netem", {})
+        replies = [list(z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=2.0)) for _ in range(2)]
+        assert replies[0][0].ok is not None and replies[1][0].err is not None
+        assert "replayed" in replies[1][0].err.payload.to_bytes().decode()
+        # 2. With the key (an insider), a forged newer run id: foreign while the real peers run.
+        t_keyed = time.monotonic()
+        send = attack_packets(z, keys, real, new_run() + 3_600_000_000)
+        flood(2.0, send)
+        t_end = time.monotonic()
+        ok, snap = netem(real, None)
+        assert ok, snap
+        state = json.loads(snap)
+        link_l, link_f = tel.link("leader"), tel.link("follower")
+    for p in (lead, fol, net):
+        code, err = finish(p, 60)
+        assert code == 0, err
+    L, F = rows(lrec), rows(frec)
+    assert L is not None and F is not None
+    # Counted: every unkeyed packet failed its tag; keyed forgeries were foreign.
+    assert link_l["auth"] >= 1500 and link_f["auth"] >= 1500, (link_l, link_f)
+    assert link_l["foreign"] >= 1500 and link_f["foreign"] >= 1500, (link_l, link_f)
+    assert state["refused"] >= 2 and state["settings"]["l2f"]["loss"]["kind"] == "none"
+    # Nothing forged reached the hand or the robot, and teleoperation went on untouched.
+    span = (L["wall"] >= t_forged - 0.5) & (L["wall"] <= t_end + 2.0)
+    assert np.abs(L["f1"][span]).max() < 0.75 * F_FORGED and np.abs(L["f0"][span]).max() < 0.75 * F_FORGED
+    assert np.abs(L["f_star"][span]).max() <= 200.0 + 1e-9  # the scripted hand, not the forged spring
+    assert L["fresh"][span].min() == 1.0 and L["gain"][span].min() == 1.0
+    fspan = (F["wall"] >= t_forged - 0.5) & (F["wall"] <= t_end + 2.0)
+    assert np.abs(F["v2"][fspan]).max() < 0.5 * V_FORGED
+    assert F["fresh"][fspan].min() == 1.0
+    # No lock-out after the keyed forgery: the real peers are followed to the end.
+    after = L["wall"] > t_end
+    assert after.sum() > 1000 and L["fresh"][after].min() == 1.0
+    assert (L["wall"] > t_keyed).any()
+
+
+def test_a_peer_whose_clock_ran_an_hour_ahead_is_taken_back_after_it_restarts(tmp_path: Path) -> None:
+    key_file = write_key_file(tmp_path / "clk.key")
+    auth = Authenticator("clk", load_key(key_file))  # type: ignore[arg-type]
+    keys = Keys("clk")
+    pl = free_port()
+    lrec = tmp_path / "l.rec"
+    lead = start("leader", "--session", "clk", "--key-file", str(key_file), "--listen", f"tcp/127.0.0.1:{pl}",
+                 "--record", str(lrec), "--duration", "8")  # fmt: skip
+    gap = 0.2  # s between the last packet of the first run and the first of the restarted one
+    with zenoh.open(zenoh_config((), [f"tcp/127.0.0.1:{pl}"])) as z:
+        pub = z.declare_publisher(keys.rx("f2l"))
+        poll(lambda: rows(lrec) is not None, 30, "the leader to record")
+        one = np.ones(1)
+
+        def peer(run: int, force: float) -> Callable[[int], None]:
+            return lambda i: pub.put(encode(auth, "f2l", run, i, time.monotonic(), 1e-3, (force * one, 0 * one)))
+
+        ahead = threading.Thread(target=flood, args=(1.5, peer(new_run() + 3_600_000_000, 10.0)))
+        ahead.start()
+        ahead.join()
+        t_stop = time.monotonic()
+        time.sleep(gap)
+        t_restart = time.monotonic()
+        flood(1.5, peer(new_run(), 20.0))
+    code, err = finish(lead, 60)
+    assert code == 0, err
+    L = rows(lrec)
+    assert L is not None
+    first = (L["wall"] < t_stop) & (L["gain"] == 1.0)
+    assert first.any() and np.allclose(L["f1"][first], 10.0)  # the clock-ahead run was followed
+    rendered = L["f1"][:, 0] / np.maximum(L["gain"], 1e-9)
+    resumed = (L["wall"] > t_restart) & (L["fresh"] == 1.0) & np.isclose(rendered, 20.0)
+    assert resumed.any(), "the restarted peer was never taken back"
+    timeout = 0.1
+    delay = L["wall"][np.argmax(resumed)] - t_stop
+    assert delay <= timeout + gap + 0.1, f"resumed {delay:.3f} s after the first run stopped"
+    assert np.allclose(L["f1"][(L["wall"] > t_restart + 0.3) & (L["wall"] < t_restart + 1.4)], 20.0)
