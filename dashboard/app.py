@@ -153,7 +153,9 @@ class Dashboard:
             self.plots: dict[str, Any] = {}
             for title, series in PLOTS.items():
                 n = len(series) if series[0][3] != "all" else 3
-                labels = [s[0] for s in series] if series[0][3] != "all" else [f"{series[0][0]} axis {i}" for i in range(3)]
+                labels = (
+                    [s[0] for s in series] if series[0][3] != "all" else [f"{series[0][0]} axis {i}" for i in range(3)]
+                )
                 ser = (
                     up.Series(label="t (s)"),
                     *(up.Series(label=labels[i], stroke=COLORS[i % len(COLORS)], width=1.5) for i in range(n)),

@@ -102,15 +102,21 @@ def zenoh_config(
 
 
 def config_endpoints(conf: zenoh.Config) -> list[str]:
-    """Every listen and connect endpoint a zenoh configuration names (per-mode lists included)."""
+    """Every listen and connect endpoint a zenoh configuration uses (zenoh's per-mode
+    defaults where the file sets none: a peer then listens on all interfaces)."""
+    try:
+        mode = json.loads(conf.get_json("mode")) or "peer"
+    except Exception:  # no mode set: zenoh's default
+        mode = "peer"
     out: list[str] = []
     for key in ("listen/endpoints", "connect/endpoints"):
         try:
             value = json.loads(conf.get_json(key))
         except Exception:  # an absent key
             continue
-        lists = value.values() if isinstance(value, dict) else [value]
-        out += [str(e) for eps in lists if isinstance(eps, list) for e in eps]
+        if isinstance(value, dict):  # zenoh's per-mode defaults (a peer listens on tcp/[::]:0)
+            value = value.get(mode, [])
+        out += [str(e) for e in value] if isinstance(value, list) else []
     return out
 
 

@@ -326,7 +326,9 @@ def simulate(
                     "e_ret_rx": rx_l.e_ret, "margin": out.margin}  # fmt: skip
             if age_l:
                 held = in_l.held[k]
-                vals["rx_age"] = np.where(held >= 0, (tl_ns[k] - held * dtf_ns) * 1e-9, np.nan)[:, None]
+                vals["rx_age"] = np.where(held >= 0, (tl_ns[k] - held.astype(np.int64) * dtf_ns) * 1e-9, np.nan)[
+                    :, None
+                ]
             for n, arr in chl:
                 arr[c] = vals[n]
             for n, arr in det_l:
@@ -361,7 +363,9 @@ def simulate(
                     "margin": out_f.margin}  # fmt: skip
             if age_f:
                 held = in_f.held[k]
-                vals["rx_age"] = np.where(held >= 0, (tf_ns[k] - held * dtl_ns) * 1e-9, np.nan)[:, None]
+                vals["rx_age"] = np.where(held >= 0, (tf_ns[k] - held.astype(np.int64) * dtl_ns) * 1e-9, np.nan)[
+                    :, None
+                ]
             for n, arr in chf:
                 arr[c] = vals[n]
             for n, arr in det_f:

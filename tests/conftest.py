@@ -25,3 +25,11 @@ def run_teleop(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> s
 @pytest.fixture
 def teleop():
     return run_teleop
+
+
+@pytest.fixture
+def key_file(tmp_path: Path) -> Path:
+    """A new session key file (what ``teleop keygen`` writes)."""
+    from teleop.auth import write_key_file
+
+    return write_key_file(tmp_path / "session.key")

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from teleop.auth import Authenticator, seal_request
 from teleop.link import zenoh_config
 
 from .conftest import ROOT
@@ -58,7 +59,8 @@ class Session:
         if self.z is None:
             self.z = zenoh.open(zenoh_config((), self.eps))
         for _ in range(50):
-            for reply in self.z.get(f"teleop/{self.name}/netem/config", timeout=2.0):
+            req = seal_request(Authenticator(self.name), "netem", {})
+            for reply in self.z.get(f"teleop/{self.name}/netem/config", payload=req, timeout=2.0):
                 if reply.ok is not None:
                     return json.loads(reply.ok.payload.to_bytes())
             time.sleep(0.1)

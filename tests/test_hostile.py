@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from teleop.auth import TAG, Authenticator
 from teleop.link import zenoh_config
 from teleop.recording import load
 
@@ -46,49 +47,46 @@ def skipped(stderr: str) -> int:
     return int(m.group(1))
 
 
-def hostile_payloads(real: bytes) -> list[bytes]:
-    """Malformed or hostile variants of a captured real packet, plus junk."""
-    obj = msgpack.unpackb(real, raw=False)
+def hostile_payloads(real: bytes, direction: str) -> list[bytes]:
+    """Malformed or hostile variants of a captured real packet, plus junk.
+
+    The session runs keyless, so its tags use the public key and this peer can tag
+    what it likes: the variants with a right tag exercise the decoder (``malformed``),
+    the others the tag check (``auth``).
+    """
+    auth = Authenticator("hostile")
+    obj = msgpack.unpackb(real[TAG:], raw=False)
     rng = np.random.default_rng(3)
-    out = [rng.bytes(n) for n in (0, 1, 7, 64, 1000)]  # random bytes
-    out += [real[: len(real) // 2], real[:-1]]  # truncated msgpack
-    out.append(msgpack.packb([1, 2, 3]))  # not a map
-    out.append(msgpack.packb("hello"))
-    for field, value in [
-        ("ver", 2),
-        ("ver", "1"),
-        ("seq", "x"),
-        ("seq", -5),
-        ("run", 1.5),
-        ("t", "now"),
-        ("dt", float("nan")),
-        ("k", "zzz"),
-        ("echo", [1]),
-        ("echo", "x"),
+    out = [rng.bytes(n) for n in (0, 1, 7, 64, 1000)]  # random bytes: wrong tags
+    out += [real[: len(real) // 2], real[:-1]]  # truncated: wrong tags
+    for body in (msgpack.packb([1, 2, 3]), msgpack.packb("hello"), real[TAG:-3]):  # not the array, truncated
+        out.append(auth.seal(direction, body))
+    for index, value in [
+        (0, 1),
+        (0, "2"),
+        (3, "x"),
+        (3, -5),
+        (2, 1.5),
+        (4, "now"),
+        (5, float("nan")),
+        (1, "zzz"),
+        (8, [1]),
+        (8, "x"),
     ]:  # wrong types, wrong version
-        bad = dict(obj)
-        bad[field] = value
-        out.append(msgpack.packb(bad))
-    signal_keys = [k for k, v in obj.items() if isinstance(v, list) and k != "echo"]
-    for key in signal_keys:
-        for value in (
-            [1.0, 2.0, 3.0],
-            [float("nan")],
-            [float("inf")],
-            [-float("inf")],
-            ["a"],
-            5.0,
-            [0.0] * 1_000_000,
-        ):  # wrong DoF, NaN, ±inf, wrong type, huge array
-            bad = dict(obj)
-            bad[key] = value
-            out.append(msgpack.packb(bad))
-    far = dict(obj)
-    far["seq"] = obj["seq"] + 10**9  # far-future sequence number of the live run
-    out.append(msgpack.packb(far))
-    future_run = dict(obj)
-    future_run["run"] = obj["run"] + 10**15  # a run id from the far future
-    out.append(msgpack.packb(future_run))
+        bad = list(obj)
+        bad[index] = value
+        out.append(auth.seal(direction, msgpack.packb(bad)))
+    for value in ([1.0, 2.0, 3.0], [float("nan")] * len(obj[7]), [float("inf")] * len(obj[7]), ["a"], 5.0,
+                  [-1.0] * len(obj[7]), [0.0] * 1_000_000):  # fmt: skip
+        bad = list(obj)  # wrong DoF, NaN, ±inf, wrong type, negative energy, huge array
+        bad[7] = value
+        out.append(auth.seal(direction, msgpack.packb(bad)))
+    far = list(obj)
+    far[3] = obj[3] + 10**9  # far-future sequence number of the live run
+    out.append(auth.seal(direction, msgpack.packb(far)))
+    future_run = list(obj)
+    future_run[2] = obj[2] + 10**15  # a run id from the far future: foreign while the real one runs
+    out.append(auth.seal(direction, msgpack.packb(future_run)))
     return out
 
 
@@ -114,7 +112,7 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
         target = sess.declare_publisher("teleop/hostile/leader/target")
         sent = 0
         for d in ("l2f", "f2l"):
-            for i, payload in enumerate(hostile_payloads(captured[d])):
+            for i, payload in enumerate(hostile_payloads(captured[d], d)):
                 pubs[d].put(payload)
                 sent += 1
                 if i % 4 == 3:
@@ -160,7 +158,8 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     assert lead.returncode == 0 and fol.returncode == 0, outs
     stats = {"leader": link_stats(outs[0][1]), "follower": link_stats(outs[1][1])}
     for role, st in stats.items():
-        assert st["malformed"] >= 20, (role, st)  # the malformed variants, counted (test_wire checks each)
+        assert st["malformed"] >= 18, (role, st)  # the malformed variants, counted (test_wire checks each)
+        assert st["auth"] >= 8 and st["foreign"] >= 1, (role, st)  # wrong tags; the future run
         assert st["stale"] + st["duplicate"] >= 1000, (role, st)  # flood packets decoded and dropped
         assert st["overrun"] >= 10_000, (role, st)  # beyond the flood guard: dropped undecoded
     # The loop keeps running through the flood: it may drop a few ticks when the flooding

@@ -38,7 +38,7 @@ def json5(path: Path, body: str) -> Path:
 
 @pytest.mark.live
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl (.ci/run installs it)")
-def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path) -> None:
+def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path, key_file: Path) -> None:
     make_ca(tmp_path, "ca")
     make_ca(tmp_path, "other-ca")
     make_leader_cert(tmp_path, "ca")
@@ -63,16 +63,18 @@ def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path)
         )
 
     lrec, good, bad = tmp_path / "l.rec", tmp_path / "good.rec", tmp_path / "bad.rec"
-    lead = start("leader", "--session", "tls", "--zenoh-config", str(lead_conf), "--record", str(lrec))
+    k = ("--key-file", str(key_file))  # a zenoh file whose follower listens on every interface needs one
+    lead = start("leader", "--session", "tls", "--zenoh-config", str(lead_conf), "--record", str(lrec), *k)
     intruder = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("other-ca")),
-                     "--record", str(bad))  # fmt: skip
+                     "--record", str(bad), *k)  # fmt: skip
     try:
         # The intruder never gets a packet through the TLS handshake ...
         poll(lambda: (r := rows(bad)) is not None and len(r["t"]) > 3000, 30, "intruder running 3 s")
         assert not (rows(bad)["fresh"] > 0).any()  # type: ignore[index]
         assert not (rows(lrec)["fresh"] > 0).any()  # type: ignore[index]
         # ... while the follower with the right CA connects and teleoperates.
-        fol = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("ca")), "--record", str(good))
+        fol = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("ca")), "--record", str(good),
+                    *k)  # fmt: skip
         try:
             poll(lambda: (r := rows(good)) is not None and r["fresh"].sum() > 500, 30, "TLS follower fresh")
             poll(lambda: (r := rows(lrec)) is not None and r["fresh"].sum() > 500, 30, "leader fresh over TLS")
@@ -136,7 +138,7 @@ def test_bad_process_input_exits_2_with_one_message(role: str, args: list[str], 
 
 
 @pytest.mark.live
-def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path: Path) -> None:
+def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path: Path, key_file: Path) -> None:
     """The leader authenticates peers by user/password and denies ``put`` in the session
     to the ``viewer`` user: a wrong password never joins, a viewer sees the leader's
     stream but cannot steer it, the follower with its credentials teleoperates."""
@@ -169,7 +171,7 @@ def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path
         )
 
     recs = {n: tmp_path / f"{n}.rec" for n in ("leader", "intruder", "viewer", "follower")}
-    s = ["--session", "acl"]
+    s = ["--session", "acl", "--key-file", str(key_file)]
     lead = start("leader", *s, "--zenoh-config", str(lead_conf), "--record", str(recs["leader"]))
     intruder = start("follower", *s, "--zenoh-config", str(peer_conf("follower", "guess")),
                      "--record", str(recs["intruder"]))  # fmt: skip

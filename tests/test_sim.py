@@ -56,6 +56,9 @@ def test_constant_delay_is_the_age_of_the_held_message() -> None:
     assert np.nanmin(age_f) >= 0.1 - 1e-12 and np.nanmax(age_f) < 0.1 + 1e-3 + 1e-12
     assert np.nanmin(age_l) > 0.05 - 1e-12 and np.nanmax(age_l) <= 0.05 + 1.25e-3 + 1e-12
     assert np.isnan(age_f[res.follower_t < 0.1]).all()
+    c = cfg(duration=8.0, channel={"l2f": {"delay": {"kind": "constant", "base": 0.2}}})
+    age = simulate([c], record=["follower.rx_age"]).follower["rx_age"][:, 0, 0]
+    assert np.nanmax(age) < 0.2 + 1e-3 + 1e-12  # also after the message index passes 2³¹ ns of send time
 
 
 def test_follower_tracks_the_leader() -> None:
@@ -79,7 +82,7 @@ def test_true_tracking_error_is_the_held_leader_position_minus_the_follower() ->
             channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}}, "f2l": {"delay": {"base": 0.1}}})  # fmt: skip
     res = simulate([c])
     F, L = res.follower, res.leader
-    held = np.searchsorted(res.leader_t, res.follower_t - 0.1, side="right") - 1
+    held = np.searchsorted(res.leader_t, res.follower_t - 0.1 + 1e-9, side="right") - 1
     ok = held >= 0
     # The leader sends the position it measured at its tick (before integrating it).
     x0_sent = np.concatenate([np.zeros((1, 1, 1)), L["x0"][:-1]])
