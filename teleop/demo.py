@@ -40,6 +40,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", help="dashboard control token (needed with a public --host)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--key-file", metavar="FILE", help="session key file (default: a new key for this run)")
+    p.add_argument("--record", metavar="DIR", help="record every tick of both sides to DIR/leader.rec, DIR/follower.rec")
     p.set_defaults(func=cmd_demo)
 
 
@@ -64,12 +65,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.netem is not None and not Path(args.netem).is_file():
         raise ConfigError(f"--netem {args.netem}: file not found")
     s = ["--session", args.session]
+    rec: dict[str, list[str]] = {"leader": [], "follower": []}
+    if args.record is not None:
+        if not Path(args.record).is_dir():
+            raise ConfigError(f"--record {args.record}: not a directory")
+        rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
     cfg = ["--config", args.config] if args.config else []
     net = ["--config", args.netem] if args.netem else DEMO_NETEM
     dash = ["--port", str(args.port), "--host", args.host] + (["--token", args.token] if args.token else [])
     specs = [
-        ("leader", ["leader", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]),
-        ("follower", ["follower", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]),
+        ("leader", ["leader", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet", *rec["leader"]]),
+        ("follower", ["follower", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet",
+                      *rec["follower"]]),  # fmt: skip
         ("netem", ["netem", *s, *net, "--quiet"]),
         ("dashboard", ["dashboard", *s, *dash]),
     ]
