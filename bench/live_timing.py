@@ -7,7 +7,17 @@
    shared monotonic clock), against a bare Zenoh pub/sub of the same payload at 1 kHz
    measured in the same run.
 
+3. ``--scenario demo``: ``teleop demo`` as users run it (leader, follower, proxy with
+   the 100 + 20 sin(t) ms network, dashboard), with ``--browser`` one headless
+   Chromium page open on the dashboard: per-process CPU (``/proc``, whole run), loop
+   lateness p50/p99/max from the decimated telemetry samples (100 Hz of each loop),
+   skipped ticks, the proxy's release residual, and (``--scenario rtt``: leader,
+   follower and proxy at a constant 100 ms each way) the round trip against 200 ms.
+   ``--tree DIR`` runs another checkout (for before/after in one session).
+
     python bench/live_timing.py [--seconds 20]
+    python bench/live_timing.py --scenario demo [--browser] [--seconds 600] [--tree DIR]
+    python bench/live_timing.py --scenario rtt [--seconds 60] [--tree DIR]
 """
 
 from __future__ import annotations
@@ -85,10 +95,141 @@ def timing(rec: Path, warmup: int = 1000) -> dict[str, float]:
     }
 
 
+def _cpu(pid: int) -> float | None:
+    """User + system CPU seconds of a process (all threads), from /proc."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def demo(args: argparse.Namespace) -> None:
+    """``teleop demo`` (or leader + follower + proxy for ``rtt``) measured from outside."""
+    import json
+    import re
+    import signal
+    import threading
+
+    import msgpack
+    import zenoh
+
+    tree = Path(args.tree).resolve() if args.tree else ROOT
+    port = 18080
+    session = f"bench{os.getpid()}"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    procs: dict[str, subprocess.Popen[str]] = {}
+    if args.scenario == "demo":
+        d = subprocess.Popen([sys.executable, "-m", "teleop", "demo", "--session", session, "--port", str(port),
+                              "--duration", str(args.seconds + 30)], cwd=tree, env=env, text=True,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+        assert d.stdout is not None
+        line = ""
+        for line in d.stdout:
+            if "pids" in line:
+                break
+        pids = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", line.split("pids", 1)[1])}
+    else:
+        net = ["--set", "l2f.delay.base=0.1", "--set", "f2l.delay.base=0.1"]
+        s = ["--session", session, "--quiet", "--duration", str(args.seconds + 30)]
+        for role, extra in (("leader", ["--link", "proxy"]), ("follower", ["--link", "proxy"]), ("netem", net)):
+            procs[role] = subprocess.Popen([sys.executable, "-m", "teleop", role, *s, *extra], cwd=tree, env=env,
+                                           text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+        pids = {r: p.pid for r, p in procs.items()}
+    lateness: dict[str, list[float]] = {"leader": [], "follower": []}
+    rtt: list[float] = []
+    last: dict[str, dict] = {}
+    lock = threading.Lock()
+    recording = threading.Event()
+
+    def on_tel(sample: zenoh.Sample) -> None:
+        msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+        role = msg.get("role")
+        with lock:
+            last[role] = msg
+            if not recording.is_set() or role not in lateness:
+                return
+            lateness[role] += [float(x) for x in msg["samples"]["lateness"]]
+            if role == "leader":
+                rtt.extend(float(x) for x in msg["samples"]["rtt"] if x == x)
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{p}" for p in (7447, 7448, 7449)]))
+    browser = pw = None
+    try:
+        with zenoh.open(conf) as z:
+            z.declare_subscriber(f"teleop/{session}/telemetry/*", on_tel)
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not {"leader", "follower"} <= set(last):
+                time.sleep(0.2)
+            if args.browser:
+                from playwright.sync_api import sync_playwright
+
+                pw = sync_playwright().start()
+                browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=[
+                    "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+                page = browser.new_page(viewport={"width": 1600, "height": 1000})
+                page.goto(f"http://127.0.0.1:{port}/", timeout=120_000)
+                page.get_by_text("Leader energies").first.wait_for(timeout=120_000)
+            time.sleep(10.0)  # settle: start-up transients are not the steady state measured
+            loop0 = {r: dict(last[r]["loop"]) for r in ("leader", "follower")}
+            cpu0 = {r: _cpu(p) for r, p in pids.items()}
+            t0 = time.monotonic()
+            recording.set()
+            time.sleep(args.seconds)
+            recording.clear()
+            wall = time.monotonic() - t0
+            cpu1 = {r: _cpu(p) for r, p in pids.items()}
+            with lock:
+                loop1 = {r: dict(last[r]["loop"]) for r in ("leader", "follower")}
+                netem = (last.get("netem") or {}).get("netem", {})
+    finally:
+        if browser is not None:
+            browser.close()
+        if pw is not None:
+            pw.stop()
+        if args.scenario == "demo":
+            os.killpg(d.pid, signal.SIGINT)
+            d.wait(30)
+        for p in procs.values():
+            p.send_signal(signal.SIGINT)
+            p.wait(30)
+    label = f"{args.scenario}{' + browser' if args.browser else ''}, {tree.name}"
+    print(f"\n# {label}: {args.seconds:g} s measured after 10 s settling, {os.cpu_count()} CPUs\n")
+    print("| process | CPU of a core | lateness p50 ms | p99 ms | max ms (of samples) | skipped |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in pids:
+        c = f"{100 * (cpu1[r] - cpu0[r]) / wall:.1f} %" if cpu0.get(r) is not None and cpu1.get(r) is not None else "–"
+        if lateness.get(r):
+            x = np.array(lateness[r]) * 1e3
+            sk = loop1[r]["skipped"] - loop0[r]["skipped"]
+            print(f"| {r} | {c} | {np.median(x):.3f} | {np.percentile(x, 99):.3f} | {x.max():.2f} | {sk} |")
+        else:
+            print(f"| {r} | {c} | | | | |")
+    stats = netem.get("stats", {})
+    res = [stats[d].get("residual_p99_s") for d in ("l2f", "f2l") if d in stats]
+    if res and all(v is not None for v in res):
+        print(f"\nproxy release residual p99 (last 2000 per direction): "
+              f"l2f {res[0] * 1e3:.3f} ms, f2l {res[1] * 1e3:.3f} ms")  # fmt: skip
+    if args.scenario == "rtt" and rtt:
+        x = np.array(rtt) * 1e3
+        print(f"round trip at 100 ms each way: median {np.median(x):.2f} ms, p99 {np.percentile(x, 99):.2f} ms, "
+              f"max {x.max():.2f} ms ({len(x)} samples)")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--scenario", choices=("processes", "demo", "rtt"), default="processes")
+    ap.add_argument("--browser", action="store_true", help="demo: one headless Chromium page on the dashboard")
+    ap.add_argument("--tree", help="run the processes of another checkout (before/after)")
     args = ap.parse_args()
+    if args.scenario != "processes":
+        demo(args)
+        return
     s = str(args.seconds)
     tmp = Path(tempfile.mkdtemp())
     print(f"# {os.cpu_count()} CPUs, Python {sys.version.split()[0]}, {args.seconds:g} s per run\n")

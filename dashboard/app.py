@@ -104,6 +104,7 @@ class Dashboard:
         self.last_alert: dict[str, float] = {}
         self.drift_alert = 0.05
         self.running = True
+        self._frame: dict[str, object] = {}  # per-frame cache of the role windows
         self._build_gui()
         self._build_scene()
         session.declare_subscriber(keys.telemetry("*"), self._on_telemetry)
@@ -346,7 +347,7 @@ class Dashboard:
                 time.sleep(delay)
             else:
                 t_next = time.monotonic()
-            if self.paused:
+            if self.paused or not self.server.get_clients():  # nobody watches: nothing to draw
                 continue
             try:
                 self.update()
@@ -357,8 +358,19 @@ class Dashboard:
                 self.update_hz = n_rate / (time.monotonic() - t_rate)
                 t_rate, n_rate = time.monotonic(), 0
 
+    def role_window(self, role: str, start: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The samples of ``role`` since ``start``, copied once per frame (see :meth:`update`)."""
+        cache = self._frame
+        if cache.get("start") != start:
+            cache.clear()
+            cache["start"] = start
+        win = cache.get(role)
+        if win is None:
+            win = cache[role] = self.store.ring(role).window(start)
+        return win  # type: ignore[return-value]
+
     def series(self, role: str, name: str, kind: str, start: float) -> tuple[np.ndarray, np.ndarray]:
-        t, f = self.store.ring(role).window(start)
+        t, f = self.role_window(role, start)
         v = f.get(name)
         if v is None or len(t) == 0:
             return t, np.zeros((len(t), 1))
@@ -410,8 +422,8 @@ class Dashboard:
             self._update_text(start)
 
     def _update_scene(self, start: float) -> None:
-        _, lf = self.store.ring("leader").window(start)
-        _, ff = self.store.ring("follower").window(start)
+        _, lf = self.role_window("leader", start)
+        _, ff = self.role_window("follower", start)
         if "x0" in lf and len(lf["x0"]):
             self.handle.position = tuple(self.leader_origin + _xyz(lf["x0"][-1]))
             active = len(lf.get("alpha", [])) and np.any(lf["alpha"][-1] > 0)
@@ -458,8 +470,8 @@ class Dashboard:
             self.stats_md.content = (f"**{label}** over {self.window:g} s: min {v.min():.4g}, max {v.max():.4g}, "
                                      f"mean {v.mean():.4g}, RMS {math.sqrt(float(np.mean(v * v))):.4g}")  # fmt: skip
         # Alerts: a negative margin, drift above the threshold (at most one per 5 s each).
-        _, lf = self.store.ring("leader").window(start)
-        _, ff = self.store.ring("follower").window(start)
+        _, lf = self.role_window("leader", start)
+        _, ff = self.role_window("follower", start)
         if "margin" in lf and len(lf["margin"]) and np.nanmin(lf["margin"][-10:]) < -1e-9:
             self._alert("margin", "Leader margin negative", "The leader invariant went below zero.")
         if "drift" in ff and len(ff["drift"]) and np.nanmax(np.abs(ff["drift"][-1])) > self.drift_alert:

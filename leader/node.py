@@ -29,6 +29,10 @@ FIELDS: tuple[tuple[str, bool], ...] = (
 )  # fmt: skip
 
 
+#: Ticks of scripted force evaluated at once.
+FORCE_BLOCK = 1000
+
+
 class LeaderNode:
     """Leader side of one teleoperation session.
 
@@ -62,6 +66,8 @@ class LeaderNode:
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
         self.target: tuple[np.ndarray, float] | None = None
         self.targets_refused = 0
+        self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
+        self._block_start = 0
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,
@@ -95,12 +101,24 @@ class LeaderNode:
         or the gizmo's virtual spring while it is enabled."""
         target = self.target
         if target is None:
-            return self.cfg.leader.force(np.array([t]), self.dof)
+            return self._scripted(t)
         x, k = target
         f = np.zeros((1, self.dof))
         n = min(3, self.dof)
         f[0, :n] = k * (x[:n] - self.op.x[0, :n])
         return f
+
+    def _scripted(self, t: float) -> np.ndarray:
+        """The scripted profile at tick time ``t`` (s), evaluated :data:`FORCE_BLOCK` ticks
+        at a time (one vectorised call instead of one per tick; the same values)."""
+        k = round(t / self.dt)
+        i = k - self._block_start
+        if not 0 <= i < len(self._block):
+            self._block_start = k
+            ts = (k + np.arange(FORCE_BLOCK)) * self.dt
+            self._block = self.cfg.leader.force(ts, self.dof)
+            i = 0
+        return self._block[i : i + 1]
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
         """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet."""

@@ -10,6 +10,7 @@ Run the leader and follower with ``--link proxy`` so they publish to the proxy.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 import threading
@@ -44,6 +45,8 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--log", metavar="FILE", help="decision log, one JSON line per message")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--realtime", choices=("auto", "off"), default="auto",
+                   help="ask for SCHED_FIFO (priority 40) for the release thread, as live.realtime does")  # fmt: skip
     p.set_defaults(func=cmd_run)
     sub = p.add_subparsers(dest="netem_command")
     s = sub.add_parser("set", help="change the running proxy's settings")
@@ -80,7 +83,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     proxy = None
     try:
         session = open_session(conf)
-        proxy = Proxy(session, keys, settings, log=log, auth=auth)
+        proxy = Proxy(session, keys, settings, log=log, auth=auth, rt_priority=40 if args.realtime == "auto" else 0)
+        gc.collect()
+        gc.freeze()  # start-up objects are long-lived: no full-collection pauses in the release thread
         if not args.quiet:
             print(f"teleop netem: session {args.session!r}, listening {listen} connecting {connect}",
                   file=sys.stderr, flush=True)  # fmt: skip
@@ -93,7 +98,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             if time.monotonic() >= end:
                 break
         if not args.quiet:
-            print(f"teleop netem: stopped, {json.dumps(proxy.snapshot()['stats'])}", file=sys.stderr, flush=True)
+            rt = "SCHED_FIFO 40" if proxy.rt_priority and proxy.rt_refused is None else f"normal ({proxy.rt_refused})"
+            print(f"teleop netem: release thread scheduling {rt}; stopped, {json.dumps(proxy.snapshot()['stats'])}",
+                  file=sys.stderr, flush=True)  # fmt: skip
     finally:
         stop.set()
         if proxy is not None:

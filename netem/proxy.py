@@ -13,6 +13,7 @@ import heapq
 import itertools
 import json
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -32,6 +33,7 @@ from teleop import config as cfgmod
 from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import ConfigError
 from teleop.link import Keys
+from teleop.realtime import request_realtime
 
 
 @dataclass
@@ -73,6 +75,9 @@ class Proxy:
         settings: Initial settings.
         log: Optional decision log (JSON lines), one line per message.
         clock: Monotonic clock, s.
+        auth: Checks the tags of control requests.
+        rt_priority: ``SCHED_FIFO`` priority asked for the release thread (0: none; if the
+            OS refuses, ``rt_refused`` says why and it runs normally).
     """
 
     def __init__(
@@ -83,11 +88,14 @@ class Proxy:
         log: TextIO | None = None,
         clock: Callable[[], float] = time.monotonic,
         auth: Authenticator | None = None,
+        rt_priority: int = 0,
     ) -> None:
         self.session = session
         self.auth = auth if auth is not None else Authenticator(keys.session)
         self.replay = ReplayGuard()
         self.refused = 0  # requests refused for a bad tag, a stale time or a replay
+        self.rt_priority = rt_priority  # SCHED_FIFO priority of the release thread (0: normal scheduling)
+        self.rt_refused: str | None = None
         self.keys = keys
         self.clock = clock
         self.start = clock()
@@ -143,9 +151,10 @@ class Proxy:
                     stats.duplicated += 1
                 if not math.isnan(dec.delay):
                     stats.applied.append(dec.delay)
+                head = self.heap[0][0] if self.heap else math.inf
                 for due in dec.releases:
                     heapq.heappush(self.heap, (due, next(self.counter), direction, data, dec.index))
-                if dec.releases:
+                if dec.releases and min(dec.releases) < head:  # due before the release thread's wake-up
                     self.cond.notify()
                 if self.log is not None:
                     self._log(direction, dec)
@@ -162,30 +171,23 @@ class Proxy:
     def _release_loop(self) -> None:
         """Publish each queued message at its due time.
 
-        Python's timed waits wake up late by a fraction of a millisecond, more under
-        load. The loop therefore asks to wake ``lead`` s early (a running estimate of
-        that lateness) and yields the last bit until the due time, so releases are
-        neither early nor, on average, late.
+        The thread sleeps until the earliest due time (a timed wait on the queue's
+        condition, woken early only when a message arrives that is due sooner), then
+        publishes everything due. It never spins: its cost is one wake-up per release
+        time, and its lateness is the OS's wake-up latency (``live.realtime`` scheduling
+        makes that small under load; ``docs/benchmarks.md``).
         """
-        lead = 2e-4
+        if self.rt_priority:
+            self.rt_refused = request_realtime(self.rt_priority)
+            if self.rt_refused is None:  # the woken thread waits for the GIL at most this long
+                sys.setswitchinterval(2e-4)
         while True:
             with self.cond:
                 while self.running:
                     now = self.clock()
                     if self.heap and self.heap[0][0] <= now:
                         break
-                    if self.heap and self.heap[0][0] - now <= lead:
-                        self.cond.release()  # yield until due, without holding the lock
-                        try:
-                            time.sleep(0)
-                        finally:
-                            self.cond.acquire()
-                        continue
-                    asked = None if not self.heap else self.heap[0][0] - now - lead
-                    self.cond.wait(asked)
-                    if asked is not None:
-                        woke_late = self.clock() - (now + asked)
-                        lead = min(1e-3, max(0.0, 0.9 * lead + 0.1 * woke_late))
+                    self.cond.wait(None if not self.heap else self.heap[0][0] - now)
                 if not self.running:
                     return
                 batch = []

@@ -100,6 +100,11 @@ class LiveConfig:
         max_catchup: Most ticks run back to back after a stall.
         rx_delay: Fixed delay added in-process to every received packet, s (to run a
             delayed scenario without the proxy; 0 in normal use).
+        realtime: Scheduling of the control loop thread: ``auto`` asks the OS for
+            ``SCHED_FIFO`` (priority ``rt_priority``) and runs normally if refused
+            (needs root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` limit ≥ the
+            priority); ``on`` refuses to start without it; ``off`` never asks.
+        rt_priority: ``SCHED_FIFO`` priority of the control loop, 1–98.
     """
 
     session: str = "default"
@@ -111,6 +116,8 @@ class LiveConfig:
     flush_interval: float = 0.5
     max_catchup: int = 20
     rx_delay: float = 0.0
+    realtime: Literal["auto", "on", "off"] = "auto"
+    rt_priority: int = 50
 
 
 @dataclass(frozen=True)
@@ -155,6 +162,7 @@ _RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
     "live.flush_interval": (lambda v: 0 < v <= 10, "in (0, 10] s"),
     "live.max_catchup": (lambda v: 0 <= v <= 1000, "between 0 and 1000"),
     "live.rx_delay": (lambda v: 0 <= v <= 10, "in [0, 10] s"),
+    "live.rt_priority": (lambda v: 1 <= v <= 98, "between 1 and 98"),
 }
 for _d in ("l2f", "f2l"):
     _RANGES.update(

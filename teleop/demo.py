@@ -40,7 +40,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", help="dashboard control token (needed with a public --host)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--key-file", metavar="FILE", help="session key file (default: a new key for this run)")
-    p.add_argument("--record", metavar="DIR", help="record every tick of both sides to DIR/leader.rec, DIR/follower.rec")
+    p.add_argument(
+        "--record", metavar="DIR", help="record every tick of both sides to DIR/leader.rec, DIR/follower.rec"
+    )
     p.set_defaults(func=cmd_demo)
 
 
@@ -73,10 +75,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = ["--config", args.config] if args.config else []
     net = ["--config", args.netem] if args.netem else DEMO_NETEM
     dash = ["--port", str(args.port), "--host", args.host] + (["--token", args.token] if args.token else [])
+    side = [*s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]
     specs = [
-        ("leader", ["leader", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet", *rec["leader"]]),
-        ("follower", ["follower", *s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet",
-                      *rec["follower"]]),  # fmt: skip
+        ("leader", ["leader", *side, *rec["leader"]]),
+        ("follower", ["follower", *side, *rec["follower"]]),
         ("netem", ["netem", *s, *net, "--quiet"]),
         ("dashboard", ["dashboard", *s, *dash]),
     ]

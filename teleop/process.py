@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import gc
 import math
 import resource
 import sys
@@ -29,7 +30,7 @@ from teleop import config as cfgmod
 from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
 from teleop.link import Keys, default_endpoints, open_session, zenoh_config
-from teleop.realtime import Rate
+from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
 from teleop.stabilizers import get as get_stabilizer
@@ -55,6 +56,13 @@ def live_defaults(stabilizer: str) -> dict[str, Any]:
     if any(f.name == "drift_ref" for f in dataclasses.fields(opts)):
         tree["stabilizer"]["options"]["drift_ref"] = LIVE_DRIFT_REF
     return tree
+
+
+#: GIL switch interval of a real-time loop, s: how long the woken control loop may wait
+#: for a callback thread holding the GIL before Python hands it over.
+GIL_SWITCH_S = 2e-4
+#: How often the loop statistics in the telemetry are recomputed, s.
+SUMMARY_EVERY_S = 0.5
 
 
 class Node(Protocol):
@@ -129,17 +137,6 @@ def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], l
     if args.listen is not None or args.connect is not None or getattr(args, "zenoh_config", None) is not None:
         return list(args.listen or []), list(args.connect or [])
     return default_endpoints(role)
-
-
-def _flatten(row: dict[str, object], fields: Sequence[tuple[str, bool]], dof: int) -> np.ndarray:
-    out = []
-    for name, per_dof in fields:
-        v = row[name]
-        if per_dof:
-            out.extend(np.asarray(v, dtype=float).reshape(dof))
-        else:
-            out.append(float(v))  # type: ignore[arg-type]
-    return np.asarray(out)
 
 
 class Telemetry:
@@ -241,10 +238,29 @@ def run_process(
             print(f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "
                   f"{1 / node.dt:.0f} Hz, publishing {out_key}, listening {listen} connecting {connect}",
                   file=sys.stderr, flush=True)  # fmt: skip
+        rt = "off"
+        if cfg.live.realtime != "off":
+            why = request_realtime(cfg.live.rt_priority)
+            if why is not None and cfg.live.realtime == "on":
+                raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
+            rt = f"SCHED_FIFO {cfg.live.rt_priority}" if why is None else f"normal ({why})"
+            if why is None:  # a woken loop waits for the GIL at most this long (default 5 ms)
+                sys.setswitchinterval(GIL_SWITCH_S)
+        if not args.quiet:
+            print(f"teleop {role}: control loop scheduling {rt}", file=sys.stderr, flush=True)
+        # Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of
+        # the collector, a full collection no longer walks it (no multi-ms GC pauses).
+        gc.collect()
+        gc.freeze()
         rate = Rate(node.dt, max_catchup=cfg.live.max_catchup)
 
+        loop_summary: dict[str, Any] = {"at": -math.inf}
+
         def extra() -> dict[str, Any]:
-            return {"loop": rate.stats.summary(), "link": receiver.stats.as_dict()}
+            now = time.monotonic()
+            if now - loop_summary["at"] >= SUMMARY_EVERY_S:  # percentiles of 4096 ticks: not every batch
+                loop_summary.update(at=now, value=rate.stats.summary())
+            return {"loop": loop_summary["value"], "link": receiver.stats.as_dict()}
 
         k = 0
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
@@ -258,7 +274,7 @@ def run_process(
             pub.put(data)
             row["lateness"] = lateness
             if recorder is not None:
-                recorder.append(_flatten(row, fields, dof))
+                recorder.append_row(row)
             tel.add(k, row, extra)
             rate.done()
             k += 1

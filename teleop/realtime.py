@@ -9,6 +9,7 @@ them (counted in ``skipped``) and re-anchors the schedule.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -128,3 +129,27 @@ class Rate:
         if work > self.period:
             self.stats.overruns += 1
         return work
+
+
+def request_realtime(priority: int) -> str | None:
+    """Ask the OS to run the calling thread with ``SCHED_FIFO`` at ``priority`` (1–98).
+
+    A real-time thread is woken at its deadline even when the cores are busy with
+    other work (a browser, the other processes), which is what keeps a 1 kHz loop's
+    lateness below a millisecond on a loaded machine. The loop sleeps every tick, so it
+    never monopolises a core; Linux also caps real-time threads at
+    ``/proc/sys/kernel/sched_rt_runtime_us`` (95 % by default).
+
+    Returns:
+        None if granted, else why not (e.g. "not permitted": run as root, give the
+        interpreter ``CAP_SYS_NICE`` or raise ``ulimit -r``).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return "not supported on this OS"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        return "not permitted (needs root, CAP_SYS_NICE or ulimit -r >= the priority)"
+    except OSError as e:
+        return str(e)
+    return None

@@ -28,12 +28,13 @@ lock the real peer out.
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
-import msgpack
+import msgspec
 import numpy as np
 
 from teleop.auth import Authenticator
@@ -45,7 +46,7 @@ MAX_PACKET = 1024
 Kind = Literal["l2f", "f2l"]
 SIGNALS: dict[str, tuple[str, ...]] = {"l2f": L2F._fields, "f2l": F2L._fields}
 ENERGIES = {"e_in", "e_hand", "e_lc", "e_ret"}
-_ARRAY_LEN = 10
+_ENERGY_ROWS = {k: tuple(i for i, n in enumerate(names) if n in ENERGIES) for k, names in SIGNALS.items()}
 
 
 #: Largest forward jump of ``seq`` accepted within a run (≈ 2.8 h at 1 kHz); larger
@@ -89,6 +90,28 @@ class Packet:
         return int(self.signals[0].shape[0])
 
 
+class _Body(msgspec.Struct, array_like=True):
+    """The packet body's layout; msgspec checks the types in C while decoding."""
+
+    ver: int
+    kind: str
+    run: int
+    seq: int
+    t: float
+    dt: float
+    dof: int
+    signals: list[float]
+    echo_t: float | None
+    echo_held: float | None
+
+
+_FIELDS = tuple(_Body.__struct_fields__)
+_DECODER = msgspec.msgpack.Decoder(_Body)
+_ENCODER = msgspec.msgpack.Encoder()
+_AT = re.compile(r"at `\$\[(\d+)\]")
+_MAX_INT = 2**63 - 1
+
+
 def encode_body(
     kind: Kind,
     run: int,
@@ -101,7 +124,7 @@ def encode_body(
     """The msgpack body of one packet (signals: 1-D arrays of length ``dof``), untagged."""
     flat = np.concatenate(signals).tolist()
     e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
-    return msgpack.packb([VERSION, kind, run, seq, float(t), float(dt), len(signals[0]), flat, e0, e1])
+    return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), len(signals[0]), flat, e0, e1])
 
 
 def encode(
@@ -118,22 +141,6 @@ def encode(
     return auth.seal(kind, encode_body(kind, run, seq, t, dt, signals, echo))
 
 
-def _integer(v: Any, key: str, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise MalformedPacket(f"{key}: expected an integer, got {type(v).__name__}")
-    if not lo <= v <= hi:
-        raise MalformedPacket(f"{key}: {v} outside [{lo}, {hi}]")
-    return v
-
-
-def _number(v: Any, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise MalformedPacket(f"{key}: expected a number, got {type(v).__name__}")
-    if not math.isfinite(v):
-        raise MalformedPacket(f"{key}: not finite")
-    return float(v)
-
-
 def decode(body: bytes, kind: Kind, dof: int) -> Packet:
     """Validate and decode one packet body (the bytes after the tag) of ``kind`` with
     ``dof`` degrees of freedom.
@@ -146,46 +153,48 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
     if len(body) > MAX_PACKET:
         raise MalformedPacket(f"payload: {len(body)} bytes > {MAX_PACKET}")
     try:
-        obj = msgpack.unpackb(
-            body, raw=False, strict_map_key=True, max_array_len=64, max_map_len=0,
-            max_str_len=8, max_bin_len=0, max_ext_len=0,
-        )  # fmt: skip
-    except Exception as e:  # msgpack raises several types for bad input
-        raise MalformedPacket(f"payload: not msgpack ({type(e).__name__})") from None
-    if not isinstance(obj, list) or len(obj) != _ARRAY_LEN:
-        raise MalformedPacket(f"payload: expected an array of {_ARRAY_LEN}")
-    ver, k, run, seq, t, dt, n, flat, e0, e1 = obj
-    if ver != VERSION:
-        raise MalformedPacket(f"ver: protocol version {ver!r}, expected {VERSION}")
-    if k != kind:
-        raise MalformedPacket(f"kind: {k!r}, expected {kind!r}")
-    run = _integer(run, "run", 0, 2**63 - 1)
-    seq = _integer(seq, "seq", 0, 2**63 - 1)
-    t = _number(t, "t")
-    dt = _number(dt, "dt")
-    if not 0 < dt <= 1.0:
-        raise MalformedPacket(f"dt: {dt} outside (0, 1] s")
-    if _integer(n, "dof", 1, 6) != dof:
-        raise MalformedPacket(f"dof: {n}, expected {dof}")
+        b = _DECODER.decode(body)
+    except msgspec.ValidationError as e:
+        at = _AT.search(str(e))
+        name = _FIELDS[int(at.group(1))] if at and int(at.group(1)) < len(_FIELDS) else "payload"
+        raise MalformedPacket(f"{name}: {str(e).split(' - at ')[0]}") from None
+    except msgspec.DecodeError as e:
+        raise MalformedPacket(f"payload: not a packet array ({e})") from None
+    if b.ver != VERSION:
+        raise MalformedPacket(f"ver: protocol version {b.ver!r}, expected {VERSION}")
+    if b.kind != kind:
+        raise MalformedPacket(f"kind: {b.kind!r}, expected {kind!r}")
+    if not 0 <= b.run <= _MAX_INT:
+        raise MalformedPacket(f"run: {b.run} outside [0, {_MAX_INT}]")
+    if not 0 <= b.seq <= _MAX_INT:
+        raise MalformedPacket(f"seq: {b.seq} outside [0, {_MAX_INT}]")
+    if not math.isfinite(b.t):
+        raise MalformedPacket("t: not finite")
+    if not 0 < b.dt <= 1.0:  # (NaN fails too)
+        raise MalformedPacket(f"dt: {b.dt} outside (0, 1] s")
+    if b.dof != dof:
+        raise MalformedPacket(f"dof: {b.dof}, expected {dof}")
     names = SIGNALS[kind]
-    if not isinstance(flat, list) or len(flat) != dof * len(names):
+    if len(b.signals) != dof * len(names):
         raise MalformedPacket(f"signals: expected {dof * len(names)} numbers ({', '.join(names)} × {dof})")
-    for x in flat:
-        if x.__class__ is not float and (isinstance(x, bool) or not isinstance(x, (int, float))):
-            raise MalformedPacket("signals: expected numbers")
-    a = np.array(flat, dtype=float).reshape(len(names), dof)
-    if not np.isfinite(a).all():
-        bad = names[int(np.nonzero(~np.isfinite(a).all(axis=1))[0][0])]
+    sig = b.signals
+    if not all(map(math.isfinite, sig)):
+        bad = names[next(i for i, x in enumerate(sig) if not math.isfinite(x)) // dof]
         raise MalformedPacket(f"{bad}: not finite")
-    for i, name in enumerate(names):
-        if name in ENERGIES and (a[i] < 0).any():
-            raise MalformedPacket(f"{name}: negative energy")
+    for i in _ENERGY_ROWS[kind]:
+        if min(sig[i * dof : (i + 1) * dof]) < 0:
+            raise MalformedPacket(f"{names[i]}: negative energy")
+    a = np.array(sig).reshape(len(names), dof)
     echo = None
-    if e0 is not None or e1 is not None:
-        echo = (_number(e0, "echo_t"), _number(e1, "echo_held"))
+    if b.echo_t is not None or b.echo_held is not None:
+        if b.echo_t is None or not math.isfinite(b.echo_t):
+            raise MalformedPacket("echo_t: expected a finite number")
+        if b.echo_held is None or not math.isfinite(b.echo_held):
+            raise MalformedPacket("echo_held: expected a finite number")
+        echo = (b.echo_t, b.echo_held)
     values = list(a)
     signals: L2F | F2L = L2F(*values) if kind == "l2f" else F2L(*values)
-    return Packet(kind=kind, run=run, seq=seq, t=t, dt=dt, signals=signals, echo=echo)
+    return Packet(kind=kind, run=b.run, seq=b.seq, t=b.t, dt=b.dt, signals=signals, echo=echo)
 
 
 @dataclass
