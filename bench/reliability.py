@@ -1,4 +1,4 @@
-"""Every fault of issue 7 through the real processes, as the table of docs/reliability.md.
+"""Every fault scenario through the real processes, as the table of docs/reliability.md.
 
 Runs each network fault of :data:`teleop.reliability.FAULTS` (proxy timelines) and a
 SIGKILL + restart of the leader, the follower and the proxy, then prints one Markdown

@@ -1,7 +1,8 @@
-# Default scenario of the live processes (teleop leader / follower / demo): both load
-# this file so they agree on stabilizer and DoF. Leader 1 kHz, follower 800 Hz.
+# The live processes' defaults written out (teleop leader / follower / demo use the same
+# values without this file; --config FILE is layered on them). Leader 1 kHz, follower 800 Hz.
 dof: 1
-stabilizer: {name: tbps2, options: {f_max: 500.0, v_max: 10.0}}   # device limits, N and m/s
+# device limits (N, m/s); the follower is pulled to the received leader position
+stabilizer: {name: tbps2, options: {f_max: 500.0, v_max: 10.0, drift_ref: position}}
 leader:
   period: 0.001
   xi: 25.0
@@ -14,3 +15,5 @@ live:
   link: direct
   timeout: 0.1
   ramp: 0.05
+  realtime: auto      # SCHED_FIFO for the control loop where the OS allows it
+  rt_priority: 50

@@ -1,4 +1,4 @@
-"""The follower process (issue 4): velocity-controlled robot + environment and the
+"""The follower process: velocity-controlled robot + environment and the
 follower half of the chosen stabilizer (velocity PC, drift compensation), on its own
 clock ``ΔT_F``, over Zenoh.
 

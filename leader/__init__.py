@@ -1,4 +1,4 @@
-"""The leader process (issue 4): operator hand + haptic device simulation and the
+"""The leader process: operator hand + haptic device simulation and the
 leader half of the chosen stabilizer, on its own clock ``ΔT_L``, over Zenoh.
 
 It owns the operator model (:mod:`teleop.models`) and the leader half's state

@@ -1,4 +1,4 @@
-"""The netem proxy (issue 5): a Zenoh proxy between leader and follower applying the
+"""The netem proxy: a Zenoh proxy between leader and follower applying the
 impairment models of :mod:`teleop.channel` (delay, jitter, loss, duplication,
 ordering, outages) per direction, seeded and reconfigurable live. It owns only
 queues and impairment state and forwards payloads as opaque bytes.

@@ -85,7 +85,7 @@ def _span(name: str, update: dict[str, Any], undo: dict[str, Any], start: float 
     return Fault(name, end + 2.5, ({"at": start, "set": _both(update)}, {"at": end, "set": _both(undo)}), (start, end))
 
 
-#: The faults of issue 7, each a scenario of a few seconds.
+#: The fault scenarios, each a few seconds long.
 FAULTS: tuple[Fault, ...] = (
     _blackout(0.1),
     _blackout(1.0),

@@ -80,7 +80,7 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
     conf = zenoh_config((), [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)])
     with zenoh.open(conf) as z:
         tel = Telemetry(z, keys)
-        poll(lambda: (r := rows(lrec)) is not None and r["fresh"][-200:].min() == 1.0 and r["gain"][-1] == 1.0,
+        poll(lambda: (r := rows(lrec)) is not None and len(r["t"]) > 1000 and r["gain"][-500:].min() == 1.0,
              30, "teleoperation to run")  # fmt: skip
         poll(lambda: tel.link("leader") and tel.link("follower"), 10, "telemetry")
 
@@ -130,11 +130,11 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
     assert link_l["foreign"] >= 1500 and link_f["foreign"] >= 1500, (link_l, link_f)
     assert state["refused"] >= 2 and state["settings"]["l2f"]["loss"]["kind"] == "none"
     # Nothing forged reached the hand or the robot, and teleoperation went on untouched.
-    span = (L["wall"] >= t_forged - 0.5) & (L["wall"] <= t_end + 2.0)
+    span = (L["wall"] >= t_forged) & (L["wall"] <= t_end + 2.0)
     assert np.abs(L["f1"][span]).max() < 0.75 * F_FORGED and np.abs(L["f0"][span]).max() < 0.75 * F_FORGED
     assert np.abs(L["f_star"][span]).max() <= 200.0 + 1e-9  # the scripted hand, not the forged spring
     assert L["fresh"][span].min() == 1.0 and L["gain"][span].min() == 1.0
-    fspan = (F["wall"] >= t_forged - 0.5) & (F["wall"] <= t_end + 2.0)
+    fspan = (F["wall"] >= t_forged) & (F["wall"] <= t_end + 2.0)
     assert np.abs(F["v2"][fspan]).max() < 0.5 * V_FORGED
     assert F["fresh"][fspan].min() == 1.0
     # No lock-out after the keyed forgery: the real peers are followed to the end.

@@ -1,4 +1,4 @@
-"""Network faults through the real leader, follower and proxy (issue 7): at every tick
+"""Network faults through the real leader, follower and proxy: at every tick
 the invariants hold and the commands stay within the device limits; a connectivity loss
 puts both sides in their safe state within the timeout; teleoperation resumes by itself."""
 
