@@ -77,6 +77,8 @@ def sim(config: str, stab: str, ref: str, law: str) -> dict[str, float]:
 def fmt(x: float | None, unit: str = "") -> str:
     if x is None or not np.isfinite(x):
         return "–"
+    if unit == "mm" and x > 1e3:
+        return "> 1 km (diverged)"
     return f"{x * 1e3:.1f}" if unit == "mm" else f"{x:.3f}"
 
 

@@ -499,7 +499,12 @@ def _table(spec: GridSpec, values: dict[str, Any], showcases: dict[str, Any], n_
         f"at the base configuration's rates (paper Table I by default), seed {spec.seed}. "
         f"Trials: {n_trials} (+ {sum(len(v) for v in showcases.values())} showcase). "
         "Data: `results.json` (per trial), `arrays.npz` (grids), `showcases.npz` (case and impulse series), "
-        "figures in `figures/`."
+        "figures in `figures/`.",
+        "Drift is the paper's Δx = x2 − x3 (x2: the integral of the received velocities); the true error is "
+        "x0,rx − x3 (the leader position carried by the packet in use). Drift law: the paper's one step "
+        f"(τ ≤ ΔT_F, no velocity cap) for {', '.join(f'`{s}`' for s in PAPER_DRIFT_LAW)} unless the base "
+        "configuration sets one; the bounded live law and the `position` reference are compared in "
+        "`docs/results/drift-reference.md`.",
     ]
     return Table(
         delays=spec.delays,
