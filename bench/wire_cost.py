@@ -7,6 +7,7 @@ version 1 (msgpack map, no tag) loaded from an older commit, side by side in one
 from __future__ import annotations
 
 import argparse
+import collections
 import importlib.util
 import subprocess
 import sys
@@ -33,7 +34,11 @@ def old_wire(rev: str) -> object:
     spec = importlib.util.spec_from_file_location("wire_v1", path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["wire_v1"] = mod  # dataclasses look their module up while being defined
     spec.loader.exec_module(mod)
+    # Version 1 carried four l2f signals (no leader position).
+    mod.L2F = collections.namedtuple("L2F", "v e_in e_hand e_lc")  # type: ignore[attr-defined]
+    mod.SIGNALS = {"l2f": mod.L2F._fields, "f2l": ("f", "e_ret")}  # type: ignore[attr-defined]
     return mod
 
 

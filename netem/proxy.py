@@ -13,7 +13,6 @@ import heapq
 import itertools
 import json
 import math
-import sys
 import threading
 import time
 from collections import deque
@@ -179,8 +178,6 @@ class Proxy:
         """
         if self.rt_priority:
             self.rt_refused = request_realtime(self.rt_priority)
-            if self.rt_refused is None:  # the woken thread waits for the GIL at most this long
-                sys.setswitchinterval(2e-4)
         while True:
             with self.cond:
                 while self.running:

@@ -58,9 +58,6 @@ def live_defaults(stabilizer: str) -> dict[str, Any]:
     return tree
 
 
-#: GIL switch interval of a real-time loop, s: how long the woken control loop may wait
-#: for a callback thread holding the GIL before Python hands it over.
-GIL_SWITCH_S = 2e-4
 #: How often the loop statistics in the telemetry are recomputed, s.
 SUMMARY_EVERY_S = 0.5
 
@@ -244,8 +241,6 @@ def run_process(
             if why is not None and cfg.live.realtime == "on":
                 raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
             rt = f"SCHED_FIFO {cfg.live.rt_priority}" if why is None else f"normal ({why})"
-            if why is None:  # a woken loop waits for the GIL at most this long (default 5 ms)
-                sys.setswitchinterval(GIL_SWITCH_S)
         if not args.quiet:
             print(f"teleop {role}: control loop scheduling {rt}", file=sys.stderr, flush=True)
         # Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of
