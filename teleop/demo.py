@@ -14,8 +14,10 @@ import contextlib
 import ctypes
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -61,6 +63,20 @@ def _spawn(args: list[str], env: dict[str, str], quiet: bool = True) -> subproce
     )
 
 
+def _wait_for_page(host: str, port: int, proc: subprocess.Popen[bytes], stop: threading.Event,
+                   timeout: float = 30.0) -> bool:  # fmt: skip
+    """Wait until the dashboard accepts connections (so the printed URL opens at once);
+    False if it did not within ``timeout`` s, exited, or the demo is stopping."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None and not stop.is_set():
+        try:
+            with socket.create_connection((host if host not in ("0.0.0.0", "::") else "127.0.0.1", port), 0.5):
+                return True
+        except OSError:
+            stop.wait(0.1)
+    return False
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     if args.config is not None and not Path(args.config).is_file():
         raise ConfigError(f"--config {args.config}: file not found")
@@ -97,7 +113,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
             procs[name] = _spawn(a, env)
         url = f"http://{args.host}:{args.port}/"
         print(f"teleop demo: session {args.session!r}, {args.stabilizer}, delay 100 + 20 sin(t) ms each way")
-        print(f"teleop demo: dashboard at {url}  (Ctrl-C stops everything)", flush=True)
+        answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
+        note = "" if answered else " (not answering yet)"
+        print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)
         print(f"teleop demo: pids {' '.join(f'{n}={p.pid}' for n, p in procs.items())}", flush=True)
         end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
         while not stop.wait(0.2) and time.monotonic() < end:

@@ -23,6 +23,8 @@ def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> N
            "--port", str(free_port()), "--session", "track"]  # fmt: skip
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
+    url_line = next(line for line in done.stdout.splitlines() if "dashboard at" in line)
+    assert "not answering" not in url_line  # the URL is printed once the page answers
     F, L = load(tmp_path / "follower.rec"), load(tmp_path / "leader.rec")
     assert F["meta"]["config"]["stabilizer"]["options"]["drift_ref"] == "position"
     t = F["wall"] - F["wall"][0]
