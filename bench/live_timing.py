@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.link import DEFAULT_PORTS, zenoh_config
 from teleop.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,7 +107,6 @@ def _cpu(pid: int) -> float | None:
 
 def demo(args: argparse.Namespace) -> None:
     """``teleop demo`` (or leader + follower + proxy for ``rtt``) measured from outside."""
-    import json
     import re
     import signal
     import threading
@@ -153,10 +153,7 @@ def demo(args: argparse.Namespace) -> None:
             if role == "leader":
                 rtt.extend(float(x) for x in msg["samples"]["rtt"] if x == x)
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{p}" for p in (7447, 7448, 7449)]))
+    conf = zenoh_config((), [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()])
     browser = pw = None
     try:
         with zenoh.open(conf) as z:

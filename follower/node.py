@@ -62,6 +62,7 @@ class FollowerNode:
         self.seq = 0
         self.baseline = Baseline("l2f")
         self._rx = L2F(*(np.zeros(shape) for _ in L2F._fields))
+        self._nan = np.full(self.dof, np.nan)  # recorded positions before the first packet
         self._linked_run: int | None = None  # run of the last fresh packet; None in the safe state
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
@@ -88,7 +89,7 @@ class FollowerNode:
         echo = (pkt.t, sent - arrival) if pkt is not None else None
         data = encode(self.auth, "f2l", self.run, self.seq, sent, self.dt, (f3[0], s.e_ret[0]), echo)
         self.seq += 1
-        nan = np.full(self.dof, np.nan)
+        nan = self._nan
         row: dict[str, object] = {
             "t": k * self.dt, "wall": now, "fresh": float(fresh),
             "rx_seq": float(pkt.seq) if pkt is not None else -1.0,

@@ -13,7 +13,7 @@ import time
 import msgpack
 import numpy as np
 
-from teleop.auth import Authenticator, ReplayGuard
+from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
 from teleop.models import operator_init, operator_step
 from teleop.stabilizers import F2L, get
@@ -27,6 +27,10 @@ FIELDS: tuple[tuple[str, bool], ...] = (
     ("f0", True), ("alpha", True), ("e1_in", True), ("e1_out", True), ("e_hand", True),
     ("e_lc", True), ("e_ret_rx", True), ("margin", True),
 )  # fmt: skip
+
+
+def _unpack(body: bytes) -> object:
+    return msgpack.unpackb(body, raw=False)
 
 
 #: Ticks of scripted force evaluated at once.
@@ -78,14 +82,8 @@ class LeaderNode:
         with a wrong tag, replayed or malformed are counted in ``targets_refused`` and
         ignored.
         """
-        body = self.auth.open("target", data) if len(data) <= 1024 else None
-        if body is None:
-            self.targets_refused += 1
-            return
         try:
-            msg = msgpack.unpackb(body, raw=False)
-            if not isinstance(msg, dict) or self.replay.check(data[:16], msg.get("ts")) is not None:
-                raise ValueError("stale or replayed target")
+            msg = open_request(self.auth, "target", data, self.replay, loads=_unpack, max_size=1024)
             x = np.asarray(msg["x"], dtype=float)
             k = float(msg["k"])
             enabled = msg["enabled"]

@@ -29,7 +29,7 @@ from netem import settings as st
 from netem.engine import Decision, Impairer
 from netem.settings import DIRECTIONS, NetemSettings
 from teleop import config as cfgmod
-from teleop.auth import Authenticator, ReplayGuard, open_request
+from teleop.auth import Authenticator, AuthError, ReplayGuard, open_request
 from teleop.config import ConfigError
 from teleop.link import Keys
 from teleop.realtime import request_realtime
@@ -250,9 +250,8 @@ class Proxy:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
                 try:
                     req = open_request(self.auth, "netem", raw, self.replay)
-                except ConfigError as e:
-                    if str(e).startswith("auth:"):
-                        self.refused += 1
+                except AuthError:
+                    self.refused += 1
                     raise
                 update = req.get("update")
                 if update is not None:

@@ -29,9 +29,10 @@ import os
 import secrets
 import time
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from teleop.config import ConfigError
 from teleop.link import config_endpoints, zenoh_config
@@ -220,24 +221,45 @@ def seal_request(auth: Authenticator, purpose: str, request: Mapping[str, object
     return auth.seal(purpose, json.dumps({"ts": time.time(), **request}).encode())
 
 
-def open_request(auth: Authenticator, purpose: str, data: bytes, guard: ReplayGuard) -> dict[str, object]:
-    """The request of :func:`seal_request` if its tag is right and it is fresh.
+class AuthError(ConfigError):
+    """A control request refused by its tag or its freshness (``str()`` starts ``auth:``)."""
+
+
+def open_request(
+    auth: Authenticator,
+    purpose: str,
+    data: bytes,
+    guard: ReplayGuard,
+    loads: Callable[[bytes], object] = json.loads,
+    max_size: int = 65536,
+) -> dict[str, Any]:
+    """The request of :func:`seal_request` (or any ``tag ‖ body`` whose body ``loads``
+    to a mapping with a ``ts``) if its tag is right and it is fresh.
+
+    Args:
+        auth: The session's authenticator.
+        purpose: The tag's purpose (``netem``, ``target``).
+        data: ``tag ‖ body`` as received.
+        guard: Refuses stale and replayed requests.
+        loads: Decodes the body (JSON by default).
+        max_size: Larger ``data`` is refused unchecked, bytes.
 
     Raises:
-        ConfigError: ``auth: …`` (bad tag, stale or replayed) or the JSON error.
+        AuthError: bad tag, stale or replayed.
+        ConfigError: a body that does not decode to a mapping.
     """
-    body = auth.open(purpose, data) if len(data) <= 65536 else None
+    body = auth.open(purpose, data) if len(data) <= max_size else None
     if body is None:
-        raise ConfigError("auth: request not signed with this session's key")
+        raise AuthError("auth: request not signed with this session's key")
     try:
-        req = json.loads(body)
-    except ValueError as e:
-        raise ConfigError(f"request: not JSON: {e}") from None
+        req = loads(body)
+    except Exception as e:  # any decoder's errors: the body is the sender's, not ours
+        raise ConfigError(f"request: cannot decode the body ({type(e).__name__}: {e})") from None
     if not isinstance(req, dict):
-        raise ConfigError("request: expected a JSON object")
+        raise ConfigError("request: expected a mapping")
     why = guard.check(data[:TAG], req.get("ts"))
     if why is not None:
-        raise ConfigError(f"auth: {why}")
+        raise AuthError(f"auth: {why}")
     return req
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import dataclasses
 import gc
 import math
 import resource
@@ -34,6 +33,7 @@ from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
 from teleop.stabilizers import get as get_stabilizer
+from teleop.stabilizers.base import DriftOptions
 from teleop.wire import Kind, Packet, Receiver
 
 #: Shipped scenario of the live processes (used when --config is not given).
@@ -52,8 +52,7 @@ def live_defaults(stabilizer: str) -> dict[str, Any]:
     """The live processes' defaults for ``stabilizer`` (:data:`LIVE_DEFAULTS`, plus
     :data:`LIVE_DRIFT_REF` where the stabilizer compensates drift)."""
     tree = copy.deepcopy(LIVE_DEFAULTS)
-    opts = get_stabilizer(stabilizer).options
-    if any(f.name == "drift_ref" for f in dataclasses.fields(opts)):
+    if issubclass(get_stabilizer(stabilizer).options, DriftOptions):
         tree["stabilizer"]["options"]["drift_ref"] = LIVE_DRIFT_REF
     return tree
 

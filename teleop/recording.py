@@ -107,19 +107,19 @@ class Recorder:
     def _write_loop(self) -> None:
         while True:
             rows = self._queue.get()
-            if rows is None:
-                return
-            self._f.write(rows.astype("<f8").tobytes())
-            self._f.flush()
-            os.fsync(self._f.fileno())
+            try:
+                if rows is None:
+                    return
+                self._f.write(rows.astype("<f8").tobytes())
+                self._f.flush()
+                os.fsync(self._f.fileno())
+            finally:
+                self._queue.task_done()
 
     def flush(self) -> None:
         """Write every row so far to the file and the OS (waits for the writer)."""
         self._hand_over()
-        self._queue.put(None)
-        self._writer.join()
-        self._writer = threading.Thread(target=self._write_loop, name="recorder", daemon=True)
-        self._writer.start()
+        self._queue.join()
 
     def close(self) -> None:
         """Write everything and close; safe to call twice."""
@@ -128,8 +128,6 @@ class Recorder:
         self._hand_over()
         self._queue.put(None)
         self._writer.join()
-        self._f.flush()
-        os.fsync(self._f.fileno())
         self._f.close()
 
 

@@ -37,7 +37,7 @@ from typing import Literal
 import msgspec
 import numpy as np
 
-from teleop.auth import Authenticator
+from teleop.auth import TAG, Authenticator
 from teleop.stabilizers.base import F2L, L2F
 
 VERSION = 2
@@ -274,7 +274,7 @@ class Receiver:
             self.stats.overrun += 1
             return False
         self._tokens -= 1.0
-        body = self.auth.open(self.kind, data) if len(data) <= MAX_PACKET + 16 else None
+        body = self.auth.open(self.kind, data) if len(data) <= MAX_PACKET + TAG else None
         if body is None:
             with self._lock:
                 self.stats.received += 1
