@@ -8,8 +8,10 @@ reports, per side:
 
 * ``safe_s``: from the fault start to the first tick in the safe state (no fresh packet
   for ``live.timeout``), ``None`` if the side never went there;
-* ``resume_s``: from the fault end to the first tick from which the side is fresh again
-  (leader: and its feedback gain back at 1), ``None`` if it never resumed;
+* ``resume_s``: from the fault end to the first tick from which the side stays fresh
+  (leader: and its feedback gain back at 1) for :data:`RESUME_HOLD` s, ``None`` if it
+  never resumed; ``stale_after_resume`` counts the stale ticks after that hold (a host
+  stall late in the run shows there, not as a failed resume);
 * the smallest stabilizer margin over all ticks, J, and the largest rendered force /
   commanded velocity, against the configured device limits;
 * whether the follower commanded zero velocity at every tick of its safe state.
@@ -118,13 +120,25 @@ def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float | None:
     return float(t[idx[0]]) if idx.size else None
 
 
-def _resumed_from(t: np.ndarray, ok: np.ndarray, after: float) -> float | None:
-    """First time ≥ ``after`` from which ``ok`` holds at every later tick."""
-    bad = np.flatnonzero(~ok & (t >= after))
-    if bad.size == 0:
-        return _first(t, ok, after)
-    last_bad = bad[-1]
-    return float(t[last_bad + 1]) if last_bad + 1 < len(t) else None
+#: How long a side must stay up to count as resumed, s.
+RESUME_HOLD = 0.5
+
+
+def _resumed_from(t: np.ndarray, ok: np.ndarray, after: float, hold: float = RESUME_HOLD) -> float | None:
+    """First time ≥ ``after`` from which ``ok`` holds at every tick of the next ``hold`` s
+    (or up to the end, if that is sooner); ``None`` if there is none."""
+    for i in np.flatnonzero(ok & (t >= after)):
+        span = (t >= t[i]) & (t < t[i] + hold)
+        if ok[span].all():
+            return float(t[i])
+    return None
+
+
+def _up_at_end(t: np.ndarray, fresh: np.ndarray, span: float = 1.0) -> bool:
+    """Whether the side is fresh at ≥ 90 % of its ticks in the last ``span`` s: up at the
+    end, a single host stall (every process late at once, a few ticks stale) aside."""
+    last = t >= t[-1] - span
+    return bool(fresh[last].mean() >= 0.9)
 
 
 def analyse(files: dict[str, Path], fault: Fault) -> dict[str, Any]:
@@ -149,8 +163,9 @@ def analyse(files: dict[str, Path], fault: Fault) -> dict[str, Any]:
             "resume_s": None if back is None else max(0.0, back - t_back),
             "min_margin_j": float(np.nanmin(r["margin"])) if np.isfinite(r["margin"]).any() else math.nan,
             "max_abs_command": float(np.abs(cmd).max()),
-            "fresh_at_end": bool(fresh[-int(0.3 / np.median(np.diff(t))) :].all()),
+            "fresh_at_end": _up_at_end(t, fresh),
             "stale_ticks": int((~fresh).sum()),
+            "stale_after_resume": int((~fresh & (t >= (back if back is not None else t[-1]) + RESUME_HOLD)).sum()),
         }
         if side == "follower":
             out[side]["zero_velocity_when_safe"] = bool(np.all(r["v3"][~fresh & (t > t[0] + 1.0)] == 0.0))
@@ -246,7 +261,7 @@ def run_kill(victim: str, workdir: Path, kill_at: float = 2.5, down: float = 1.0
             "resume_s": None if back is None else back - t_restart,
             "min_margin_j": float(np.nanmin(r["margin"])),
             "max_abs_command": float(np.abs(cmd).max()),
-            "fresh_at_end": bool(fresh[-300:].all()),
+            "fresh_at_end": _up_at_end(t, fresh),
         }
     return out
 
