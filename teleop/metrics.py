@@ -9,12 +9,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from teleop.sim import SimResult
 
 #: Metric names in the order ``teleop sim --json`` prints them.
 METRICS = (
@@ -114,51 +110,111 @@ def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return mean, p95, mx
 
 
-def trial_metrics(res: SimResult) -> list[dict[str, float | None]]:
-    """Per-trial metrics from a simulation that recorded the metric series.
+class Accumulator:
+    """Per-trial metric reductions, fed chunk by chunk (the simulator) or a whole
+    recording at once (the live processes): one definition of every metric.
 
     * ``drift_mean_m``: mean over follower ticks of ``|x2 − x3|``, m (the paper's Δx).
     * ``tracking_error_mean_m`` / ``_p95_m`` / ``_max_m``: the true leader–follower
       error ``|x0,rx − x3|`` over follower ticks and axes (``x0,rx``: the leader
-      position carried by the packet in use; ticks before the first packet excluded), m.
+      position carried by the message in use; ticks before the first one excluded), m.
     * ``spearman_v``: Spearman(``v2``, ``v3``) over follower ticks.
     * ``spearman_f``: Spearman(``f1``, ``f0``) over leader ticks.
-    * ``max_abs_x3_m``: max ``|x3|``, m. ``final_abs_v3_mps``: ``|v3|`` at the end, m/s.
+    * ``max_abs_x3_m``: max ``|x3|``, m. ``final_abs_v3_mps``: ``|v3|`` at the last
+      follower tick, m/s.
     * ``min_leader_margin_j`` / ``min_follower_margin_j``: min of the stabilizer's own
-      invariants (J), ``None`` where that side has no PC.
+      invariants (J; NaN ticks skipped), ``None`` where that side has no PC.
     * ``max_abs_f0_n`` / ``max_abs_v3_mps``: bounds of rendered force and velocity.
+
+    Chunks are dicts of ``(ticks, batch, dof)`` arrays keyed by series name.
+
+    Args:
+        batch: Number of trials.
+        dof: Degrees of freedom.
+        n_follower: Follower ticks in all (the tracking error is kept for percentiles).
+        leader_pc: Whether the leader half has a PC (else its margin is ``None``).
+        follower_pc: Likewise for the follower.
     """
-    lf, ff = res.leader, res.follower
-    for name, d in (("f1", lf), ("f0", lf), ("v2", ff), ("v3", ff)):
-        if name not in d:
-            raise ValueError(f"metrics need the recorded series {name!r}")
-    drift = res.drift_mean
-    with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
-        warnings.simplefilter("ignore", RuntimeWarning)
-        sv = (
-            np.nanmean(spearman(ff["v2"], ff["v3"]), axis=-1) if ff["v2"].shape[0] > 1 else np.full(drift.shape, np.nan)
-        )
-        sf = (
-            np.nanmean(spearman(lf["f1"], lf["f0"]), axis=-1) if lf["f1"].shape[0] > 1 else np.full(drift.shape, np.nan)
-        )
-    max_x3 = res.max_abs_x3
-    final_v3 = res.final_abs_v3
-    out = []
-    for b in range(drift.shape[0]):
-        out.append(
-            {
-                "drift_mean_m": _clean(drift[b]),
-                "tracking_error_mean_m": _clean(res.tracking_error_mean[b]),
-                "tracking_error_p95_m": _clean(res.tracking_error_p95[b]),
-                "tracking_error_max_m": _clean(res.tracking_error_max[b]),
-                "spearman_v": _clean(sv[b]),
-                "spearman_f": _clean(sf[b]),
-                "max_abs_x3_m": _clean(max_x3[b]),
-                "final_abs_v3_mps": _clean(final_v3[b]),
-                "min_leader_margin_j": _clean(res.min_leader_margin[b]),
-                "min_follower_margin_j": _clean(res.min_follower_margin[b]),
-                "max_abs_f0_n": _clean(res.max_abs_f0[b]),
-                "max_abs_v3_mps": _clean(res.max_abs_v3[b]),
-            }
-        )
-    return out
+
+    #: Leader series a chunk must hold.
+    LEADER = ("margin", "f0")
+    #: Follower series a chunk must hold.
+    FOLLOWER = ("margin", "v3", "x2", "x3", "tracking_error")
+
+    def __init__(self, batch: int, dof: int, n_follower: int, leader_pc: bool = True, follower_pc: bool = True) -> None:
+        self.leader_pc, self.follower_pc = leader_pc, follower_pc
+        self.min_ml = np.full(batch, np.inf)
+        self.min_mf = np.full(batch, np.inf)
+        self.max_f0 = np.zeros(batch)
+        self.max_v3 = np.zeros(batch)
+        self.max_x3 = np.zeros(batch)
+        self.drift_sum = np.zeros(batch)
+        self.final_v3 = np.full(batch, np.nan)
+        self.abs_err = np.full((batch, dof, n_follower), np.nan, np.float32)
+        self.n_f = 0
+
+    def leader(self, v: dict[str, np.ndarray]) -> None:
+        """Reduce a chunk of leader ticks."""
+        if len(v["f0"]) == 0:
+            return
+        if self.leader_pc:
+            with warnings.catch_warnings():  # all-NaN trials (no packet yet, or no PC): skipped
+                warnings.simplefilter("ignore", RuntimeWarning)
+                np.fmin(self.min_ml, np.nanmin(v["margin"], axis=(0, 2)), out=self.min_ml)
+        np.maximum(self.max_f0, np.abs(v["f0"]).max(axis=(0, 2)), out=self.max_f0)
+
+    def follower(self, v: dict[str, np.ndarray]) -> None:
+        """Reduce a chunk of follower ticks."""
+        m = len(v["x3"])
+        if m == 0:
+            return
+        if self.follower_pc:
+            with warnings.catch_warnings():  # a chunk all in the safe state of a PC-less half: NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                np.fmin(self.min_mf, np.nanmin(v["margin"], axis=(0, 2)), out=self.min_mf)
+        np.maximum(self.max_v3, np.abs(v["v3"]).max(axis=(0, 2)), out=self.max_v3)
+        np.maximum(self.max_x3, np.abs(v["x3"]).max(axis=(0, 2)), out=self.max_x3)
+        self.drift_sum += np.abs(v["x2"] - v["x3"]).sum(axis=(0, 2))
+        self.final_v3 = np.abs(v["v3"][-1]).max(axis=-1)
+        self.abs_err[:, :, self.n_f : self.n_f + m] = np.abs(v["tracking_error"]).transpose(1, 2, 0)
+        self.n_f += m
+
+    def metrics(self, leader: dict[str, np.ndarray], follower: dict[str, np.ndarray]) -> list[dict[str, float | None]]:
+        """Per-trial metrics (:data:`METRICS` order); ``leader`` holds the recorded
+        ``f1`` and ``f0``, ``follower`` ``v2`` and ``v3``, each ``(ticks, batch, dof)``."""
+        for name, d in (("f1", leader), ("f0", leader), ("v2", follower), ("v3", follower)):
+            if name not in d:
+                raise ValueError(f"metrics need the recorded series {name!r}")
+        batch = self.min_ml.shape[0]
+        nan = np.full(batch, np.nan)
+        with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sv = np.nanmean(spearman(follower["v2"], follower["v3"]), axis=-1) if len(follower["v2"]) > 1 else nan
+            sf = np.nanmean(spearman(leader["f1"], leader["f0"]), axis=-1) if len(leader["f1"]) > 1 else nan
+        n = self.n_f
+        drift = self.drift_sum / max(1, n * self.abs_err.shape[1])
+        te_mean, te_p95, te_max = tracking_stats(self.abs_err[:, :, :n].reshape(batch, -1))
+        min_ml = self.min_ml if self.leader_pc else nan
+        min_mf = self.min_mf if self.follower_pc else nan
+        cols = (drift, te_mean, te_p95, te_max, sv, sf, self.max_x3, self.final_v3, min_ml, min_mf,
+                self.max_f0, self.max_v3)  # fmt: skip
+        return [{name: _clean(col[b]) for name, col in zip(METRICS, cols, strict=True)} for b in range(batch)]
+
+
+def recording_metrics(leader: dict[str, np.ndarray], follower: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """The metrics of one live run from its leader and follower recordings
+    (:func:`teleop.recording.load`): the same :class:`Accumulator` as the simulator."""
+
+    def trial(r: dict[str, np.ndarray], name: str) -> np.ndarray:
+        a = np.asarray(r[name], dtype=float)
+        return a.reshape(len(a), 1, -1)  # (ticks, 1 trial, dof)
+
+    dof = trial(follower, "x3").shape[-1]
+    acc = Accumulator(1, dof, len(follower["x3"]))
+    lv = {n: trial(leader, n) for n in ("margin", "f0", "f1")}
+    fv = {n: trial(follower, n) for n in ("margin", "v3", "x2", "x3", "v2")}
+    nan = np.full_like(fv["x3"], np.nan)  # recordings of protocol version 1 have no tracking error
+    fv["tracking_error"] = trial(follower, "tracking_error") if "tracking_error" in follower else nan
+    acc.leader(lv)
+    acc.follower(fv)
+    return acc.metrics(lv, fv)[0]

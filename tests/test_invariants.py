@@ -184,9 +184,11 @@ def test_invariants_hold_with_the_position_reference(name: str, sc: dict[str, An
     res = simulate(build(name, sc, options=opts))
     check_invariants(name, res)
     F = res.follower
-    # x2 is the received leader position advanced by one tick of the received velocity.
+    # x2 is the received leader position advanced by one tick of the received velocity
+    # (x0,rx is NaN before the first message).
     dt = res.configs[0].follower.period
-    assert np.allclose(F["x2"], F["x0_rx"] + dt * F["v2"], atol=1e-12)
+    held = np.isfinite(F["x0_rx"])
+    assert held[-1].all() and np.allclose(F["x2"][held], (F["x0_rx"] + dt * F["v2"])[held], atol=1e-12)
 
 
 def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:

@@ -1,0 +1,268 @@
+"""The two sides' ticks, batched over trials: everything a side does per tick, with no
+I/O, no clock and no wire format.
+
+:class:`LeaderNode` (operator hand + haptic device + leader half) and
+:class:`FollowerNode` (robot + environment + follower half) are driven by the offline
+simulator (:func:`teleop.sim.simulate`, a batch of trials on a simulated channel) and by
+the live processes (:mod:`leader`, :mod:`follower`, a batch of one on Zenoh) alike.
+Each tick a driver hands a node what its receiver holds:
+
+* :meth:`receive` when a newer peer message is held: its signals, the peer's run id and
+  which trials hold one at all. Cumulative energies become effective budgets
+  (:class:`Budgets`).
+* :meth:`tick` with the freshness of the held message (:func:`is_fresh`: it arrived
+  at most ``live.timeout`` s ago) and, for the leader, the exogenous force.
+
+A node owns the safe state, the leader's feedback gain ramp, the follower's link-up
+reset, the device limits (through the half's options) and the recorded row, whose
+names are :data:`LEADER_SERIES` / :data:`FOLLOWER_SERIES`. Arrays are ``(batch, dof)``;
+per-trial scalars in a row are ``(batch, 1)``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, TypeVar
+
+import numpy as np
+
+from teleop.config import Config
+from teleop.models import Environment, operator_init, operator_step, robot_init
+from teleop.stabilizers import F2L, L2F, get
+from teleop.stabilizers.base import Array, zeros_f2l, zeros_l2f
+
+#: Leader series of a node's row, in recording order.
+LEADER_SERIES = (
+    "fresh", "gain", "rx_age", "x0", "v0", "f_star", "f1", "f0", "alpha", "e1_in", "e1_out", "e_hand",
+    "e_lc", "e_ret_rx", "margin",
+)  # fmt: skip
+#: Follower series of a node's row, in recording order.
+FOLLOWER_SERIES = (
+    "fresh", "rx_age", "v2", "v3", "x2", "x3", "x0_rx", "tracking_error", "xr", "f3", "beta", "v_fc",
+    "e2_out", "e_fc", "e_ret", "e_in_rx", "e_hand_rx", "e_lc_rx", "margin",
+)  # fmt: skip
+#: Series holding one value per trial (``(batch, 1)``), not one per DoF.
+SCALAR_SERIES = frozenset({"fresh", "gain", "rx_age"})
+
+#: Energy fields of each message: cumulative, non-decreasing, turned into budgets.
+ENERGY_FIELDS = {L2F: ("e_in", "e_hand", "e_lc"), F2L: ("e_ret",)}
+
+Msg = TypeVar("Msg", L2F, F2L)
+
+
+def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.ndarray:
+    """The receive rule's freshness: the held message arrived at most ``timeout`` s ago
+    (``since_arrival``: s, ``inf`` when none is held)."""
+    return since_arrival <= timeout
+
+
+class Budgets:
+    """The peer's cumulative energies as effective budgets, per trial.
+
+    * First message of a trial: what the peer had already sent (to someone else, or
+      before this side started) is not ours, ``effective = received − received_first``.
+    * The peer restarted (new run id, energies back near zero): what was received before
+      stays valid, ``effective = last_effective + received``.
+    * Effective energies never decrease.
+
+    So a restart of either side lets teleoperation resume without resetting the other
+    side's stabilizer, and every invariant keeps holding with the effective values.
+    """
+
+    def __init__(self, kind: type[L2F] | type[F2L], shape: tuple[int, int]) -> None:
+        self.fields = ENERGY_FIELDS[kind]
+        self.index = [kind._fields.index(n) for n in self.fields]
+        self.run = np.full(shape[0], -1, np.int64)  # −1: nothing received yet
+        self.offset = {n: np.zeros(shape) for n in self.fields}
+        self.last = {n: np.zeros(shape) for n in self.fields}
+
+    def apply(self, sig: Msg, run: np.ndarray, have: np.ndarray | None = None) -> tuple[Msg, bool]:
+        """``sig`` with effective energies, and whether any trial's peer run changed.
+
+        Args:
+            sig: The held messages, ``(batch, dof)`` fields, raw cumulative energies.
+            run: Run id of each held message, ``(batch,)`` int64 (≥ 0).
+            have: Which trials hold a message at all (``None``: all).
+        """
+        changed = run != self.run
+        if have is not None:
+            changed &= have
+        new_run = bool(changed.any())
+        if new_run:
+            first = changed & (self.run < 0)
+            restart = changed & ~first
+            for n, i in zip(self.fields, self.index, strict=True):
+                off, last = self.offset[n], self.last[n]
+                off[first] = -sig[i][first]
+                off[restart] = last[restart]
+            self.run = np.where(changed, run, self.run)
+        out = list(sig)
+        for n, i in zip(self.fields, self.index, strict=True):
+            eff = sig[i] + self.offset[n]
+            np.maximum(eff, self.last[n], out=eff)
+            if have is None:
+                self.last[n] = eff
+            else:
+                eff = np.where(have[:, None], eff, sig[i])
+                self.last[n] = np.where(have[:, None], eff, self.last[n])
+            out[i] = eff
+        return type(sig)(*out), new_run
+
+
+class Tick(NamedTuple):
+    """What one node tick produces: the message to send and the recorded row."""
+
+    msg: L2F | F2L
+    row: dict[str, Array]
+
+
+class LeaderNode:
+    """Leader side of a batch of trials: operator hand + device model and the leader half.
+
+    Safe state: while the held follower message is not fresh, the feedback force is
+    scaled by a gain that ramps to zero over ``live.ramp`` s; it ramps back up (from
+    zero at start-up) while messages are fresh. The half sees the scaled force, so its
+    energies are those of the force actually rendered.
+
+    Args:
+        cfg: The trials' common configuration; uses ``dof``, ``stabilizer``, ``leader``
+            (but for its force) and ``live``.
+        batch: Number of trials.
+    """
+
+    def __init__(self, cfg: Config, batch: int = 1) -> None:
+        self.dof = cfg.dof
+        self.dt = cfg.leader.period
+        self.params = cfg.leader.operator
+        self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
+        shape = (batch, self.dof)
+        self.state = self.half.init(shape)
+        self.op = operator_init(shape)
+        self.budgets = Budgets(F2L, shape)
+        self.gain = np.zeros((batch, 1))
+        self.step_gain = self.dt / cfg.live.ramp
+        self._gain_one = False  # every trial's gain is 1 (the fast path)
+        self.rx = zeros_f2l(shape)
+
+    def receive(self, sig: F2L, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer follower messages (raw energies), ``(batch, dof)`` fields."""
+        self.rx, _ = self.budgets.apply(sig, run, have)
+
+    def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
+        """Advance one leader tick.
+
+        Args:
+            fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
+            all_fresh: ``fresh.all()``, known to the driver (skips the gain ramp).
+            f_star: Exogenous (operator intent) force at this tick, N, ``(batch, dof)``.
+            rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
+                (recorded only).
+        """
+        if not (all_fresh and self._gain_one):
+            up = np.minimum(self.gain + self.step_gain, 1.0)
+            down = np.maximum(self.gain - self.step_gain, 0.0)
+            self.gain = np.where(fresh[:, None], up, down)
+            self._gain_one = bool((self.gain >= 1.0).all())
+            rx = self.rx._replace(f=self.rx.f * self.gain)
+        else:
+            rx = self.rx
+        v0 = self.op.v
+        x_pre = self.op.x
+        self.state, out = self.half.step(self.state, v0, rx, x_pre)
+        self.op = operator_step(self.params, self.op, f_star, out.f0, self.dt)
+        s = self.state
+        row = {"fresh": fresh[:, None], "gain": self.gain, "rx_age": rx_age, "x0": self.op.x, "v0": v0,
+               "f_star": f_star, "f1": rx.f, "f0": out.f0, "alpha": out.alpha, "e1_in": s.e1_in,
+               "e1_out": s.e1_out, "e_hand": s.e_hand, "e_lc": s.e_lc, "e_ret_rx": rx.e_ret,
+               "margin": out.margin}  # fmt: skip
+        return Tick(out.msg, row)
+
+
+class FollowerNode:
+    """Follower side of a batch of trials: robot + environment and the follower half.
+
+    Safe state: while the held leader message is not fresh the robot is commanded zero
+    velocity and the half is not stepped (at zero velocity no energy crosses the port,
+    so its energies and positions stay exact); it resumes by itself.
+
+    Link-up: at a fresh tick after a stale one (start-up included) or with a message of
+    a new leader run, the desired position restarts at the leader's position,
+    ``x2 := x0,rx``; drift-compensating stabilizers then move the robot there, paid from
+    the margin.
+
+    Recorded ``tracking_error`` is ``x0,rx − x3`` at the tick's start (``x0,rx``: the
+    leader position in the held message; NaN before the first message).
+
+    Args:
+        cfg: The trials' common configuration; uses ``dof``, ``stabilizer``,
+            ``follower.period`` and ``live``.
+        environments: One environment per trial (default: ``cfg``'s, one trial).
+    """
+
+    def __init__(self, cfg: Config, environments: Environment | None = None) -> None:
+        self.dof = cfg.dof
+        self.dt = cfg.follower.period
+        self.half = get(cfg.stabilizer.name).follower(self.dt, cfg.stabilizer.build_options())
+        self.env = environments if environments is not None else Environment.stack([cfg.follower.environment])
+        batch = int(np.shape(self.env.stiffness)[0])
+        shape = (batch, self.dof)
+        self.state = self.half.init(shape)
+        self.robot = robot_init(shape)
+        self.budgets = Budgets(L2F, shape)
+        self.rx = zeros_l2f(shape)
+        self.have = np.zeros(batch, bool)
+        self._have_all = False
+        self._run = np.full(batch, -1, np.int64)  # run id of the held message
+        self._linked = np.full(batch, -1, np.int64)  # run followed at the last tick; −1: stale
+        self._all_linked = False  # every trial linked to the held run (the fast path)
+        self._zeros = np.zeros(shape)
+        self._nan = np.full(shape, np.nan)
+
+    def receive(self, sig: L2F, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer leader messages (raw energies), ``(batch, dof)`` fields."""
+        self.rx, new_run = self.budgets.apply(sig, run, have)
+        if not self._have_all:
+            self.have = self.have | (True if have is None else have)
+            self._have_all = bool(self.have.all())
+        if new_run:
+            self._run = np.where(self.have, run, self._run)
+            self._all_linked = False
+
+    def tick(self, fresh: np.ndarray, all_fresh: bool, rx_age: Array | None = None) -> Tick:
+        """Advance one follower tick.
+
+        Args:
+            fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
+            all_fresh: ``fresh.all()``, known to the driver (skips the safe-state path).
+            rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
+                (recorded only).
+        """
+        rx = self.rx
+        if not (all_fresh and self._all_linked):
+            up = fresh & (self._linked != self._run)
+            if up.any():  # link up: the reference starts at the leader's position
+                self.state = self.state._replace(x2=np.where(up[:, None], rx.x, self.state.x2))
+            self._linked = np.where(fresh, self._run, -1)
+            self._all_linked = bool(all_fresh)
+        pre = self.state
+        f3 = self.env.force(self.robot, self.dt)
+        state, out = self.half.step(pre, f3, rx)
+        v3, beta, v_fc, margin, msg, v2 = out.v3, out.beta, out.v_fc, out.margin, out.msg, rx.v
+        if not all_fresh:  # the safe state: zero velocity, the half not stepped
+            hold = ~fresh[:, None]
+            state = type(state)(*(np.where(hold, a, b) for a, b in zip(pre, state, strict=True)))
+            z = self._zeros
+            v3, beta, v_fc, v2 = (np.where(hold, z, a) for a in (v3, beta, v_fc, v2))
+            idle = self.half.budget(rx) - state.e2_out + state.e_fc if self.half.has_pc else self._nan
+            margin = np.where(hold, idle, margin)
+            msg = F2L(f=f3, e_ret=state.e_ret)
+        self.state = state
+        self.robot = self.env.step(self.robot, v3, self.dt)
+        err = rx.x - pre.x3
+        if not self._have_all:
+            err = np.where(self.have[:, None], err, np.nan)
+        x0_rx = rx.x if self._have_all else np.where(self.have[:, None], rx.x, np.nan)
+        row = {"fresh": fresh[:, None], "rx_age": rx_age, "v2": v2, "v3": v3, "x2": state.x2, "x3": state.x3,
+               "x0_rx": x0_rx, "tracking_error": err, "xr": self.robot.x, "f3": f3, "beta": beta,
+               "v_fc": v_fc, "e2_out": state.e2_out, "e_fc": state.e_fc, "e_ret": state.e_ret,
+               "e_in_rx": rx.e_in, "e_hand_rx": rx.e_hand, "e_lc_rx": rx.e_lc, "margin": margin}  # fmt: skip
+        return Tick(msg, row)
