@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import sys
 
-from follower.node import FIELDS, FollowerNode
+from follower.endpoint import FIELDS, FollowerEndpoint
 from teleop.process import role_entry
 
-build_parser, main = role_entry("follower", FollowerNode, FIELDS, rx_kind="l2f", tx_kind="f2l", doc=__doc__)
+build_parser, main = role_entry("follower", FollowerEndpoint, FIELDS, rx_kind="l2f", tx_kind="f2l", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import sys
 
-from leader.node import FIELDS, LeaderNode
+from leader.endpoint import FIELDS, LeaderEndpoint
 from teleop.process import role_entry
 
-build_parser, main = role_entry("leader", LeaderNode, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
+build_parser, main = role_entry("leader", LeaderEndpoint, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

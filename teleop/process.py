@@ -29,6 +29,7 @@ from teleop import config as cfgmod
 from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
 from teleop.link import Keys, default_endpoints, open_session, zenoh_config
+from teleop.node import SCALAR_SERIES
 from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
@@ -55,6 +56,48 @@ def live_defaults(stabilizer: str) -> dict[str, Any]:
     if issubclass(get_stabilizer(stabilizer).options, DriftOptions):
         tree["stabilizer"]["options"]["drift_ref"] = LIVE_DRIFT_REF
     return tree
+
+
+#: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
+#: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
+#: clock), the tick's ``lateness`` (s), the held packet's sequence number ``rx_seq``
+#: (−1: none) and ``rx_latency`` = arrival − the sender's stamp (s; one clock only on
+#: one machine).
+RUNTIME_FIELDS: tuple[tuple[str, bool], ...] = (
+    ("t", False), ("wall", False), ("lateness", False), ("rx_seq", False), ("rx_latency", False),
+)  # fmt: skip
+
+
+def node_fields(series: Sequence[str]) -> tuple[tuple[str, bool], ...]:
+    """Recorded fields of a node's series (:mod:`teleop.node`), (name, one value per DoF)."""
+    return tuple((n, n not in SCALAR_SERIES) for n in series)
+
+
+def row_of(vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | None, arrival: float) -> dict[str, object]:
+    """A recorded row: a one-trial node row (``(1, dof)`` / ``(1, 1)`` arrays) and the
+    runtime fields but ``lateness`` (set by the loop)."""
+    row: dict[str, object] = {
+        "t": t, "wall": wall, "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
+        "rx_latency": arrival - pkt.t if pkt is not None else math.nan,
+    }  # fmt: skip
+    for n, v in vals.items():
+        row[n] = float(v[0, 0]) if n in SCALAR_SERIES else v[0]
+    return row
+
+
+class Held:
+    """Which packet a node last received: a new one is handed to the node once."""
+
+    def __init__(self) -> None:
+        self._key: tuple[int, int] | None = None
+
+    def is_new(self, pkt: Packet) -> bool:
+        """Whether ``pkt`` differs from the last one seen (and remember it)."""
+        key = (pkt.run, pkt.seq)
+        if key == self._key:
+            return False
+        self._key = key
+        return True
 
 
 #: How often the loop statistics in the telemetry are recomputed, s.

@@ -13,10 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from teleop.auth import Authenticator
+from teleop.node import Budgets
 from teleop.realtime import Rate
 from teleop.recording import Recorder, load
 from teleop.stabilizers import F2L, L2F
-from teleop.wire import MAX_SEQ_JUMP, Baseline, MalformedPacket, Receiver, decode, encode, encode_body, new_run
+from teleop.wire import MAX_SEQ_JUMP, MalformedPacket, Receiver, decode, encode, encode_body, new_run
 
 AUTH = Authenticator("s", bytes(range(32)))
 
@@ -154,15 +155,31 @@ def test_a_forged_future_run_cannot_lock_the_real_peer_out() -> None:
     assert r.latest()[0].run == 1000  # type: ignore[union-attr]
 
 
-def test_baseline_first_contact_and_restart() -> None:
-    b = Baseline("l2f")
-    first = b.apply(decode(body(50, run=1, e=5.0), "l2f", 2))
-    assert np.array_equal(first.e_in, [0.0, 0.0])  # energy sent before we started is not ours
-    later = b.apply(decode(body(60, run=1, e=7.0), "l2f", 2))
-    assert np.array_equal(later.e_in, [2.0, 2.0])
-    restarted = b.apply(decode(body(0, run=2, e=0.5), "l2f", 2))
-    assert np.array_equal(restarted.e_in, [2.5, 2.5])  # keeps what came before, adds the new run
-    assert np.array_equal(restarted.v, [0.5, 0.5])  # signals pass through
+def test_budgets_first_contact_and_restart() -> None:
+    b = Budgets(L2F, (1, 2))
+
+    def apply(p: bytes) -> L2F:
+        pkt = decode(p, "l2f", 2)
+        return b.apply(L2F(*(a[None] for a in pkt.signals)), np.array([pkt.run]))[0]
+
+    first = apply(body(50, run=1, e=5.0))
+    assert np.array_equal(first.e_in, [[0.0, 0.0]])  # energy sent before we started is not ours
+    later = apply(body(60, run=1, e=7.0))
+    assert np.array_equal(later.e_in, [[2.0, 2.0]])
+    restarted = apply(body(0, run=2, e=0.5))
+    assert np.array_equal(restarted.e_in, [[2.5, 2.5]])  # keeps what came before, adds the new run
+    assert np.array_equal(restarted.v, [[0.5, 0.5]])  # signals pass through
+    assert np.array_equal(apply(body(1, run=2, e=0.2)).e_in, [[2.5, 2.5]])  # never decreases
+
+
+def test_budgets_per_trial_first_contact() -> None:
+    """Batched: a trial that holds no message yet keeps no baseline; its first message sets it."""
+    b = Budgets(F2L, (2, 1))
+    sig = F2L(f=np.zeros((2, 1)), e_ret=np.array([[3.0], [9.0]]))
+    out, new = b.apply(sig, np.zeros(2, np.int64), have=np.array([True, False]))
+    assert new and out.e_ret[0, 0] == 0.0
+    out, new = b.apply(F2L(sig.f, np.array([[4.0], [10.0]])), np.zeros(2, np.int64))
+    assert new and np.array_equal(out.e_ret, [[1.0], [0.0]])
 
 
 def test_recording_roundtrip_and_truncated_tail(tmp_path: Path) -> None:

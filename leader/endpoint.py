@@ -1,8 +1,10 @@
-"""The leader's tick: operator hand + device model and the leader half. No I/O.
+"""The leader's tick on the wire: gizmo targets and scripted force in, packets out.
 
-:class:`LeaderNode` owns the operator model state and the leader half's state. Each
-tick it takes the freshest follower packet (or none) and returns the packet to send
-and the values to record. The process (:mod:`leader.main`) adds the clock and Zenoh.
+:class:`LeaderEndpoint` wraps a one-trial :class:`teleop.node.LeaderNode` (operator
+hand + device model and the leader half, the tick the simulator runs too): it decodes
+nothing itself (the runtime's receiver does), feeds the node the freshest follower
+packet and the exogenous force, and encodes the node's message. The process
+(:mod:`leader.main`) adds the clock and Zenoh.
 """
 
 from __future__ import annotations
@@ -15,18 +17,13 @@ import numpy as np
 
 from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
-from teleop.models import operator_init, operator_step
-from teleop.stabilizers import F2L, get
-from teleop.wire import Baseline, Packet, encode, new_run
+from teleop.node import LEADER_SERIES, LeaderNode, is_fresh
+from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
+from teleop.stabilizers import F2L
+from teleop.wire import Packet, encode, new_run
 
-#: Recorded fields: (name, width per DoF or 1).
-FIELDS: tuple[tuple[str, bool], ...] = (
-    ("t", False), ("wall", False), ("lateness", False), ("fresh", False), ("gain", False),
-    ("rx_seq", False), ("rtt", False), ("rx_latency", False), ("x0", True), ("v0", True),
-    ("f_star", True), ("f1", True),
-    ("f0", True), ("alpha", True), ("e1_in", True), ("e1_out", True), ("e_hand", True),
-    ("e_lc", True), ("e_ret_rx", True), ("margin", True),
-)  # fmt: skip
+#: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
+FIELDS = (*RUNTIME_FIELDS, ("rtt", False), *node_fields(LEADER_SERIES))
 
 
 def _unpack(body: bytes) -> object:
@@ -37,13 +34,10 @@ def _unpack(body: bytes) -> object:
 FORCE_BLOCK = 1000
 
 
-class LeaderNode:
-    """Leader side of one teleoperation session.
+class LeaderEndpoint:
+    """Leader side of one teleoperation session on the wire.
 
-    Safe state: when no fresh follower packet arrived for ``live.timeout`` s, the
-    feedback force is scaled by a gain that ramps to zero over ``live.ramp`` s; it ramps
-    back up when packets return. The half sees the scaled force, so its energies are
-    those of the force actually rendered.
+    The safe state, gain ramp and budgets are the node's (:class:`teleop.node.LeaderNode`).
 
     Args:
         cfg: The scenario; uses ``dof``, ``stabilizer``, ``leader`` and ``live``.
@@ -54,19 +48,14 @@ class LeaderNode:
         self.auth = auth
         self.replay = ReplayGuard()
         self.cfg = cfg
+        self.node = LeaderNode(cfg)
         self.dof = cfg.dof
         self.dt = cfg.leader.period
-        stab = get(cfg.stabilizer.name)
-        self.half = stab.leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
-        shape = (1, self.dof)
-        self.state = self.half.init(shape)
-        self.op = operator_init(shape)
         self.run = new_run()
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
-        self.gain = 0.0
         self.rtt = math.nan
-        self.baseline = Baseline("f2l")
+        self.held = Held()
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
         self.target: tuple[np.ndarray, float] | None = None
         self.targets_refused = 0
@@ -103,7 +92,7 @@ class LeaderNode:
         x, k = target
         f = np.zeros((1, self.dof))
         n = min(3, self.dof)
-        f[0, :n] = k * (x[:n] - self.op.x[0, :n])
+        f[0, :n] = k * (x[:n] - self.node.op.x[0, :n])
         return f
 
     def _scripted(self, t: float) -> np.ndarray:
@@ -119,35 +108,21 @@ class LeaderNode:
         return self._block[i : i + 1]
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
-        """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet."""
-        live = self.cfg.live
-        fresh = pkt is not None and now - arrival <= live.timeout
-        step = self.dt / live.ramp
-        self.gain = min(1.0, self.gain + step) if fresh else max(0.0, self.gain - step)
+        """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet
+        (``arrival``: its arrival time, s)."""
+        fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
         if pkt is not None:
-            sig = self.baseline.apply(pkt)
-            assert isinstance(sig, F2L)
-            rx = F2L(f=sig.f[None] * self.gain, e_ret=sig.e_ret[None])
+            if self.held.is_new(pkt):
+                self.node.receive(F2L(*(a[None] for a in pkt.signals)), np.array([pkt.run]))
             if pkt.echo is not None and fresh:
                 self.rtt = arrival - pkt.echo[0] - pkt.echo[1]
-        else:
-            rx = F2L(np.zeros((1, self.dof)), np.zeros((1, self.dof)))
-        v0 = self.op.v
         t = k * self.dt
-        f_star = self.force(t)
-        self.state, out = self.half.step(self.state, v0, rx, self.op.x)
-        self.op = operator_step(self.cfg.leader.operator, self.op, f_star, out.f0, self.dt)
+        age = np.array([[now - pkt.t if pkt is not None else math.nan]])
+        msg, vals = self.node.tick(np.array([fresh]), fresh, self.force(t), age)
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = encode(self.auth, "l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in out.msg), echo)  # type: ignore[arg-type]
+        data = encode(self.auth, "l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in msg), echo)  # type: ignore[arg-type]
         self.seq += 1
-        row: dict[str, object] = {
-            "t": t, "wall": now, "fresh": float(fresh), "gain": self.gain,
-            "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
-            "rx_latency": arrival - pkt.t if pkt is not None else math.nan, "rtt": self.rtt,
-            "x0": self.op.x[0], "v0": v0[0], "f_star": f_star[0], "f1": rx.f[0], "f0": out.f0[0],
-            "alpha": out.alpha[0], "e1_in": self.state.e1_in[0], "e1_out": self.state.e1_out[0],
-            "e_hand": self.state.e_hand[0], "e_lc": self.state.e_lc[0], "e_ret_rx": rx.e_ret[0],
-            "margin": out.margin[0],
-        }  # fmt: skip
+        row = row_of(vals, t=t, wall=now, pkt=pkt, arrival=arrival)
+        row["rtt"] = self.rtt
         return data, row
