@@ -100,8 +100,13 @@ def window_metrics(
 
 def test_live_run_agrees_with_the_offline_simulator(tmp_path: Path) -> None:
     """A fixed 100 ms in-process delay each way, classic TDPA (so the PCs act and drift
-    builds up): over the same window of leader time, live drift within 25 % (or 2 cm)
-    and Spearman coefficients within 0.05 of the offline simulator's."""
+    builds up): over the same window of leader time, live drift within 15 % (or 2 cm)
+    and Spearman coefficients within 0.04 of the offline simulator's.
+
+    Both run the same nodes (teleop.node), start-up gain ramp and link-up reset
+    included; what is left is the clock (tick lateness, the phase between the two
+    loops), which the simulator does not model: on this machine drift differed by
+    1–7 % and the coefficients by ≤ 0.02 over repeated runs."""
     seconds = 7.0
     sets = ["--stabilizer", "tdpa", "--set", "live.rx_delay=0.1", "--set", "follower.environment.damping=30"]
     L, F = pair(tmp_path, seconds, *sets)
@@ -121,9 +126,9 @@ def test_live_run_agrees_with_the_offline_simulator(tmp_path: Path) -> None:
     sim = window_metrics(r.leader_t, Ls["f1"][:, 0, 0], Ls["f0"][:, 0, 0], r.follower_t, Fs["v2"][:, 0, 0],
                          Fs["v3"][:, 0, 0], Fs["x2"][:, 0, 0], Fs["x3"][:, 0, 0])  # fmt: skip
     assert sim["drift_mean_m"] > 0.05 and sim["spearman_v"] < 0.95  # the PCs act
-    assert live["drift_mean_m"] == pytest.approx(sim["drift_mean_m"], rel=0.25, abs=0.02), (live, sim)
-    assert live["spearman_v"] == pytest.approx(sim["spearman_v"], abs=0.05), (live, sim)
-    assert live["spearman_f"] == pytest.approx(sim["spearman_f"], abs=0.05), (live, sim)
+    assert live["drift_mean_m"] == pytest.approx(sim["drift_mean_m"], rel=0.15, abs=0.02), (live, sim)
+    assert live["spearman_v"] == pytest.approx(sim["spearman_v"], abs=0.04), (live, sim)
+    assert live["spearman_f"] == pytest.approx(sim["spearman_f"], abs=0.04), (live, sim)
 
 
 def gain_zero_time(L: dict[str, Any], after: float) -> float:

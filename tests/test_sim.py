@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from teleop import config
 from teleop.sim import simulate
@@ -109,3 +110,33 @@ def test_position_reference_removes_the_true_error_of_the_case_point() -> None:
     assert pos["tracking_error_mean_m"] < 0.01
     assert pos["min_leader_margin_j"] >= 0 and pos["min_follower_margin_j"] >= -1e-12
     assert pos["drift_mean_m"] < 0.01 and pos["spearman_v"] > 0.99
+
+
+def test_an_outage_puts_both_sides_in_their_safe_state_offline_as_live() -> None:
+    """A 1 s outage both ways: each side goes stale ``live.timeout`` after the last
+    message arrived, the follower commands zero velocity and does not step its half, the
+    leader's feedback gain ramps to zero over ``live.ramp`` and back up; the follower's
+    reference restarts at the leader's position at link-up; margins stay ≥ 0."""
+    link = {"delay": {"kind": "constant", "base": 0.02}, "outages": [[2.0, 1.0]]}
+    c = cfg(duration=5.0, stabilizer={"name": "tbps2"}, channel={"l2f": link, "f2l": link})
+    res = simulate([c])
+    L, F = res.leader, res.follower
+    tl, tf = res.leader_t, res.follower_t
+    timeout, ramp = c.live.timeout, c.live.ramp
+    stale_f = F["fresh"][:, 0, 0] == 0
+    stale_l = L["fresh"][:, 0, 0] == 0
+    # Messages due inside [2, 3) are dropped: the last arrives just before 2 s.
+    first_stale = tf[stale_f & (tf > 1.0)][0]
+    assert 2.0 + timeout - 0.02 <= first_stale <= 2.0 + timeout + 2e-3
+    assert np.all(F["v3"][stale_f & (tf > 1.0), 0] == 0.0)
+    held = stale_f & (tf > 1.0)
+    assert np.ptp(F["x3"][held, 0]) == 0.0 and np.ptp(F["e2_out"][held, 0]) == 0.0  # the half is not stepped
+    gain = L["gain"][:, 0, 0]
+    t_zero = tl[(gain == 0.0) & (tl > 2.0)][0]
+    t_stale = tl[stale_l & (tl > 1.0)][0]
+    assert t_zero - t_stale == pytest.approx(ramp, abs=2e-3)
+    assert gain[-1] == 1.0 and not stale_f[-1] and not stale_l[-1]  # resumed by itself
+    back = tf[(tf > 2.5) & ~stale_f][0]  # messages sent just before 3 s arrive after the outage
+    i = int(np.searchsorted(tf, back))
+    assert F["x2"][i, 0, 0] == pytest.approx(F["x0_rx"][i, 0, 0] + c.follower.period * F["v2"][i, 0, 0], abs=1e-12)
+    assert np.nanmin(L["margin"]) >= -1e-9 and np.nanmin(F["margin"]) >= -1e-9
