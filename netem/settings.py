@@ -83,16 +83,8 @@ def merge(current: NetemSettings, update: dict[str, Any]) -> NetemSettings:
     if not isinstance(update, dict):
         raise ConfigError("update: expected a mapping")
     tree = cfgmod.to_dict(current)
-    _deep_merge(tree, update)
+    cfgmod.merge(tree, update)
     return build(tree)
-
-
-def _deep_merge(dst: dict[str, Any], src: dict[str, Any]) -> None:
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_merge(dst[k], v)
-        else:
-            dst[k] = v
 
 
 def load(path: str | None, sets: list[str]) -> NetemSettings:

@@ -8,8 +8,11 @@ the key, and nothing is built from a half-valid configuration.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
+import functools
+import importlib.resources
 import math
 import types
 import typing
@@ -22,7 +25,7 @@ import yaml
 from teleop.channel import LinkParams
 from teleop.models import EnvironmentParams, ForceProfile, OperatorParams, load_trace
 from teleop.stabilizers import REGISTRY
-from teleop.stabilizers.base import Options
+from teleop.stabilizers.base import DriftOptions, Options
 
 
 class ConfigError(ValueError):
@@ -263,7 +266,7 @@ def _build(prefix: str, cls: Any, data: Any, ranges: dict[str, tuple[Any, str]] 
         if isinstance(value, dict) and dataclasses.is_dataclass(default):
             # A partial section overrides this field's own default, not its class's.
             tree = to_dict(default)
-            _merge(tree, value)
+            merge(tree, value)
             value = tree
         value = _coerce(path, hints[key], value, ranges)
         check = ranges.get(path)
@@ -355,23 +358,20 @@ def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: 
     Raises:
         ConfigError: naming the file or key at fault.
     """
-    tree: dict[str, Any] = _deep_copy(base or {})
+    tree: dict[str, Any] = copy.deepcopy(base or {})
     if path is not None:
-        _merge(tree, read_yaml(path))
+        merge(tree, read_yaml(path))
     for item in sets:
         key, value = parse_set(item)
         set_dotted(tree, key, value)
     return from_dict(tree)
 
 
-def _deep_copy(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in d.items()}
-
-
-def _merge(dst: dict[str, Any], src: dict[str, Any]) -> None:
+def merge(dst: dict[str, Any], src: dict[str, Any]) -> None:
+    """Merge the tree ``src`` into ``dst`` in place: mappings key by key, other values replaced."""
     for k, v in src.items():
         if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _merge(dst[k], v)
+            merge(dst[k], v)
         else:
             dst[k] = v
 
@@ -385,3 +385,55 @@ def to_dict(cfg: Any) -> Any:
     if isinstance(cfg, dict):
         return {k: to_dict(v) for k, v in cfg.items()}
     return cfg
+
+
+def shipped(name: str) -> Path:
+    """Path of a shipped scenario (package data of :mod:`configs`), e.g. ``"case.yaml"``.
+
+    Raises:
+        ConfigError: no such shipped file.
+    """
+    p = Path(str(importlib.resources.files("configs").joinpath(name)))
+    if not p.is_file():
+        raise ConfigError(f"no shipped configuration {name!r}")
+    return p
+
+
+def live_defaults(stabilizer: str | None = None) -> dict[str, Any]:
+    """The live processes' defaults (``configs/live.yaml``) as a tree.
+
+    With ``stabilizer``: for that stabilizer (its name set; ``drift_ref`` kept only if it
+    compensates drift, i.e. its options are :class:`~teleop.stabilizers.base.DriftOptions`).
+    Without: the stabilizer-neutral part (no name, no ``drift_ref``).
+    """
+    tree = copy.deepcopy(_live_tree())
+    stab = tree.setdefault("stabilizer", {})
+    opts = stab.setdefault("options", {})
+    stab.pop("name", None)
+    if stabilizer is None or stabilizer not in REGISTRY or not issubclass(REGISTRY[stabilizer].options, DriftOptions):
+        opts.pop("drift_ref", None)
+    if stabilizer is not None:
+        stab["name"] = stabilizer
+    return tree
+
+
+def load_live(path: str | Path | None = None, sets: typing.Sequence[str] = ()) -> Config:
+    """The live processes' scenario: :func:`live_defaults` ← YAML file ``path`` ← ``sets``.
+
+    Raises:
+        ConfigError: naming the file or key at fault.
+    """
+    user: dict[str, Any] = read_yaml(path) if path is not None else {}
+    for item in sets:
+        key, value = parse_set(item)
+        set_dotted(user, key, value)
+    stab = user.get("stabilizer")
+    name = stab.get("name") if isinstance(stab, dict) else None
+    tree = live_defaults(name if isinstance(name, str) else _live_tree().get("stabilizer", {}).get("name", "tbps2"))
+    merge(tree, user)
+    return from_dict(tree)
+
+
+@functools.cache
+def _live_tree() -> dict[str, Any]:
+    return read_yaml(shipped("live.yaml"))

@@ -28,7 +28,6 @@ import numpy as np
 from teleop import config as cfgmod
 from teleop.config import Config, ConfigError
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "experiment.yaml"
 #: Axis names of the 6-DoF device.
 AXES = ("X", "Y", "Z", "rot X", "rot Y", "rot Z")
 #: Series each trial keeps.
@@ -43,7 +42,8 @@ def experiment_config(stabilizer: str, sets: Sequence[str] = (), path: str | Pat
     (:data:`teleop.grid.PAPER_DRIFT_LAW`; ``--set`` overrides applied last)."""
     from teleop.grid import paper_tree
 
-    return cfgmod.load(path or CONFIG, [f"stabilizer.name={stabilizer}", *sets], base=paper_tree({}, stabilizer))
+    path = path or cfgmod.shipped("experiment.yaml")
+    return cfgmod.load(path, [f"stabilizer.name={stabilizer}", *sets], base=paper_tree({}, stabilizer))
 
 
 def _run_one(cfg: Config) -> dict[str, Any]:

@@ -45,12 +45,11 @@ SHOWCASE_SERIES = (
     "leader.x0", "leader.v0", "leader.f0", "leader.f_star", "follower.x2", "follower.x3",
     "follower.v2", "follower.v3", "follower.f3", "follower.e_ret", "follower.e2_out",
 )  # fmt: skip
-#: The showcase trials: name → (config file under ``configs/``, what it shows).
+#: The showcase trials: name → (shipped config file, what it shows).
 SHOWCASES = {
     "case": ("case.yaml", "D = 200 ms, B_e = 12 Ns/m, square-wave force (Sec. IV-A)"),
     "impulse": ("assistive-impulse.yaml", "D = 100 ms, B_e = −100 Ns/m, impulse force (Sec. IV-B)"),
 }
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
 @dataclass(frozen=True)
@@ -189,7 +188,7 @@ def trials(spec: GridSpec) -> list[Trial]:
 def showcase_config(name: str, stabilizer: str, base: dict[str, Any], duration: float) -> Config:
     """The showcase trial ``name`` (see :data:`SHOWCASES`) for ``stabilizer``."""
     tree = json.loads(json.dumps(base))
-    cfgmod._merge(tree, cfgmod.read_yaml(CONFIG_DIR / SHOWCASES[name][0]))
+    cfgmod.merge(tree, cfgmod.read_yaml(cfgmod.shipped(SHOWCASES[name][0])))
     tree = paper_tree(tree, stabilizer)
     cfgmod.set_dotted(tree, "stabilizer.name", stabilizer)
     cfgmod.set_dotted(tree, "duration", duration)

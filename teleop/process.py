@@ -9,7 +9,6 @@ validates and stores the freshest packet (:class:`teleop.wire.Receiver`).
 from __future__ import annotations
 
 import argparse
-import copy
 import gc
 import math
 import resource
@@ -33,30 +32,7 @@ from teleop.node import SCALAR_SERIES
 from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
-from teleop.stabilizers import get as get_stabilizer
-from teleop.stabilizers.base import DriftOptions
 from teleop.wire import Kind, Packet, Receiver
-
-#: Shipped scenario of the live processes (used when --config is not given).
-LIVE_DEFAULTS: dict[str, Any] = {
-    "follower": {"period": 0.00125},
-    # Device limits (N, m/s): what a real haptic device and robot would saturate at.
-    "stabilizer": {"options": {"f_max": 500.0, "v_max": 10.0}},
-}
-#: Live drift reference of the drift-compensating stabilizers: the follower is pulled to
-#: where the leader is (the received position), not only to the integral of the
-#: received velocities, so start-up offsets, loss and delay variation are corrected.
-LIVE_DRIFT_REF = "position"
-
-
-def live_defaults(stabilizer: str) -> dict[str, Any]:
-    """The live processes' defaults for ``stabilizer`` (:data:`LIVE_DEFAULTS`, plus
-    :data:`LIVE_DRIFT_REF` where the stabilizer compensates drift)."""
-    tree = copy.deepcopy(LIVE_DEFAULTS)
-    if issubclass(get_stabilizer(stabilizer).options, DriftOptions):
-        tree["stabilizer"]["options"]["drift_ref"] = LIVE_DRIFT_REF
-    return tree
-
 
 #: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
 #: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
@@ -144,7 +120,7 @@ class DelayedReceiver(Receiver):
 
 def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
     """The command-line options of ``teleop leader`` / ``teleop follower``."""
-    p.add_argument("--config", metavar="FILE", help="scenario YAML (default: configs/live.yaml settings)")
+    p.add_argument("--config", metavar="FILE", help="scenario YAML, layered on the live defaults (configs/live.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--session", help="session name (live.session)")
     p.add_argument("--stabilizer", help="stabilizer name (stabilizer.name)")
@@ -162,13 +138,12 @@ def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
 
 
 def load_process_config(args: argparse.Namespace) -> Config:
-    """Scenario from ``--config`` (or the live defaults) plus flag overrides."""
+    """Scenario: the live defaults ← ``--config`` ← flag overrides (:func:`teleop.config.load_live`)."""
     sets = []
     for flag, key in (("session", "live.session"), ("stabilizer", "stabilizer.name"), ("link", "live.link")):
         if getattr(args, flag) is not None:
             sets.append(f"{key}={getattr(args, flag)}")
-    first = cfgmod.load(args.config, [*sets, *args.set], base=LIVE_DEFAULTS)
-    return cfgmod.load(args.config, [*sets, *args.set], base=live_defaults(first.stabilizer.name))
+    return cfgmod.load_live(args.config, [*sets, *args.set])
 
 
 def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:

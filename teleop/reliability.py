@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from teleop.process import LIVE_DEFAULTS
+from teleop.config import live_defaults
 from teleop.recording import load as load_recording
 from teleop.study import StudyScenario, load_scenario, run_one
 
 #: Base one-way delay of every fault scenario, s.
 BASE_DELAY = 0.02
-LIMITS = LIVE_DEFAULTS["stabilizer"]["options"]
+LIMITS = live_defaults()["stabilizer"]["options"]
 
 
 def _both(update: dict[str, Any]) -> dict[str, Any]:
@@ -270,4 +270,4 @@ def fault_config() -> dict[str, Any]:
     """Leader/follower configuration of the fault runs: the live defaults."""
     from teleop import config as cfgmod
 
-    return cfgmod.to_dict(cfgmod.from_dict(json.loads(json.dumps(LIVE_DEFAULTS))))
+    return cfgmod.to_dict(cfgmod.from_dict(live_defaults()))

@@ -42,7 +42,6 @@ from netem import settings as netem_settings
 from teleop import config as cfgmod
 from teleop.config import ConfigError
 from teleop.metrics import METRICS, spearman, tracking_stats
-from teleop.process import LIVE_DEFAULTS
 from teleop.recording import load as load_recording
 
 #: Keys a study scenario may have.
@@ -89,11 +88,11 @@ def load_scenario(path: str | Path) -> StudyScenario:
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ConfigError(f"{p}: seed must be an integer, got {seed!r}")
-    tree = json.loads(json.dumps(LIVE_DEFAULTS))
+    tree = cfgmod.live_defaults()
     cfg_part = data.get("config") or {}
     if not isinstance(cfg_part, dict):
         raise ConfigError(f"{p}: config must be a mapping")
-    cfgmod._merge(tree, cfg_part)
+    cfgmod.merge(tree, cfg_part)
     try:
         cfg = cfgmod.from_dict(tree)
     except ConfigError as e:

@@ -1,0 +1,7 @@
+"""The shipped scenarios, installed with the package (:func:`teleop.config.shipped`).
+
+``sim.yaml`` (every key at its default), ``live.yaml`` (the live processes' defaults,
+which ``--config FILE`` is layered on), the paper's showcases (``case.yaml``,
+``assistive-impulse.yaml``), ``experiment.yaml`` (Sec. V), ``multirate-lossy.yaml``,
+``study-faults.yaml`` and the TLS templates under ``zenoh/``.
+"""
