@@ -13,13 +13,13 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from teleop.launch import command
 from teleop.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +38,7 @@ HOOK = """() => {
 
 
 def teleop(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "teleop", *args, "--quiet"], cwd=ROOT, text=True,
+    return subprocess.Popen([*command(), *args, "--quiet"], cwd=ROOT, text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
 
 

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.launch import command
+
 ROOT = Path(__file__).resolve().parents[1]
 STABS = ("tbps2", "tdpa-eng", "tdpa-ps")
 #: Drift laws: the paper's one step, the bounded live default; ``tdpa-ps`` keeps its own
@@ -40,7 +42,7 @@ METRICS = ("drift_mean_m", "tracking_error_mean_m", "tracking_error_p95_m", "spe
 
 
 def teleop(*args: str) -> str:
-    return subprocess.run([sys.executable, "-m", "teleop", *args], cwd=ROOT, check=True, capture_output=True,
+    return subprocess.run(command(*args), cwd=ROOT, check=True, capture_output=True,
                           text=True).stdout  # fmt: skip
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.launch import command
 from teleop.link import DEFAULT_PORTS, zenoh_config
 from teleop.recording import load
 
@@ -71,7 +72,7 @@ else:
 
 
 def run(role: str, *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "teleop", role, *args], cwd=ROOT, text=True,
+    return subprocess.Popen([*command(), role, *args], cwd=ROOT, text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
 
 
@@ -120,7 +121,7 @@ def demo(args: argparse.Namespace) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     procs: dict[str, subprocess.Popen[str]] = {}
     if args.scenario == "demo":
-        d = subprocess.Popen([sys.executable, "-m", "teleop", "demo", "--session", session, "--port", str(port),
+        d = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port),
                               "--duration", str(args.seconds + 30)], cwd=tree, env=env, text=True,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
         assert d.stdout is not None
@@ -133,7 +134,7 @@ def demo(args: argparse.Namespace) -> None:
         net = ["--set", "l2f.delay.base=0.1", "--set", "f2l.delay.base=0.1"]
         s = ["--session", session, "--quiet", "--duration", str(args.seconds + 30)]
         for role, extra in (("leader", ["--link", "proxy"]), ("follower", ["--link", "proxy"]), ("netem", net)):
-            procs[role] = subprocess.Popen([sys.executable, "-m", "teleop", role, *s, *extra], cwd=tree, env=env,
+            procs[role] = subprocess.Popen([*command(), role, *s, *extra], cwd=tree, env=env,
                                            text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
         pids = {r: p.pid for r, p in procs.items()}
     lateness: dict[str, list[float]] = {"leader": [], "follower": []}

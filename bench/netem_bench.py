@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.launch import command
 from teleop.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,12 +65,12 @@ with zenoh.open(conf) as z:
 
 
 def teleop(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "teleop", *args], cwd=ROOT, text=True,
+    return subprocess.Popen(command(*args), cwd=ROOT, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
 
 
 def netem_get(session: str, ep: str) -> dict:
-    r = subprocess.run([sys.executable, "-m", "teleop", "netem", "get", "--session", session, "--connect", ep],
+    r = subprocess.run([*command(), "netem", "get", "--session", session, "--connect", ep],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)  # fmt: skip
     return json.loads(r.stdout)
 

@@ -22,13 +22,13 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from teleop.launch import command
 from teleop.recording import load
 
 CYCLE = [  # (name, netem settings update applied to both directions)
@@ -97,7 +97,7 @@ def main() -> None:
         "dashboard": ["dashboard", *s, "--connect", f"tcp/127.0.0.1:{pl}", "--port", str(pd)],
     }  # fmt: skip
     procs = {
-        n: subprocess.Popen([sys.executable, "-m", "teleop", *a], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        n: subprocess.Popen([*command(), *a], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         for n, a in specs.items()
     }
     t0 = time.monotonic()

@@ -17,7 +17,6 @@ from teleop.auth import Authenticator
 from teleop.config import Config
 from teleop.node import FOLLOWER_SERIES, FollowerNode, is_fresh
 from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
-from teleop.stabilizers import L2F
 from teleop.wire import Packet, encode, new_run
 
 #: Recorded fields, (name, one value per DoF): the runtime's, then the node's.
@@ -50,7 +49,7 @@ class FollowerEndpoint:
         (``arrival``: its arrival time, s)."""
         fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
         if pkt is not None and self.held.is_new(pkt):
-            self.node.receive(L2F(*(a[None] for a in pkt.signals)), np.array([pkt.run]))
+            self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
         age = np.array([[now - pkt.t if pkt is not None else math.nan]])
         msg, vals = self.node.tick(np.array([fresh]), fresh, age)
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start

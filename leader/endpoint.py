@@ -19,7 +19,6 @@ from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
 from teleop.node import LEADER_SERIES, LeaderNode, is_fresh
 from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
-from teleop.stabilizers import F2L
 from teleop.wire import Packet, encode, new_run
 
 #: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
@@ -113,7 +112,7 @@ class LeaderEndpoint:
         fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
         if pkt is not None:
             if self.held.is_new(pkt):
-                self.node.receive(F2L(*(a[None] for a in pkt.signals)), np.array([pkt.run]))
+                self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
             if pkt.echo is not None and fresh:
                 self.rtt = arrival - pkt.echo[0] - pkt.echo[1]
         t = k * self.dt

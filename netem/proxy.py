@@ -217,7 +217,7 @@ class Proxy:
         with self.cond:
             new = st.merge(self.settings, update) if update else self.settings
             if blackout is not None:
-                dirs, duration = _blackout_args(blackout)
+                dirs, duration = blackout_args(blackout)
             for d in DIRECTIONS:
                 self.engines[d].configure(getattr(new, d).link(), getattr(new, d).rate)
             if blackout is not None:
@@ -273,7 +273,9 @@ class Proxy:
         self.token.undeclare()
 
 
-def _blackout_args(b: Any) -> tuple[tuple[str, ...], float]:
+def blackout_args(b: Any) -> tuple[tuple[str, ...], float]:
+    """The directions and duration (s) of a ``blackout`` request or timeline event,
+    ``{duration: s, direction: both|l2f|f2l}``; :class:`ConfigError` if malformed."""
     if not isinstance(b, dict):
         raise ConfigError("blackout: expected {duration: s, direction: both|l2f|f2l}")
     duration = b.get("duration")

@@ -79,9 +79,9 @@ def compile_timeline(data: Any, base: NetemSettings, where: str = "scenario") ->
                 current = st.merge(current, ev["set"])
                 steps.append(Step(float(at), ev["set"]))
             elif "blackout" in ev:
-                from netem.proxy import _blackout_args
+                from netem.proxy import blackout_args
 
-                _blackout_args(ev["blackout"])
+                blackout_args(ev["blackout"])
                 steps.append(Step(float(at), {"blackout": {**ev["blackout"], "start": float(at)}}))
             else:
                 r = ev["ramp"]

@@ -103,10 +103,14 @@ def save_series(path: str | Path, res: Any, trial: int = 0) -> Path:
     The file is written under a temporary name and renamed, so a reader never sees
     half a file.
     """
+    from teleop.node import SCALAR_SERIES
+
     p = check_out(path)
     arrays: dict[str, np.ndarray] = {"leader_t": res.leader_t, "follower_t": res.follower_t}
-    arrays.update({f"leader_{k}": v[:, trial] for k, v in res.leader.items()})
-    arrays.update({f"follower_{k}": v[:, trial] for k, v in res.follower.items()})
+    for side, series in (("leader", res.leader), ("follower", res.follower)):  # per-trial scalars: (n, 1)
+        arrays.update(
+            {f"{side}_{k}": v[:, trial, :1] if k in SCALAR_SERIES else v[:, trial] for k, v in series.items()}
+        )
     arrays["config_json"] = np.array(json.dumps(cfgmod.to_dict(res.configs[trial])))
     tmp = p.with_name(p.name + ".part.npz")
     np.savez_compressed(tmp, **arrays)

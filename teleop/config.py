@@ -352,6 +352,12 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def write_yaml(path: Path, tree: Any) -> Path:
+    """Write a tree as YAML (keys in order) to ``path``; returns ``path``."""
+    path.write_text(yaml.safe_dump(tree, sort_keys=False))
+    return path
+
+
 def load(path: str | Path | None = None, sets: typing.Sequence[str] = (), base: dict[str, Any] | None = None) -> Config:
     """Defaults ← ``base`` ← YAML file ``path`` ← ``sets`` (``key=value`` strings).
 

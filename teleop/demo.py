@@ -10,10 +10,7 @@ stops all of them cleanly. Children also get SIGTERM if the demo itself dies
 from __future__ import annotations
 
 import argparse
-import contextlib
-import ctypes
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -23,6 +20,7 @@ from pathlib import Path
 
 from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key
 from teleop.config import ConfigError
+from teleop.launch import spawn, terminate
 from teleop.signals import stop_on_signals
 
 #: The demo's network: the paper's hardware-experiment delay each way.
@@ -46,21 +44,6 @@ def add_args(p: argparse.ArgumentParser) -> None:
         "--record", metavar="DIR", help="record every tick of both sides to DIR/leader.rec, DIR/follower.rec"
     )
     p.set_defaults(func=cmd_demo)
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    with contextlib.suppress(OSError):  # not Linux: children just lack the safety net
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-def _spawn(args: list[str], env: dict[str, str], quiet: bool = True) -> subprocess.Popen[bytes]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "teleop", *args],
-        env=env,
-        preexec_fn=_die_with_parent,
-        stdout=None if not quiet else subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
 
 
 def _wait_for_page(host: str, port: int, proc: subprocess.Popen[bytes], stop: threading.Event,
@@ -110,7 +93,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
         for name, a in specs:
-            procs[name] = _spawn(a, env)
+            procs[name] = spawn(a, env=env, die_with_parent=True)
         url = f"http://{args.host}:{args.port}/"
         print(f"teleop demo: session {args.session!r}, {args.stabilizer}, delay 100 + 20 sin(t) ms each way")
         answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
@@ -127,15 +110,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 return 1 if all(procs[n].returncode not in (0, None) for n in dead) else 0
         return 0
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 10.0
-        for p in procs.values():
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        terminate(procs.values())
         restore_signals()
         print("teleop demo: stopped", flush=True)

@@ -105,7 +105,7 @@ def run(
 
 def figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
     """Position tracking and drift per axis and stabilizer (PNG and SVG)."""
-    from teleop.figures import _color, _save, plt
+    from teleop.figures import color, plt, save
 
     paths: list[Path] = []
     names = list(results)
@@ -124,12 +124,12 @@ def figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
                     ax.plot(tl[::step], r["leader.x0"][::step, a], color="k", lw=1, label="leader x0")
                     ax.plot(tf[::step], r["follower.x0_rx"][::step, a], color="0.6", lw=1, ls="--",
                             label="leader x0 as received")  # fmt: skip
-                    ax.plot(tf[::step], r["follower.x3"][::step, a], color=_color(s), lw=1, label="follower x3")
+                    ax.plot(tf[::step], r["follower.x3"][::step, a], color=color(s), lw=1, label="follower x3")
                 else:
                     dx = r["follower.x2"][:, a] - r["follower.x3"][:, a]
                     ax.plot(tf[::step], r["follower.tracking_error"][::step, a], color="0.6", lw=1,
                             label="true error x0,rx − x3")  # fmt: skip
-                    ax.plot(tf[::step], dx[::step], color=_color(s), lw=1, label="paper Δx = x2 − x3")
+                    ax.plot(tf[::step], dx[::step], color=color(s), lw=1, label="paper Δx = x2 − x3")
                 ax.set_ylabel(AXES[a] if a < len(AXES) else str(a), fontsize=8)
                 ax.grid(alpha=0.3)
                 ax.tick_params(labelsize=7)
@@ -139,7 +139,7 @@ def figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
         title = "position tracking x0 / x3" if kind == "tracking" else "drift: paper Δx and true error"
         title += " [m, rad]"
         fig.suptitle(f"Sec. V experiment, simulated: {title} per axis")
-        paths += _save(fig, out, f"experiment_{kind}")
+        paths += save(fig, out, f"experiment_{kind}")
     return paths
 
 

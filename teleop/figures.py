@@ -45,11 +45,13 @@ COLORS = {
 }
 
 
-def _color(name: str) -> str:
+def color(name: str) -> str:
+    """The plot colour of a stabilizer (one per registry name)."""
     return COLORS.get(name, "#17becf")
 
 
-def _save(fig: Any, out: Path, stem: str) -> list[Path]:
+def save(fig: Any, out: Path, stem: str) -> list[Path]:
+    """Write ``fig`` as ``out/stem.{png,svg}`` (each atomically: written, then renamed); the paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in FORMATS:
@@ -97,7 +99,7 @@ def surfaces(t: Table, out: Path) -> list[Path]:
                 ax.set_ylabel("B_e [Ns/m]", fontsize=8)
                 ax.tick_params(labelsize=7)
             fig.suptitle(f"{env}: {_label(metric)} over delay × B_e")
-            paths += _save(fig, out, f"surface_{env}_{metric}")
+            paths += save(fig, out, f"surface_{env}_{metric}")
     return paths
 
 
@@ -114,14 +116,14 @@ def side_views(t: Table, out: Path) -> list[Path]:
                     continue
                 q1, q2, q3 = np.nanpercentile(v[ok], [25, 50, 75], axis=1)
                 d = t.delays[ok] * 1e3
-                ax.plot(d, q2, color=_color(s), label=s, lw=2 if s == "tbps2" else 1.2)
-                ax.fill_between(d, q1, q3, color=_color(s), alpha=0.15, lw=0)
+                ax.plot(d, q2, color=color(s), label=s, lw=2 if s == "tbps2" else 1.2)
+                ax.fill_between(d, q1, q3, color=color(s), alpha=0.15, lw=0)
             ax.set_xlabel("base one-way delay D [ms]")
             ax.set_ylabel(_label(metric))
             ax.grid(alpha=0.3)
         np.atleast_1d(axes)[0].legend(fontsize=8)
         fig.suptitle(f"{env}: side view over delay (median over B_e, IQR band)")
-        paths += _save(fig, out, f"side_{env}")
+        paths += save(fig, out, f"side_{env}")
     return paths
 
 
@@ -139,7 +141,7 @@ def box_plots(t: Table, out: Path) -> list[Path]:
             bp = ax.boxplot(data, patch_artist=True, showfliers=True, flierprops={"markersize": 2})
             ax.set_xticks(range(1, len(names) + 1), names, rotation=35, fontsize=8)
             for patch, s in zip(bp["boxes"], names, strict=True):
-                patch.set_facecolor(_color(s))
+                patch.set_facecolor(color(s))
                 patch.set_alpha(0.5)
             finite = [x for x in data if x.size]
             top = max((float(np.max(x)) for x in finite), default=1.0)
@@ -155,11 +157,12 @@ def box_plots(t: Table, out: Path) -> list[Path]:
             ax.set_ylabel(_label(metric))
             ax.grid(alpha=0.3, axis="y")
         fig.suptitle(f"{env}: per stabilizer over the grid; marks: Wilcoxon TBPS² vs each")
-        paths += _save(fig, out, f"box_{env}")
+        paths += save(fig, out, f"box_{env}")
     return paths
 
 
-def _panels(n: int, ncols: int = 4) -> tuple[Any, np.ndarray]:
+def panels(n: int, ncols: int = 4) -> tuple[Any, np.ndarray]:
+    """A figure with ``n`` axes on rows of ``ncols``; the figure and the flat axes."""
     rows = -(-n // ncols)
     fig, axes = plt.subplots(
         rows, min(ncols, n), figsize=(4.2 * min(ncols, n), 2.8 * rows), squeeze=False, layout="constrained"
@@ -174,12 +177,12 @@ def case(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str] | 
     names = [s for s in (names or showcase) if s in showcase]
     if not names:
         return []
-    fig, axes = _panels(len(names))
+    fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
         d = showcase[s]
         step = max(1, len(d["leader_t"]) // 4000)  # a readable (and small) SVG
         ax.plot(d["leader_t"][::step], d["leader.x0"][::step, 0], color="k", lw=1, label="leader x0")
-        ax.plot(d["follower_t"][::step], d["follower.x3"][::step, 0], color=_color(s), lw=1, label="follower x3")
+        ax.plot(d["follower_t"][::step], d["follower.x3"][::step, 0], color=color(s), lw=1, label="follower x3")
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("position [m]")
@@ -188,7 +191,7 @@ def case(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str] | 
         ax.set_ylim(-lim, lim)
     axes[0].legend(fontsize=8)
     fig.suptitle("case simulation: D = 200 ms, B_e = 12 Ns/m, square-wave force")
-    return _save(fig, out, "case")
+    return save(fig, out, "case")
 
 
 def impulse(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str] | None = None) -> list[Path]:
@@ -205,7 +208,7 @@ def impulse(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str]
         with np.errstate(all="ignore"):
             p = f3 * v3
             injected = -np.cumsum(p) * (t[1] - t[0] if len(t) > 1 else 1.0)  # by the environment, J
-        kw = {"color": _color(s), "label": s, "lw": 1.8 if s == "tbps2" else 1.0}
+        kw = {"color": color(s), "label": s, "lw": 1.8 if s == "tbps2" else 1.0}
         step = max(1, len(t) // 1500)  # a readable (and small) SVG
         for ax, y in zip(axes.ravel(), (v3, x3, p, injected), strict=True):
             with np.errstate(all="ignore"):
@@ -222,7 +225,7 @@ def impulse(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str]
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("assistive impulse check: B_e = −100 Ns/m, D = 100 ms (magnitudes, log scale)")
-    return _save(fig, out, "impulse")
+    return save(fig, out, "impulse")
 
 
 def all_figures(t: Table, out: Path) -> list[Path]:

@@ -21,7 +21,7 @@ per-trial scalars in a row are ``(batch, 1)``.
 
 from __future__ import annotations
 
-from typing import NamedTuple, TypeVar
+from typing import NamedTuple
 
 import numpy as np
 
@@ -46,8 +46,6 @@ SCALAR_SERIES = frozenset({"fresh", "gain", "rx_age"})
 #: Energy fields of each message: cumulative, non-decreasing, turned into budgets.
 ENERGY_FIELDS = {L2F: ("e_in", "e_hand", "e_lc"), F2L: ("e_ret",)}
 
-Msg = TypeVar("Msg", L2F, F2L)
-
 
 def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.ndarray:
     """The receive rule's freshness: the held message arrived at most ``timeout`` s ago
@@ -66,46 +64,55 @@ class Budgets:
 
     So a restart of either side lets teleoperation resume without resetting the other
     side's stabilizer, and every invariant keeps holding with the effective values.
+
+    Messages are stacked arrays ``(batch, fields, dof)`` in the field order of ``kind``;
+    its energy fields (:data:`ENERGY_FIELDS`) are contiguous, ``fields[lo:hi]``.
     """
 
     def __init__(self, kind: type[L2F] | type[F2L], shape: tuple[int, int]) -> None:
-        self.fields = ENERGY_FIELDS[kind]
-        self.index = [kind._fields.index(n) for n in self.fields]
-        self.run = np.full(shape[0], -1, np.int64)  # −1: nothing received yet
-        self.offset = {n: np.zeros(shape) for n in self.fields}
-        self.last = {n: np.zeros(shape) for n in self.fields}
+        idx = [kind._fields.index(n) for n in ENERGY_FIELDS[kind]]
+        self.lo, self.hi = idx[0], idx[-1] + 1
+        assert idx == list(range(self.lo, self.hi)), "energy fields must be contiguous"
+        batch, dof = shape
+        self.run = np.full(batch, -1, np.int64)  # −1: nothing received yet
+        self.offset = np.zeros((batch, self.hi - self.lo, dof))
+        self.last = np.zeros_like(self.offset)
+        self._zero_offset = True
+        self._settled: np.ndarray | None = None  # a run array already applied to every trial
 
-    def apply(self, sig: Msg, run: np.ndarray, have: np.ndarray | None = None) -> tuple[Msg, bool]:
-        """``sig`` with effective energies, and whether any trial's peer run changed.
+    def apply(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """The effective energies of the held messages, ``(batch, hi − lo, dof)``, and
+        whether any trial's peer run changed.
 
         Args:
-            sig: The held messages, ``(batch, dof)`` fields, raw cumulative energies.
+            msg: The held messages, ``(batch, fields, dof)``, raw cumulative energies.
             run: Run id of each held message, ``(batch,)`` int64 (≥ 0).
             have: Which trials hold a message at all (``None``: all).
         """
-        changed = run != self.run
+        raw = msg[:, self.lo : self.hi]
+        new_run = False
+        if not (have is None and run is self._settled):
+            changed = run != self.run
+            if have is not None:
+                changed &= have
+            new_run = bool(changed.any())
+            if new_run:
+                first = changed & (self.run < 0)
+                restart = changed & ~first
+                self.offset[first] = -raw[first]
+                self.offset[restart] = self.last[restart]
+                self.run = np.where(changed, run, self.run)
+                self._zero_offset = not self.offset.any()
+            self._settled = run if have is None else None
+        eff = np.maximum(raw, self.last) if self._zero_offset else np.add(raw, self.offset)
+        if not self._zero_offset:
+            np.maximum(eff, self.last, out=eff)
         if have is not None:
-            changed &= have
-        new_run = bool(changed.any())
-        if new_run:
-            first = changed & (self.run < 0)
-            restart = changed & ~first
-            for n, i in zip(self.fields, self.index, strict=True):
-                off, last = self.offset[n], self.last[n]
-                off[first] = -sig[i][first]
-                off[restart] = last[restart]
-            self.run = np.where(changed, run, self.run)
-        out = list(sig)
-        for n, i in zip(self.fields, self.index, strict=True):
-            eff = sig[i] + self.offset[n]
-            np.maximum(eff, self.last[n], out=eff)
-            if have is None:
-                self.last[n] = eff
-            else:
-                eff = np.where(have[:, None], eff, sig[i])
-                self.last[n] = np.where(have[:, None], eff, self.last[n])
-            out[i] = eff
-        return type(sig)(*out), new_run
+            eff = np.where(have[:, None, None], eff, raw)
+            self.last = np.where(have[:, None, None], eff, self.last)
+        else:
+            self.last = eff
+        return eff, new_run
 
 
 class Tick(NamedTuple):
@@ -143,9 +150,11 @@ class LeaderNode:
         self._gain_one = False  # every trial's gain is 1 (the fast path)
         self.rx = zeros_f2l(shape)
 
-    def receive(self, sig: F2L, run: np.ndarray, have: np.ndarray | None = None) -> None:
-        """Hold newer follower messages (raw energies), ``(batch, dof)`` fields."""
-        self.rx, _ = self.budgets.apply(sig, run, have)
+    def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
+        raw energies; ``run`` and ``have`` as for :meth:`Budgets.apply`."""
+        eff, _ = self.budgets.apply(msg, run, have)
+        self.rx = F2L(f=msg[:, 0], e_ret=eff[:, 0])
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
         """Advance one leader tick.
@@ -217,9 +226,11 @@ class FollowerNode:
         self._zeros = np.zeros(shape)
         self._nan = np.full(shape, np.nan)
 
-    def receive(self, sig: L2F, run: np.ndarray, have: np.ndarray | None = None) -> None:
-        """Hold newer leader messages (raw energies), ``(batch, dof)`` fields."""
-        self.rx, new_run = self.budgets.apply(sig, run, have)
+    def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,
+        raw energies; ``run`` and ``have`` as for :meth:`Budgets.apply`."""
+        eff, new_run = self.budgets.apply(msg, run, have)
+        self.rx = L2F(v=msg[:, 0], e_in=eff[:, 0], e_hand=eff[:, 1], e_lc=eff[:, 2], x=msg[:, 4])
         if not self._have_all:
             self.have = self.have | (True if have is None else have)
             self._have_all = bool(self.have.all())

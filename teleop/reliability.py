@@ -191,14 +191,16 @@ def run_kill(victim: str, workdir: Path, kill_at: float = 2.5, down: float = 1.0
     import subprocess
     import time
 
-    from teleop.study import _free_port, _start, _write_yaml
+    from teleop.config import write_yaml
+    from teleop.launch import free_port, terminate
+    from teleop.launch import spawn as launch
 
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = json.loads(json.dumps(fault_config()))
-    _write_yaml(workdir / "config.yaml", cfg)
-    _write_yaml(workdir / "netem.yaml", {"l2f": {"delay": {"kind": "constant", "base": BASE_DELAY}},
+    write_yaml(workdir / "config.yaml", cfg)
+    write_yaml(workdir / "netem.yaml", {"l2f": {"delay": {"kind": "constant", "base": BASE_DELAY}},
                                          "f2l": {"delay": {"kind": "constant", "base": BASE_DELAY}}})  # fmt: skip
-    pl, pf = _free_port(), _free_port()
+    pl, pf = free_port(), free_port()
     s = ["--session", f"kill-{os.getpid()}-{victim}"]
     args = {
         "netem": ["netem", *s, "--connect", f"tcp/127.0.0.1:{pl}", "--connect", f"tcp/127.0.0.1:{pf}",
@@ -216,7 +218,7 @@ def run_kill(victim: str, workdir: Path, kill_at: float = 2.5, down: float = 1.0
         extra = []
         if name in recs:
             extra = ["--record", str(workdir / f"{name}-2.rec") if second else str(recs[name])]
-        return _start([*args[name], *extra], workdir / f"{name}{'-2' if second else ''}.log")
+        return launch([*args[name], *extra], log=workdir / f"{name}{'-2' if second else ''}.log")
 
     procs = {n: spawn(n) for n in ("netem", "follower", "leader")}
     t0 = time.monotonic()
@@ -230,15 +232,7 @@ def run_kill(victim: str, workdir: Path, kill_at: float = 2.5, down: float = 1.0
         t_restart = time.monotonic()
         time.sleep(max(0.0, total - (time.monotonic() - t0)))
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        terminate(procs.values(), timeout=20)
     out: dict[str, Any] = {"fault": f"kill -9 {victim}, restart after {down:g} s"}
     for side in ("leader", "follower"):
         if side == victim:

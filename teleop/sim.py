@@ -275,7 +275,7 @@ def simulate(
             if in_l.any_new[k]:
                 got = buf_f.take(in_l.take[k], axis=0)
                 rx_l_arr = got if in_l.all_new[k] else np.where(in_l.new[k][:, None, None], got, rx_l_arr)
-                leader.receive(F2L(*(rx_l_arr[:, n] for n in range(n_f2l))), run0, in_l.have[k])
+                leader.receive(rx_l_arr, run0, in_l.have[k])
             fk = f_star[k] if f_star is not None else f_unique[k][which_f]
             age = _age(in_l.held[k], tl_ns[k], dtf_ns) if age_l else None
             msg, vals = leader.tick(in_l.fresh[k], in_l.all_fresh[k], fk, age)
@@ -296,7 +296,7 @@ def simulate(
             if in_f.any_new[k]:
                 got = buf_l.take(in_f.take[k], axis=0)
                 rx_f_arr = got if in_f.all_new[k] else np.where(in_f.new[k][:, None, None], got, rx_f_arr)
-                follower.receive(L2F(*(rx_f_arr[:, n] for n in range(n_l2f))), run0, in_f.have[k])
+                follower.receive(rx_f_arr, run0, in_f.have[k])
             age = _age(in_f.held[k], tf_ns[k], dtl_ns) if age_f else None
             msg, vals = follower.tick(in_f.fresh[k], in_f.all_fresh[k], age)
             base = (k % in_l.ring) * batch

@@ -23,25 +23,21 @@ every stabilizer uses proxy seed ``seed + r``, so stabilizers meet the same deci
 from __future__ import annotations
 
 import json
-import math
 import os
-import socket
 import subprocess
-import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from netem import scenario as netem_scenario
 from netem import settings as netem_settings
 from teleop import config as cfgmod
 from teleop.config import ConfigError
-from teleop.metrics import METRICS, spearman, tracking_stats
+from teleop.launch import free_port, spawn, terminate
+from teleop.metrics import METRICS, recording_metrics
 from teleop.recording import load as load_recording
 
 #: Keys a study scenario may have.
@@ -109,23 +105,6 @@ def load_scenario(path: str | Path) -> StudyScenario:
     return StudyScenario(p.stem, float(duration), cfgmod.to_dict(cfg), cfgmod.to_dict(net), list(events), int(seed))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _write_yaml(path: Path, data: Any) -> Path:
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
-
-
-def _start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(log, "wb") as f:
-        return subprocess.Popen([sys.executable, "-m", "teleop", *args], stdout=subprocess.DEVNULL, stderr=f, env=env)
-
-
 class StudyError(RuntimeError):
     """A run failed (a process exited with an error); the message says which and why."""
 
@@ -137,9 +116,9 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
     cfg = json.loads(json.dumps(scn.config))
     cfg["stabilizer"] = {"name": stabilizer, "options": cfg.get("stabilizer", {}).get("options", {})}
     files = {
-        "config": _write_yaml(workdir / "config.yaml", cfg),
-        "netem": _write_yaml(workdir / "netem.yaml", scn.netem),
-        "timeline": _write_yaml(workdir / "timeline.yaml", {"events": scn.events}),
+        "config": cfgmod.write_yaml(workdir / "config.yaml", cfg),
+        "netem": cfgmod.write_yaml(workdir / "netem.yaml", scn.netem),
+        "timeline": cfgmod.write_yaml(workdir / "timeline.yaml", {"events": scn.events}),
         "leader": workdir / "leader.rec",
         "follower": workdir / "follower.rec",
     }
@@ -147,7 +126,7 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
         files["log"] = workdir / "netem.jsonl"
     for key in ("leader", "follower"):
         files[key].unlink(missing_ok=True)
-    pl, pf = _free_port(), _free_port()
+    pl, pf = free_port(), free_port()
     session = ["--session", f"study-{os.getpid()}-{stabilizer}-{run}"]
     ep_l = ["--listen", f"tcp/127.0.0.1:{pl}"]
     ep_f = ["--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}"]
@@ -165,7 +144,7 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
         for name, args in specs:
-            procs[name] = _start(args, workdir / f"{name}.log")
+            procs[name] = spawn(args, log=workdir / f"{name}.log")
         deadline = time.monotonic() + dur + 60.0
         for name in ("leader", "follower", "netem"):
             p = procs[name]
@@ -177,48 +156,8 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
                 err = (workdir / f"{name}.log").read_text(errors="replace").strip()
                 raise StudyError(f"{stabilizer} run {run}: {name} exited with {code}: {err[-2000:]}")
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        terminate(procs.values())
     return files
-
-
-def recording_metrics(leader: dict[str, Any], follower: dict[str, Any]) -> dict[str, float | None]:
-    """The metrics of ``teleop sim --json`` from live recordings (same definitions)."""
-
-    def clean(x: float) -> float | None:
-        return float(x) if math.isfinite(x) else None
-
-    def nanmin(a: np.ndarray) -> float:
-        return float(np.nanmin(a)) if np.isfinite(a).any() else math.nan
-
-    err = follower.get("tracking_error")  # absent in recordings of protocol version 1
-    te = tracking_stats(np.abs(err).reshape(1, -1)) if err is not None else ([math.nan],) * 3
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        sv = np.nanmean(spearman(follower["v2"], follower["v3"])) if len(follower["t"]) > 1 else math.nan
-        sf = np.nanmean(spearman(leader["f1"], leader["f0"])) if len(leader["t"]) > 1 else math.nan
-    out = {
-        "drift_mean_m": clean(float(np.abs(follower["x2"] - follower["x3"]).mean())),
-        "tracking_error_mean_m": clean(float(te[0][0])),
-        "tracking_error_p95_m": clean(float(te[1][0])),
-        "tracking_error_max_m": clean(float(te[2][0])),
-        "spearman_v": clean(float(sv)),
-        "spearman_f": clean(float(sf)),
-        "max_abs_x3_m": clean(float(np.abs(follower["x3"]).max())),
-        "final_abs_v3_mps": clean(float(np.abs(follower["v3"][-1]).max())),
-        "min_leader_margin_j": clean(nanmin(leader["margin"])),
-        "min_follower_margin_j": clean(nanmin(follower["margin"])),
-        "max_abs_f0_n": clean(float(np.abs(leader["f0"]).max())),
-        "max_abs_v3_mps": clean(float(np.abs(follower["v3"]).max())),
-    }
-    assert tuple(out) == METRICS
-    return out
 
 
 @dataclass
@@ -330,31 +269,31 @@ def results_json(result: StudyResult) -> dict[str, Any]:
 
 def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
     """Leader/follower positions and the leader's round trip per stabilizer (run 0)."""
-    from teleop.figures import _color, _panels, _save
+    from teleop.figures import color, panels, save
 
     paths: list[Path] = []
     names = list(result.stabilizers)
-    fig, axes = _panels(len(names))
+    fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
         r0 = result.runs[s][0]
         t0 = r0["leader"]["wall"][0]  # both sides on the wall clock, from the leader's first tick
         ax.plot(r0["leader"]["wall"] - t0, r0["leader"]["x0"][:, 0], color="k", lw=1, label="leader x0")
-        ax.plot(r0["follower"]["wall"] - t0, r0["follower"]["x3"][:, 0], color=_color(s), lw=1, label="follower x3")
+        ax.plot(r0["follower"]["wall"] - t0, r0["follower"]["x3"][:, 0], color=color(s), lw=1, label="follower x3")
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s] from the leader's start (wall clock)")
         ax.set_ylabel("position [m]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"live study {result.scenario.name}: positions (axis 0, run 0)")
-    paths += _save(fig, out, "tracking")
-    fig, axes = _panels(len(names))
+    paths += save(fig, out, "tracking")
+    fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
         lrec = result.runs[s][0]["leader"]
-        ax.plot(lrec["t"] - lrec["t"][0], lrec["rtt"] * 1e3, color=_color(s), lw=0.8)
+        ax.plot(lrec["t"] - lrec["t"][0], lrec["rtt"] * 1e3, color=color(s), lw=0.8)
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("round trip [ms]")
         ax.grid(alpha=0.3)
     fig.suptitle(f"live study {result.scenario.name}: round trip seen by the leader (run 0)")
-    paths += _save(fig, out, "rtt")
+    paths += save(fig, out, "rtt")
     return paths

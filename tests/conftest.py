@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from teleop.launch import command
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -14,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_teleop(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     """Run the ``teleop`` command as a separate process (``python -m teleop``)."""
     return subprocess.run(
-        [sys.executable, "-m", "teleop", *args],
+        command(*args),
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -14,29 +11,17 @@ from typing import Any
 
 import numpy as np
 
+from teleop.launch import free_port, spawn
 from teleop.recording import load
 
 from .conftest import ROOT
 
-
-def free_port() -> int:
-    """A TCP port that was free on 127.0.0.1 a moment ago."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["finish", "free_port", "poll", "rows", "start", "stop"]
 
 
 def start(role: str, *args: str, prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
     """Start ``teleop <role> ...`` as a process (``prefix``: e.g. ``ip netns exec ns``)."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen(
-        [*prefix, sys.executable, "-m", "teleop", role, "--quiet", *args],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    return spawn([role, "--quiet", *args], cwd=ROOT, stdout=subprocess.PIPE, prefix=prefix, text=True)
 
 
 def finish(proc: subprocess.Popen[str], timeout: float = 60.0) -> tuple[int, str]:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,6 +16,7 @@ import pytest
 import zenoh
 
 from teleop.auth import Authenticator, seal_request
+from teleop.launch import command
 from teleop.link import zenoh_config
 
 from .conftest import ROOT
@@ -232,7 +232,7 @@ def test_csv_download_contains_the_window(session: Session, browser: Any) -> Non
 def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -> None:
     port = free_port()
     conn = [a for ep in session.eps for a in ("--connect", ep)]
-    cmd = [sys.executable, "-m", "teleop", "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session",
+    cmd = [*command(), "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session",
            session.name, *conn]  # fmt: skip
     bad = subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT)
     assert bad.returncode == 2 and "--token" in bad.stderr

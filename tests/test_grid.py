@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import struct
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -16,15 +15,14 @@ from scipy import stats
 
 from teleop import report
 from teleop.grid import STABILIZERS
+from teleop.launch import command
 from teleop.metrics import METRICS
 
 N, DURATION = 3, 5.0
 
 
 def teleop(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=timeout, check=False
-    )
+    return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout, check=False)
 
 
 @pytest.fixture(scope="module")

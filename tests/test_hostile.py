@@ -9,7 +9,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ import pytest
 import zenoh
 
 from teleop.auth import TAG, Authenticator
+from teleop.launch import command
 from teleop.link import zenoh_config
 from teleop.recording import load
 
@@ -30,7 +30,7 @@ from .live import free_port, poll, rows
 def spawn(role: str, *args: str) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(
-        [sys.executable, "-m", "teleop", role, *args], cwd=ROOT, env=env,
+        [*command(), role, *args], cwd=ROOT, env=env,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
 

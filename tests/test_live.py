@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from teleop import config
+from teleop.launch import command
 from teleop.sim import simulate
 
 from .live import finish, free_port, last_before, poll, rows, start, stop
@@ -225,7 +225,7 @@ def test_status_reports_both_sides_live(tmp_path: Path) -> None:
 
 
 def run_status(*args: str) -> str:
-    r = subprocess.run([sys.executable, "-m", "teleop", "status", *args], capture_output=True, text=True,
+    r = subprocess.run([*command(), "status", *args], capture_output=True, text=True,
                        timeout=60)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return r.stdout
@@ -234,7 +234,7 @@ def run_status(*args: str) -> str:
 def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> None:
     port = free_port()
     session = f"demo{port}"
-    p = subprocess.Popen([sys.executable, "-m", "teleop", "demo", "--session", session, "--port", str(port)],
+    p = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         assert p.stdout is not None

@@ -4,12 +4,12 @@ true leader–follower error over seconds 10–60 (the dashboard and proxy runni
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from teleop.launch import command
 from teleop.recording import load
 
 from .conftest import ROOT
@@ -19,7 +19,7 @@ pytestmark = pytest.mark.live
 
 
 def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "teleop", "demo", "--duration", "62", "--record", str(tmp_path),
+    cmd = [*command(), "demo", "--duration", "62", "--record", str(tmp_path),
            "--port", str(free_port()), "--session", "track"]  # fmt: skip
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr

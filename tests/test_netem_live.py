@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from teleop.launch import command
 
 from .conftest import ROOT
 from .live import finish, free_port, poll, rows, start, stop
@@ -26,7 +27,7 @@ def mesh() -> tuple[list[str], list[str], list[str], str]:
 
 
 def netem_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "teleop", "netem", *args], cwd=ROOT, capture_output=True,
+    return subprocess.run([*command(), "netem", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)  # fmt: skip
 
 

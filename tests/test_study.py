@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from teleop.launch import command
 from teleop.recording import load
 from teleop.study import load_scenario, recording_metrics
 
@@ -29,9 +29,7 @@ events:
 
 
 def teleop(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False
-    )
+    return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False)
 
 
 @pytest.mark.live

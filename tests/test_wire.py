@@ -158,28 +158,28 @@ def test_a_forged_future_run_cannot_lock_the_real_peer_out() -> None:
 def test_budgets_first_contact_and_restart() -> None:
     b = Budgets(L2F, (1, 2))
 
-    def apply(p: bytes) -> L2F:
+    def apply(p: bytes) -> np.ndarray:
         pkt = decode(p, "l2f", 2)
-        return b.apply(L2F(*(a[None] for a in pkt.signals)), np.array([pkt.run]))[0]
+        return b.apply(np.stack(pkt.signals)[None], np.array([pkt.run]))[0][:, 0]  # e_in
 
-    first = apply(body(50, run=1, e=5.0))
-    assert np.array_equal(first.e_in, [[0.0, 0.0]])  # energy sent before we started is not ours
-    later = apply(body(60, run=1, e=7.0))
-    assert np.array_equal(later.e_in, [[2.0, 2.0]])
-    restarted = apply(body(0, run=2, e=0.5))
-    assert np.array_equal(restarted.e_in, [[2.5, 2.5]])  # keeps what came before, adds the new run
-    assert np.array_equal(restarted.v, [[0.5, 0.5]])  # signals pass through
-    assert np.array_equal(apply(body(1, run=2, e=0.2)).e_in, [[2.5, 2.5]])  # never decreases
+    assert np.array_equal(apply(body(50, run=1, e=5.0)), [[0.0, 0.0]])  # energy sent before we started is not ours
+    assert np.array_equal(apply(body(60, run=1, e=7.0)), [[2.0, 2.0]])
+    assert np.array_equal(apply(body(0, run=2, e=0.5)), [[2.5, 2.5]])  # keeps what came before, adds the new run
+    assert np.array_equal(apply(body(1, run=2, e=0.2)), [[2.5, 2.5]])  # never decreases
 
 
 def test_budgets_per_trial_first_contact() -> None:
     """Batched: a trial that holds no message yet keeps no baseline; its first message sets it."""
     b = Budgets(F2L, (2, 1))
-    sig = F2L(f=np.zeros((2, 1)), e_ret=np.array([[3.0], [9.0]]))
-    out, new = b.apply(sig, np.zeros(2, np.int64), have=np.array([True, False]))
-    assert new and out.e_ret[0, 0] == 0.0
-    out, new = b.apply(F2L(sig.f, np.array([[4.0], [10.0]])), np.zeros(2, np.int64))
-    assert new and np.array_equal(out.e_ret, [[1.0], [0.0]])
+    msg = np.array([[[0.0], [3.0]], [[0.0], [9.0]]])  # (trials, fields f and e_ret, dof)
+    eff, new = b.apply(msg, np.zeros(2, np.int64), have=np.array([True, False]))
+    assert new and eff[0, 0, 0] == 0.0
+    msg[:, 1] += 1.0
+    eff, new = b.apply(msg, np.zeros(2, np.int64))
+    assert new and np.array_equal(eff[:, 0], [[1.0], [0.0]])
+    msg[:, 1] += 1.0
+    eff, new = b.apply(msg, np.zeros(2, np.int64))
+    assert not new and np.array_equal(eff[:, 0], [[2.0], [1.0]])
 
 
 def test_recording_roundtrip_and_truncated_tail(tmp_path: Path) -> None:
