@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from teleop.auth import Authenticator
-from teleop.config import Config
+from teleop.config import Config, to_dict
 from teleop.node import FOLLOWER_SERIES, FollowerNode, is_fresh
 from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
 from teleop.wire import Packet, encode, new_run
@@ -43,6 +44,9 @@ class FollowerEndpoint:
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
         self.held = Held()
+        # Lets the dashboard draw the environment (wall, spring anchor).
+        self.telemetry_head = {"environment": to_dict(cfg.follower.environment)}
+        self.inputs: dict[str, Callable[[bytes], None]] = {}
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
         """Advance one follower tick ``k`` at clock ``now`` (s) with the freshest packet

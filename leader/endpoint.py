@@ -17,6 +17,7 @@ import numpy as np
 
 from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
+from teleop.link import Keys
 from teleop.node import LEADER_SERIES, LeaderNode, is_fresh
 from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
 from teleop.wire import Packet, encode, new_run
@@ -60,6 +61,9 @@ class LeaderEndpoint:
         self.targets_refused = 0
         self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
         self._block_start = 0
+        self.telemetry_head: dict[str, object] = {}
+        # The dashboard's gizmo drives the simulated hand.
+        self.inputs = {Keys(cfg.live.session).target(): self.on_target}
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,

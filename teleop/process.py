@@ -81,11 +81,23 @@ SUMMARY_EVERY_S = 0.5
 
 
 class Node(Protocol):
-    """What the runtime needs from a leader or follower node."""
+    """What the runtime needs from a leader or follower endpoint.
+
+    Attributes:
+        dt: Tick period, s.
+        dof: Degrees of freedom.
+        run: This process's run id.
+        telemetry_head: Extra fields of every telemetry message (e.g. the follower's
+            environment, for the dashboard's scene).
+        inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
+            the leader's gizmo target).
+    """
 
     dt: float
     dof: int
     run: int
+    telemetry_head: dict[str, Any]
+    inputs: dict[str, Callable[[bytes], None]]
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]: ...
 
@@ -167,8 +179,7 @@ class Telemetry:
         self.batch = cfg.live.telemetry_batch
         self.head = {"v": 1, "role": role, "run": node.run, "session": cfg.live.session,
                      "stabilizer": cfg.stabilizer.name, "dt": node.dt, "dof": node.dof}  # fmt: skip
-        if role == "follower":  # lets the dashboard draw the environment (wall, spring anchor)
-            self.head["environment"] = cfgmod.to_dict(cfg.follower.environment)
+        self.head.update(node.telemetry_head)
         self.rows: list[dict[str, object]] = []
         self.published = 0
 
@@ -241,9 +252,8 @@ def run_process(
             ),
             role, node, cfg,
         )  # fmt: skip
-        on_target = getattr(node, "on_target", None)
-        if on_target is not None:  # the dashboard's gizmo drives the simulated hand
-            session.declare_subscriber(keys.target(), lambda s: on_target(s.payload.to_bytes()))
+        for key, handler in node.inputs.items():
+            session.declare_subscriber(key, lambda s, h=handler: h(s.payload.to_bytes()))
         token = session.liveliness().declare_token(keys.alive(role))
         if not args.quiet:
             if not auth.keyed:
