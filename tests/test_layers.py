@@ -7,7 +7,7 @@ packages not from each other):
 1. runtime: wire, auth, Zenoh link, process runtime, recording, real-time, signals, launcher;
 2. processes: ``leader``, ``follower``, ``netem``, ``dashboard``;
 3. studies and tools: grid, experiment, report, figures, study, reliability, demo, status;
-4. the command line.
+4. the command line (`teleop.cli`, one module per subcommand in `teleop.commands`).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def layer(mod: str) -> int:
         return 2
     if mod in STUDIES:
         return 3
-    if mod in CLI:
+    if mod in CLI or mod.startswith("teleop.commands"):
         return 4
     raise AssertionError(f"{mod}: not placed in a layer (add it to tests/test_layers.py)")
 

@@ -1,0 +1,1 @@
+"""The ``teleop`` subcommands, one module each (``add(sub)`` registers its parser)."""
