@@ -34,7 +34,7 @@ import zenoh
 from dashboard.buffers import Store
 from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
-from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
 WINDOWS = ("5", "10", "30", "60")
@@ -512,8 +512,7 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--port", type=int, default=8080, help="HTTP port (0: any free port)")
     p.add_argument("--token", help="token required for controls when bound publicly")
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh endpoint")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    add_zenoh_args(p, listen=False)
     add_key_args(p)
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
@@ -528,7 +527,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     if not 1.0 <= args.rate <= 60.0:
         raise ConfigError(f"--rate {args.rate}: must be in [1, 60] Hz")
     keys = Keys(args.session)
-    connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
+    _, connect = endpoints("dashboard", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
     auth = session_auth(args, keys.session, connect)
     stop, restore_signals = stop_on_signals()

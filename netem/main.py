@@ -23,15 +23,13 @@ from netem import settings as st
 from netem.proxy import Proxy, open_log
 from teleop.auth import add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
-from teleop.link import DEFAULT_PORTS, Keys, default_endpoints, open_session, zenoh_config
+from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
 
 def _zenoh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--session", default="default", help="session name")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help="zenoh listen endpoint")
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh connect endpoint")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    add_zenoh_args(p)
     add_key_args(p)
 
 
@@ -72,9 +70,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = st.load(args.config, sets)
     steps = scen.load(args.scenario, settings) if args.scenario else []
     keys = Keys(args.session)
-    listen, connect = default_endpoints("netem")
-    if args.listen is not None or args.connect is not None or args.zenoh_config is not None:
-        listen, connect = args.listen or [], args.connect or []
+    listen, connect = endpoints("netem", args)
     conf = zenoh_config(listen, connect, args.zenoh_config)
     auth = session_auth(args, keys.session, [*listen, *connect])
     log = open_log(args.log)
@@ -148,7 +144,7 @@ def _update_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def query(args: argparse.Namespace, update: dict[str, Any] | None) -> dict[str, Any]:
     """Send one signed request (an update, or None to read) to the session's proxy;
     return its JSON reply."""
-    connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
+    _, connect = endpoints("status", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
     keys = Keys(args.session)
     auth = session_auth(args, keys.session, connect)

@@ -20,6 +20,7 @@ configure two machines, TLS included.
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 from collections.abc import Sequence
@@ -118,6 +119,27 @@ def config_endpoints(conf: zenoh.Config) -> list[str]:
             value = value.get(mode, [])
         out += [str(e) for e in value] if isinstance(value, list) else []
     return out
+
+
+def add_zenoh_args(p: argparse.ArgumentParser, listen: bool = True) -> None:
+    """The Zenoh flags of every process: ``--listen`` (if ``listen``), ``--connect``
+    (both repeatable) and ``--zenoh-config``; resolved by :func:`endpoints`."""
+    if listen:
+        p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                       help="zenoh listen endpoint, e.g. tcp/0.0.0.0:7447 (repeatable)")  # fmt: skip
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable; "
+                   "default: the one-machine endpoints)")  # fmt: skip
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+
+
+def endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """(listen, connect) of ``role``: the flags of :func:`add_zenoh_args` if any is given,
+    else the one-machine defaults (:func:`default_endpoints`)."""
+    listen, connect = getattr(args, "listen", None), getattr(args, "connect", None)
+    if listen is not None or connect is not None or getattr(args, "zenoh_config", None) is not None:
+        return list(listen or []), list(connect or [])
+    return default_endpoints(role)
 
 
 def default_endpoints(role: str, host: str = "127.0.0.1") -> tuple[list[str], list[str]]:

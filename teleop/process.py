@@ -27,7 +27,7 @@ import zenoh
 from teleop import config as cfgmod
 from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
-from teleop.link import Keys, default_endpoints, open_session, zenoh_config
+from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.node import SCALAR_SERIES
 from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
@@ -137,11 +137,7 @@ def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument("--session", help="session name (live.session)")
     p.add_argument("--stabilizer", help="stabilizer name (stabilizer.name)")
     p.add_argument("--link", choices=("direct", "proxy"), help="live.link")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="zenoh listen endpoint, e.g. tcp/0.0.0.0:7447 (repeatable)")  # fmt: skip
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable)")  # fmt: skip
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+    add_zenoh_args(p)
     add_key_args(p)
     p.add_argument("--record", metavar="FILE", help="record every tick (load with teleop.recording.load)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
@@ -159,10 +155,8 @@ def load_process_config(args: argparse.Namespace) -> Config:
 
 
 def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    """(listen, connect) of a process: the flags if any is given, else the one-machine defaults."""
-    if args.listen is not None or args.connect is not None or getattr(args, "zenoh_config", None) is not None:
-        return list(args.listen or []), list(args.connect or [])
-    return default_endpoints(role)
+    """(listen, connect) of a process (:func:`teleop.link.endpoints`)."""
+    return endpoints(role, args)
 
 
 class Telemetry:

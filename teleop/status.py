@@ -17,7 +17,7 @@ from typing import Any
 
 import msgpack
 
-from teleop.link import DEFAULT_PORTS, Keys, open_session, zenoh_config
+from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
 ROLES = ("leader", "follower", "netem", "dashboard")
@@ -26,9 +26,7 @@ ROLES = ("leader", "follower", "netem", "dashboard")
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--session", default="default", help="session name")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="zenoh endpoint to connect to (default: the one-machine defaults)")  # fmt: skip
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration")
+    add_zenoh_args(p, listen=False)
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="seconds between reports")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N reports (0: until Ctrl-C)")
     p.set_defaults(func=cmd_status)
@@ -139,7 +137,7 @@ def _line(rep: dict[str, Any]) -> str:
 def cmd_status(args: argparse.Namespace) -> int:
     """Print the session's status every ``--interval`` s."""
     keys = Keys(args.session)
-    connect = args.connect or [f"tcp/127.0.0.1:{p}" for p in DEFAULT_PORTS.values()]
+    _, connect = endpoints("status", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
     col = Collector()
     stop, restore_signals = stop_on_signals()
