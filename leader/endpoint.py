@@ -10,7 +10,6 @@ packet and the exogenous force, and encodes the node's message. The process
 from __future__ import annotations
 
 import math
-import time
 
 import msgpack
 import numpy as np
@@ -18,9 +17,9 @@ import numpy as np
 from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
 from teleop.link import Keys
-from teleop.node import LEADER_SERIES, LeaderNode, is_fresh
-from teleop.process import RUNTIME_FIELDS, Held, node_fields, row_of
-from teleop.wire import Packet, encode, new_run
+from teleop.node import LEADER_SERIES, LeaderNode
+from teleop.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
+from teleop.wire import Packet
 
 #: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
 FIELDS = (*RUNTIME_FIELDS, ("rtt", False), *node_fields(LEADER_SERIES))
@@ -34,7 +33,7 @@ def _unpack(body: bytes) -> object:
 FORCE_BLOCK = 1000
 
 
-class LeaderEndpoint:
+class LeaderEndpoint(Endpoint):
     """Leader side of one teleoperation session on the wire.
 
     The safe state, gain ramp and budgets are the node's (:class:`teleop.node.LeaderNode`).
@@ -45,23 +44,14 @@ class LeaderEndpoint:
     """
 
     def __init__(self, cfg: Config, auth: Authenticator) -> None:
-        self.auth = auth
+        super().__init__(cfg, auth, LeaderNode(cfg), cfg.leader.period, "l2f")
         self.replay = ReplayGuard()
-        self.cfg = cfg
-        self.node = LeaderNode(cfg)
-        self.dof = cfg.dof
-        self.dt = cfg.leader.period
-        self.run = new_run()
-        self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
-        self.seq = 0
         self.rtt = math.nan
-        self.held = Held()
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
         self.target: tuple[np.ndarray, float] | None = None
         self.targets_refused = 0
         self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
         self._block_start = 0
-        self.telemetry_head: dict[str, object] = {}
         # The dashboard's gizmo drives the simulated hand.
         self.inputs = {Keys(cfg.live.session).target(): self.on_target}
 
@@ -113,19 +103,12 @@ class LeaderEndpoint:
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
         """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet
         (``arrival``: its arrival time, s)."""
-        fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
-        if pkt is not None:
-            if self.held.is_new(pkt):
-                self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
-            if pkt.echo is not None and fresh:
-                self.rtt = arrival - pkt.echo[0] - pkt.echo[1]
+        fresh, age = self.take(now, pkt, arrival)
+        if pkt is not None and pkt.echo is not None and fresh:
+            self.rtt = arrival - pkt.echo[0] - pkt.echo[1]
         t = k * self.dt
-        age = np.array([[now - pkt.t if pkt is not None else math.nan]])
         msg, vals = self.node.tick(np.array([fresh]), fresh, self.force(t), age)
-        sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
-        echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = encode(self.auth, "l2f", self.run, self.seq, sent, self.dt, tuple(m[0] for m in msg), echo)  # type: ignore[arg-type]
-        self.seq += 1
+        data = self.send(msg, pkt, arrival)
         row = row_of(vals, t=t, wall=now, pkt=pkt, arrival=arrival)
         row["rtt"] = self.rtt
         return data, row

@@ -28,11 +28,11 @@ from teleop import config as cfgmod
 from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
-from teleop.node import SCALAR_SERIES
+from teleop.node import SCALAR_SERIES, is_fresh
 from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
-from teleop.wire import Kind, Packet, Receiver
+from teleop.wire import Kind, Packet, Receiver, encode, new_run
 
 #: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
 #: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
@@ -59,6 +59,46 @@ def row_of(vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | Non
     for n, v in vals.items():
         row[n] = float(v[0, 0]) if n in SCALAR_SERIES else v[0]
     return row
+
+
+class Endpoint:
+    """The wire around a one-trial node (:mod:`teleop.node`): hands it each new packet once
+    and encodes what it sends. The leader's and follower's endpoints derive from it.
+
+    Args:
+        cfg: The scenario (uses ``dof`` and ``live.timeout``).
+        auth: Tags the packets sent.
+        node: The side's node, a batch of one.
+        dt: The side's tick period, s.
+        kind: What this side sends (``l2f`` or ``f2l``).
+    """
+
+    def __init__(self, cfg: Config, auth: Authenticator, node: Any, dt: float, kind: Kind) -> None:
+        self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
+        self.dof = cfg.dof
+        self.run = new_run()
+        self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
+        self.seq = 0
+        self.held = Held()
+        self.telemetry_head: dict[str, Any] = {}
+        self.inputs: dict[str, Callable[[bytes], None]] = {}
+
+    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, np.ndarray]:
+        """Freshness of the held packet at clock ``now`` (s), handing it to the node if new;
+        also its age since it was sent, s, ``(1, 1)`` (NaN: none)."""
+        fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
+        if pkt is not None and self.held.is_new(pkt):
+            self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
+        return fresh, np.array([[now - pkt.t if pkt is not None else math.nan]])
+
+    def send(self, msg: Sequence[np.ndarray], pkt: Packet | None, arrival: float) -> bytes:
+        """The tagged packet of the node's message ``msg`` (fields ``(1, dof)``), echoing
+        ``pkt``'s stamp and how long it was held."""
+        sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
+        echo = (pkt.t, sent - arrival) if pkt is not None else None
+        data = encode(self.auth, self.kind, self.run, self.seq, sent, self.dt, tuple(m[0] for m in msg), echo)  # type: ignore[arg-type]
+        self.seq += 1
+        return data
 
 
 class Held:
