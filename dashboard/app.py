@@ -41,31 +41,59 @@ WINDOWS = ("5", "10", "30", "60")
 MAX_POINTS = 200  # per series per frame
 SCENE_EVERY = 3  # frames per 3D-scene update (software WebGL renders each change)
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
-PLOTS: dict[str, list[tuple[str, str, str, str]]] = {
-    # title: [(label, role, field, kind)]; kind "dof" uses the selected axis, "sum" the first axis.
-    "Leader energies (J)": [
-        ("E1in", "leader", "e1_in", "dof"), ("E1out", "leader", "e1_out", "dof"), ("E_Lc", "leader", "e_lc", "dof"),
-        ("Ê_hand", "leader", "e_hand", "dof"), ("E_ret rx", "leader", "e_ret_rx", "dof"),
-        ("leader margin", "leader", "margin", "dof"),
-    ],
-    "Follower energies (J)": [
-        ("E2out", "follower", "e2_out", "dof"), ("E_Fc", "follower", "e_fc", "dof"),
-        ("E_ret", "follower", "e_ret", "dof"), ("follower margin", "follower", "margin", "dof"),
-    ],
-    "Drift Δx = x2 − x3 (m)": [("Δx", "follower", "drift", "all")],
-    "True error x0,rx − x3 (m)": [("e", "follower", "tracking_error", "all")],
-    "Position (m)": [("leader x0", "leader", "x0", "dof"), ("leader as received", "follower", "x0_rx", "dof"),
-                     ("follower x3", "follower", "xr", "dof"), ("desired x2", "follower", "x2", "dof")],
-    "Force (N)": [("f1", "leader", "f1", "dof"), ("f0", "leader", "f0", "dof"), ("f3", "follower", "f3", "dof")],
-    "Velocity (m/s)": [("v0", "leader", "v0", "dof"), ("v2", "follower", "v2", "dof"), ("v3", "follower", "v3", "dof")],
-    "PC gains": [("α (Ns/m)", "leader", "alpha", "dof"), ("β·1000 (m/Ns)", "follower", "beta1000", "dof")],
-    "Network": [
-        ("delay l2f cfg (s)", "netem", "l2f_configured_delay_s", "dof"),
-        ("delay f2l cfg (s)", "netem", "f2l_configured_delay_s", "dof"),
-        ("delay l2f applied (s)", "netem", "l2f_applied_delay_mean_s", "dof"),
-        ("round trip (s)", "leader", "rtt", "dof"), ("loss l2f", "netem", "l2f_loss_rate", "dof"),
-    ],
+ZERO = "#999999"
+#: Width of the docked plots panel, px: the main surface at 1600 × 1000 and 1280 × 800.
+PLOTS_WIDTH = 860
+#: Height of one plot, px: three per tab fit a 800 px tall window.
+PLOT_HEIGHT = 165
+#: The plots, by tab: title → [(label, role, field, kind)]. Kinds: ``dof`` the selected
+#: axis; ``all`` the first three axes; ``window`` the selected axis rebased to 0 at the
+#: window's start (a cumulative energy shown as what flowed within the window); ``zero``
+#: a reference line at 0.
+TABS: dict[str, dict[str, list[tuple[str, str, str, str]]]] = {
+    "Stabilizer": {
+        "Margins (J)": [("leader margin", "leader", "margin", "dof"), ("follower margin", "follower", "margin", "dof"),
+                        ("0", "", "", "zero")],
+        "Leader PC force f_Lc = α·v0 (N)": [("f_Lc", "leader", "f_lc", "dof"), ("0", "", "", "zero")],
+        "Follower PC velocity v_Fc (m/s)": [("v_Fc", "follower", "v_fc", "dof"), ("0", "", "", "zero")],
+    },
+    "Energy & force": {
+        "Force (N)": [("f*", "leader", "f_star", "dof"), ("f1", "leader", "f1", "dof"), ("f0", "leader", "f0", "dof"),
+                      ("f3", "follower", "f3", "dof")],
+        "Leader energies over the window (J)": [
+            ("E1in", "leader", "e1_in", "window"), ("E1out", "leader", "e1_out", "window"),
+            ("E_Lc", "leader", "e_lc", "window"), ("Ê_hand", "leader", "e_hand", "window"),
+            ("E_ret rx", "leader", "e_ret_rx", "window"),
+        ],
+        "Follower energies over the window (J)": [
+            ("E2out", "follower", "e2_out", "window"), ("E_Fc", "follower", "e_fc", "window"),
+            ("E_ret", "follower", "e_ret", "window"),
+        ],
+    },
+    "Motion": {
+        "Position (m)": [("leader x0", "leader", "x0", "dof"), ("leader as received", "follower", "x0_rx", "dof"),
+                         ("follower", "follower", "xr", "dof"), ("desired x2", "follower", "x2", "dof")],
+        "Tracking (m)": [("true error x0,rx − x3", "follower", "tracking_error", "dof"),
+                         ("paper drift x2 − x3", "follower", "drift", "dof"), ("0", "", "", "zero")],
+        "Velocity (m/s)": [("v0", "leader", "v0", "dof"), ("v2", "follower", "v2", "dof"),
+                           ("v3", "follower", "v3", "dof")],
+    },
+    "Network": {
+        "One-way delay (ms)": [
+            ("l2f configured", "netem", "l2f_configured_delay_ms", "dof"),
+            ("f2l configured", "netem", "f2l_configured_delay_ms", "dof"),
+            ("l2f measured", "follower", "rx_latency_ms", "dof"),
+            ("f2l measured", "leader", "rx_latency_ms", "dof"),
+        ],
+        "Round trip (ms)": [("round trip", "leader", "rtt_ms", "dof")],
+        "Loss (%)": [("l2f", "netem", "l2f_loss_pct", "dof"), ("f2l", "netem", "f2l_loss_pct", "dof")],
+    },
 }  # fmt: skip
+#: Every plot, title → series (the tabs flattened).
+PLOTS = {title: series for plots in TABS.values() for title, series in plots.items()}
+#: Smallest y span drawn, per plot (units of the plot): millimetres stay visible as such.
+MIN_SPAN = {"Tracking (m)": 0.002, "Margins (J)": 0.01, "Follower PC velocity v_Fc (m/s)": 0.01,
+            "Leader PC force f_Lc = α·v0 (N)": 0.5, "Loss (%)": 1.0}  # fmt: skip
 
 
 @dataclass
@@ -123,10 +151,6 @@ class Dashboard:
             if msg.get("role") == "netem":
                 self.store.add_netem(msg, time.monotonic())
             else:
-                s = msg["samples"]
-                if msg.get("role") == "follower" and "x2" in s and "x3" in s:
-                    s["drift"] = (np.asarray(s["x2"], float) - np.asarray(s["x3"], float)).tolist()
-                    s["beta1000"] = (np.asarray(s["beta"], float) * 1000).tolist()
                 self.store.add_batch(msg, time.monotonic())
         except Exception:  # foreign or malformed telemetry never stops the dashboard
             return
@@ -149,21 +173,17 @@ class Dashboard:
     # ----------------------------------------------------------------- GUI
     def _build_gui(self) -> None:
         gui = self.server.gui
+        gui.configure_theme(control_width="medium", show_logo=False)
+        self.plots: dict[str, Any] = {}
+        panel = gui.add_panel()  # the plots: the main surface, docked left
+        for tab, plots in TABS.items():
+            with panel.add_tab(tab):
+                for title, series in plots.items():
+                    self.plots[title] = self._add_plot(title, series)
+        panel.dock_left()
+        panel.set_width(PLOTS_WIDTH)
+        gui.main_panel.dock_right()  # view options, status and controls on the right
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Plots"):
-            self.plots: dict[str, Any] = {}
-            for title, series in PLOTS.items():
-                n = len(series) if series[0][3] != "all" else 3
-                labels = (
-                    [s[0] for s in series] if series[0][3] != "all" else [f"{series[0][0]} axis {i}" for i in range(3)]
-                )
-                ser = (
-                    up.Series(label="t (s)"),
-                    *(up.Series(label=labels[i], stroke=COLORS[i % len(COLORS)], width=1.5) for i in range(n)),
-                )
-                empty = tuple(np.zeros(1) for _ in range(n + 1))
-                self.plots[title] = gui.add_uplot(empty, ser, title=title, scales={"x": up.Scale(time=False)},
-                                                  aspect=2.2)  # fmt: skip
         with tabs.add_tab("View"):
             self.pause = gui.add_checkbox("Pause", False)
             self.pause.on_update(lambda _: setattr(self, "paused", self.pause.value))
@@ -171,13 +191,28 @@ class Dashboard:
             self.win.on_update(lambda _: setattr(self, "window", float(self.win.value)))
             self.axis_dd = gui.add_dropdown("Axis", ("0", "1", "2", "3", "4", "5"), initial_value="0")
             self.axis_dd.on_update(lambda _: setattr(self, "axis", int(self.axis_dd.value)))
+            self.scene_cb = gui.add_checkbox("3D view", True)
+            self.scene_cb.on_update(lambda _: self._show_scene(self.scene_cb.value))
             self.drift_thr = gui.add_number("Drift alert (m)", 0.05, min=0.0, step=0.01)
             self.drift_thr.on_update(lambda _: setattr(self, "drift_alert", float(self.drift_thr.value)))
-            names = [f"{t} / {s[0]}" for t, ss in PLOTS.items() for s in ss]
+            names = [f"{t} / {s[0]}" for t, ss in PLOTS.items() for s in ss if s[3] != "zero"]
             self.stat_dd = gui.add_dropdown("Statistics of", names, initial_value=names[0])
             self.stats_md = gui.add_markdown("")
         with tabs.add_tab("Status"):
             self.status_md = gui.add_markdown("waiting for telemetry…")
+
+    def _add_plot(self, title: str, series: list[tuple[str, str, str, str]]) -> Any:
+        ser = [up.Series(label="t (s)")]
+        for i, (label, _, _, kind) in enumerate(series):
+            if kind == "zero":
+                ser.append(up.Series(label=label, stroke=ZERO, width=1, dash=[4, 4]))
+            else:
+                ser.append(up.Series(label=label, stroke=COLORS[i % len(COLORS)], width=1.5))
+        if title in MIN_SPAN:  # see span_series
+            ser.append(up.Series(label=" ", stroke="rgba(0,0,0,0)", width=0))
+        empty = tuple(np.zeros(1) for _ in ser)
+        return self.server.gui.add_uplot(empty, tuple(ser), title=title, scales={"x": up.Scale(time=False)},
+                                         legend=up.Legend(live=False), height=PLOT_HEIGHT)  # fmt: skip
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         public = self.token is not None
@@ -327,8 +362,11 @@ class Dashboard:
         self.trail_n = 60
         self.trail = sc.add_line_segments("/follower_trail", np.zeros((self.trail_n, 2, 3)),
                                           colors=(44, 160, 44), thickness=0.01)  # fmt: skip
+        self.received = sc.add_icosphere("/leader_as_received", radius=0.08, color=(31, 119, 180), opacity=0.4,
+                                         position=tuple(self.follower_origin))  # fmt: skip
         self.gizmo = sc.add_transform_controls("/gizmo", scale=0.5, position=tuple(self.leader_origin),
                                                disable_rotations=True)  # fmt: skip
+        self.scene_nodes = [self.handle, self.effector, self.desired, self.received, self.trail, self.gizmo]
 
         @self.gizmo.on_update
         def _(e: Any) -> None:
@@ -370,6 +408,10 @@ class Dashboard:
         return win  # type: ignore[return-value]
 
     def series(self, role: str, name: str, kind: str, start: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times (s, dashboard clock) and values of one plotted series since ``start``
+        (see :data:`TABS` for the kinds)."""
+        if kind == "zero":
+            return np.zeros(0), np.zeros((0, 1))
         t, f = self.role_window(role, start)
         v = f.get(name)
         if v is None or len(t) == 0:
@@ -377,7 +419,23 @@ class Dashboard:
         if kind == "all":
             return t, v[:, :3]
         a = min(self.axis, v.shape[1] - 1)
-        return t, v[:, a : a + 1]
+        col = v[:, a : a + 1]
+        return (t, col - col[0]) if kind == "window" else (t, col)
+
+    @staticmethod
+    def span_series(title: str, ys: list[np.ndarray]) -> np.ndarray | None:
+        """An invisible series that keeps the plot's y range at least :data:`MIN_SPAN` wide
+        around the data (uPlot ranges on the data it is given; the scale itself is not
+        changed, which would rebuild the chart)."""
+        span = MIN_SPAN.get(title)
+        if span is None or not ys:
+            return None
+        vals = np.concatenate(ys)
+        vals = vals[np.isfinite(vals)]
+        mid = float((vals.min() + vals.max()) / 2) if len(vals) else 0.0
+        out = np.full(len(ys[0]), mid)
+        out[0], out[-1] = mid - span / 2, mid + span / 2
+        return out
 
     def update(self) -> None:
         """Push one frame: plots, scene, status, statistics, alerts (skipped if no
@@ -411,15 +469,25 @@ class Dashboard:
                 ys.append(np.full(len(base_t), np.nan))
             # uPlot cannot range NaN: missing samples are drawn as 0 (e.g. the margin of a side
             # without a PC), gaps before a series' first sample hold its first value.
-            frames[title] = (base_t - now, *(np.nan_to_num(y, nan=0.0) for y in ys[:n_ser]))
+            if title in MIN_SPAN:
+                n_ser -= 1
+            data = [np.nan_to_num(y, nan=0.0) for y in ys[:n_ser]]
+            pad = self.span_series(title, data)
+            frames[title] = (base_t - now, *data, *([pad] if pad is not None else []))
         with self.server.atomic():
             for title, data in frames.items():
                 self.plots[title].data = tuple(np.ascontiguousarray(d, dtype=np.float64) for d in data)
-            if self.updates % SCENE_EVERY == 0:
+            if self.updates % SCENE_EVERY == 0 and getattr(self, "scene_on", True):
                 self._update_scene(start)
         self.updates += 1
         if self.updates % max(1, int(self.rate / 2)) == 0:
             self._update_text(start)
+
+    def _show_scene(self, on: bool) -> None:
+        """Show or hide the moving parts of the 3D view (hidden, it costs no rendering)."""
+        self.scene_on = on
+        for node in self.scene_nodes:
+            node.visible = on
 
     def _update_scene(self, start: float) -> None:
         _, lf = self.role_window("leader", start)
@@ -432,6 +500,8 @@ class Dashboard:
             pts = np.array([self.follower_origin + _xyz(x) for x in ff["xr"][-self.trail_n - 1 :]])
             self.effector.position = tuple(pts[-1])
             self.desired.position = tuple(self.follower_origin + _xyz(ff["x2"][-1]))
+            if "x0_rx" in ff and np.isfinite(ff["x0_rx"][-1]).all():  # the leader as the follower sees it
+                self.received.position = tuple(self.follower_origin + _xyz(ff["x0_rx"][-1]))
             active = len(ff.get("v_fc", [])) and np.any(ff["v_fc"][-1] != 0)
             self.effector.color = (214, 39, 40) if active else (44, 160, 44)
             if len(pts) >= 2:

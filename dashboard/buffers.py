@@ -78,7 +78,7 @@ class Store:
         t = np.asarray(samples["t"], dtype=float).reshape(-1)
         times = now - (t[-1] - t)
         values = {k: np.asarray(v, dtype=float).reshape(len(t), -1) for k, v in samples.items() if k != "t"}
-        self.ring(role).add(times, values)
+        self.ring(role).add(times, {**values, **derived(role, values)})
         with self.lock:
             self.meta[role] = {k: v for k, v in msg.items() if k != "samples"}
 
@@ -93,6 +93,26 @@ class Store:
             for key in ("configured_delay_s", "applied_delay_mean_s", "loss_rate", "queue"):
                 v = s.get(key)
                 vals[f"{d}_{key}"] = np.array([[np.nan if v is None else float(v)]])
-        self.ring("netem").add(np.array([now]), vals)
+        self.ring("netem").add(np.array([now]), {**vals, **derived("netem", vals)})
         with self.lock:
             self.meta["netem"] = {"settings": snap.get("settings"), "stats": stats}
+
+
+def derived(role: str, v: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Series the plots show that the telemetry does not carry, from those it does
+    (each ``(samples, width)``): the paper's drift ``x2 − x3`` (m) and the leader PC's
+    force ``f_Lc = α·v0`` (N); delays in ms and loss in %."""
+    out: dict[str, np.ndarray] = {}
+    if role == "follower" and "x2" in v and "x3" in v:
+        out["drift"] = v["x2"] - v["x3"]
+    if role == "leader" and "alpha" in v and "v0" in v:
+        out["f_lc"] = v["alpha"] * v["v0"]
+    for name in ("rtt", "rx_latency"):
+        if name in v:
+            out[f"{name}_ms"] = v[name] * 1e3
+    for d in ("l2f", "f2l"):
+        if f"{d}_configured_delay_s" in v:
+            out[f"{d}_configured_delay_ms"] = v[f"{d}_configured_delay_s"] * 1e3
+        if f"{d}_loss_rate" in v:
+            out[f"{d}_loss_pct"] = v[f"{d}_loss_rate"] * 100
+    return out

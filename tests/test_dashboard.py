@@ -95,8 +95,8 @@ def browser() -> Iterator[Any]:
             b.close()
 
 
-def open_page(browser: Any, url: str) -> Any:
-    page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+def open_page(browser: Any, url: str, viewport: dict[str, int] | None = None) -> Any:
+    page = browser.new_page(viewport=viewport or {"width": 1600, "height": 1000}, accept_downloads=True)
     page.set_default_timeout(90_000)  # software WebGL on 2 shared cores makes every action slow
     deadline = time.monotonic() + 30
     while True:  # the dashboard process may still be starting its server
@@ -107,15 +107,24 @@ def open_page(browser: Any, url: str) -> Any:
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.3)
-    page.wait_for_function(f"() => ({UPLOTS})().length >= 8", timeout=30_000)
+    page.wait_for_function(f"() => ({UPLOTS})().length >= 3", timeout=30_000)  # the first tab's plots
     return page
+
+
+def show_tab(page: Any, tab: str) -> None:
+    """Open the plots panel's tab ``tab`` (its plots mount when shown)."""
+    from dashboard.app import TABS
+
+    page.get_by_role("tab", name=tab, exact=True).first.click(force=True)
+    first = next(iter(TABS[tab]))
+    poll(lambda: plot(page, first) is not None, 20, f"tab {tab}")
 
 
 def plot(page: Any, title: str) -> dict[str, Any]:
     """Data of the plot titled ``title``: {"x": [...], "series": {label: [...]}}."""
     return page.evaluate(
         f"""(title) => {{
-            const c = ({UPLOTS})().find(c => c.root.innerText.startsWith(title));
+            const c = ({UPLOTS})().find(c => c.root.textContent.startsWith(title));
             if (!c) return null;
             const out = {{x: Array.from(c.data[0]), series: {{}}}};
             c.series.slice(1).forEach((s, i) => out.series[s.label] = Array.from(c.data[i + 1]));
@@ -146,19 +155,73 @@ def set_number(page: Any, label: str, value: float) -> None:
 
 def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any) -> None:
     page = open_page(browser, session.dashboard())
-    first = poll(lambda: (p := plot(page, "Leader energies")) and len(p["x"]) > 50 and p, 20, "leader energies")
-    time.sleep(1.0)
-    later = plot(page, "Leader energies")
-    assert later["series"]["Ê_hand"][-1] > first["series"]["Ê_hand"][-1]  # energies keep accumulating
+    show_tab(page, "Energy & force")
+    title = "Leader energies over the window"
+    first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 20, "leader energies")
+    later = poll(lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 10,
+                 "new samples")  # fmt: skip
+    hand = np.array(later["series"]["Ê_hand"])
+    # What flowed in the window: from 0 at its start (the first drawn point is at most one
+    # decimation step, 50 ms, later), never decreasing.
+    assert 0.0 <= hand[0] <= 0.02 * hand[-1] and np.all(np.diff(hand) >= -1e-12)
+    show_tab(page, "Motion")
     pos = plot(page, "Position")
     assert np.ptp(np.array(pos["series"]["leader x0"], dtype=float)) > 0.1
+    show_tab(page, "Stabilizer")
+    margins = plot(page, "Margins")
+    assert min(margins["series"]["leader margin"] + margins["series"]["follower margin"]) >= -1e-9
+    assert set(margins["series"]["0"]) == {0.0}  # the zero line
     if os.environ.get("TELEOP_SCREENSHOTS"):  # refresh the README's pictures
         page.keyboard.press("Escape")
+        time.sleep(2.0)
+        show_tab(page, "Stabilizer")
         time.sleep(2.0)
         page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
         page.get_by_role("tab", name="Status").click(force=True)
         time.sleep(1.0)
         page.screenshot(path=str(ROOT / "docs" / "dashboard-status.png"))
+
+
+@pytest.mark.parametrize("size", [(1600, 1000), (1280, 800)], ids=["1600x1000", "1280x800"])
+def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Session, browser: Any,
+                                                                 size: tuple[int, int]) -> None:  # fmt: skip
+    """Each tab of the plots panel shows all its plots inside the window, each at least
+    400 × 120 px; the tracking plot keeps a millimetre-scale span."""
+    from dashboard.app import MIN_SPAN, TABS
+
+    w, h = size
+    page = open_page(browser, session.dashboard(), viewport={"width": w, "height": h})
+    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 20, "data")
+    for tab, plots in TABS.items():
+        show_tab(page, tab)
+        for title in plots:
+            box = poll(lambda t=title: visible_box(page, t), 20, f"{tab} / {title} drawn")
+            assert box["w"] >= 400 and box["h"] >= 120, (title, box)
+            assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["w"] <= w and box["y"] + box["h"] <= h, (
+                title,
+                box,
+            )
+        if os.environ.get("TELEOP_SCREENSHOTS") and size == (1600, 1000):
+            time.sleep(1.0)
+            page.screenshot(path=str(ROOT / "docs" / f"dashboard-{tab.lower()}.png"))
+    show_tab(page, "Motion")
+    y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
+                                  return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
+    assert y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12
+
+
+def visible_box(page: Any, title: str) -> dict[str, float] | None:
+    """The on-screen box of the plot titled ``title`` (px), if it is drawn and visible."""
+    return page.evaluate(
+        f"""(title) => {{
+            const c = ({UPLOTS})().find(c => c.root.textContent.startsWith(title));
+            if (!c) return null;
+            const r = c.root.getBoundingClientRect();
+            if (r.width === 0 || r.height === 0 || c.root.offsetParent === null) return null;
+            return {{x: r.x, y: r.y, w: r.width, h: r.height}};
+        }}""",
+        title,
+    )
 
 
 def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:
@@ -179,9 +242,14 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
 
     rtt = poll(rtt_after, 30, "round trip after the change")
     assert abs(rtt - 0.300) < 0.005
-    net = poll(lambda: (p := plot(page, "Network")) and p["series"]["round trip (s)"][-1] > 0.29 and p, 20,
-               "the page's round-trip plot")  # fmt: skip
-    assert net["series"]["delay l2f cfg (s)"][-1] == pytest.approx(0.15)
+    show_tab(page, "Network")
+    net = poll(lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p, 20,
+               "the page's round-trip plot (ms)")  # fmt: skip
+    assert net["series"]["round trip"][-1] < 320
+    delay = poll(lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p, 20,
+                 "configured delay (ms)")  # fmt: skip
+    measured = np.array(delay["series"]["l2f measured"][-20:])
+    assert np.all(np.abs(measured - 150) < 10)  # the follower's measured one-way delay follows
 
 
 def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
@@ -217,7 +285,8 @@ def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
 
 def test_csv_download_contains_the_window(session: Session, browser: Any) -> None:
     page = open_page(browser, session.dashboard())
-    poll(lambda: (p := plot(page, "Leader energies")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 30, "5 s of data")
+    show_tab(page, "Motion")
+    poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 30, "5 s of data")
     with page.expect_download() as dl:
         press(page, "Download CSV of the window")
     text = Path(dl.value.path()).read_text()
@@ -243,7 +312,7 @@ def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -
     slider = page.locator("xpath=//label[normalize-space()='l2f delay (ms)']/ancestor::div"
                           "[contains(@class,'mantine-Flex-root')][1]//*[@role='slider']")  # fmt: skip
     assert slider.first.get_attribute("aria-disabled") == "true"  # read-only viewing stays open
-    assert len(plot(page, "Leader energies")["x"]) >= 1
+    assert len(plot(page, "Margins")["x"]) >= 1
     field(page, "Token").fill("wrong")
     press(page, "Unlock controls")
     poll(lambda: page.get_by_text("Wrong token").count() > 0, 10, "refusal")
