@@ -1,9 +1,10 @@
 """Dashboard benchmarks: sample-to-browser latency, update rate, CPU, memory, and the
 dashboard's effect on the leader's loop.
 
-Latency: the leader records (monotonic time, Ê_hand) every tick; the page records
-(Date.now(), newest Ê_hand drawn) whenever the plot's data changes. Both clocks are read
-on this machine, so each drawn value maps to the tick that produced it.
+Latency: the leader records (monotonic time, x0) every tick; the page records
+(Date.now(), newest leader x0 drawn in the Position plot, an exact telemetry sample)
+whenever the plot's data changes. Both clocks are read on this machine, so each drawn
+value maps to the tick that produced it (the tick whose x0 is bit-equal).
 
     python bench/dashboard_bench.py [--seconds 20] [--soak-minutes 3]
 """
@@ -27,11 +28,11 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--d
         "--disable-sync", "--no-first-run"]  # fmt: skip
 HOOK = """() => {
   const c = Object.values(window.__viserTestpoints.uplots).map(v => v.chart)
-      .find(c => c.root.innerText.startsWith('Leader energies'));
+      .find(c => c.root.textContent.startsWith('Position'));
   window.__bench = [];
   let last = null;
   setInterval(() => {
-    const d = c.data[4];  // Ê_hand
+    const d = c.data[1];  // leader x0
     if (d !== last && d.length) { last = d; window.__bench.push([Date.now(), d[d.length - 1]]); }
   }, 2);
 }"""
@@ -83,9 +84,13 @@ def main() -> None:
     dash = teleop("dashboard", "--session", "b1", "--port", "18080", "--connect", "tcp/127.0.0.1:18010",
                   "--connect", "tcp/127.0.0.1:18011")  # fmt: skip
     offset = time.time() - time.monotonic()
+    time.sleep(4.0)  # start-up (imports, session, server)
+    c_idle, t_idle = cpu_seconds(dash.pid), time.monotonic()
+    time.sleep(5.0)  # telemetry flowing, no page open
+    cpu_idle = (cpu_seconds(dash.pid) - c_idle) / (time.monotonic() - t_idle)
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
-        page = b.new_page(viewport={"width": 1400, "height": 1000})
+        page = b.new_page(viewport={"width": 1600, "height": 1000})
         for _ in range(100):
             try:
                 page.goto("http://127.0.0.1:18080/")
@@ -93,7 +98,8 @@ def main() -> None:
             except Exception:
                 time.sleep(0.2)
         page.wait_for_function("() => window.__viserTestpoints && window.__viserTestpoints.uplots && "
-                               "Object.keys(window.__viserTestpoints.uplots).length >= 8", timeout=30_000)  # fmt: skip
+                               "Object.keys(window.__viserTestpoints.uplots).length >= 3", timeout=30_000)  # fmt: skip
+        page.get_by_role("tab", name="Motion", exact=True).first.click(force=True)
         time.sleep(3.0)
         page.evaluate(HOOK)
         c0, t0 = cpu_seconds(dash.pid), time.monotonic()
@@ -109,11 +115,11 @@ def main() -> None:
     dash.terminate()
     dash.communicate()
     rec = load(tmp / "l1.rec")
-    e = rec["e_hand"][:, 0]
+    x0 = rec["x0"][:, 0]
     t_epoch = rec["wall"] + offset
-    idx = np.searchsorted(e, drawn[:, 1] - 1e-9)
-    ok = idx < len(e)
-    lat = drawn[ok, 0] / 1e3 - t_epoch[idx[ok]]
+    tick = {v: i for i, v in enumerate(x0.tolist())}  # the last tick of each value (a sine: none repeats)
+    hits = [(t_ms / 1e3, tick[v]) for t_ms, v in drawn.tolist() if v in tick]
+    lat = np.array([t - t_epoch[i] for t, i in hits])
     span = max((drawn[-1, 0] - drawn[0, 0]) / 1e3, 1e-9)
     pushed = status.split("Dashboard update rate:")[1].split("Hz")[0].strip(" *") if "update rate" in status else "?"
     print(f"# {os.cpu_count()} CPUs; leader + follower + dashboard + headless Chromium on this machine\n")
@@ -123,7 +129,7 @@ def main() -> None:
     print(f"| sample → drawn latency p95 | {np.percentile(lat, 95) * 1e3:.0f} ms |")
     print(f"| plot updates pushed by the server (its status tab) | {pushed} Hz |")
     print(f"| plot updates seen by the page's 2 ms poll | {len(drawn) / span:.1f} Hz |")
-    print(f"| dashboard CPU | {cpu:.0%} of a core |")
+    print(f"| dashboard CPU, no page / one page | {cpu_idle:.1%} / {cpu:.0%} of a core |")
     print(f"| leader p99 lateness without / with dashboard | {p99_lateness(tmp / 'l0.rec'):.2f} / "
           f"{p99_lateness(tmp / 'l1.rec'):.2f} ms |")  # fmt: skip
 

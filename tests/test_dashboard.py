@@ -203,7 +203,8 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
             )
         if os.environ.get("TELEOP_SCREENSHOTS") and size == (1600, 1000):
             time.sleep(1.0)
-            page.screenshot(path=str(ROOT / "docs" / f"dashboard-{tab.lower()}.png"))
+            slug = tab.lower().replace(" & ", "-").replace(" ", "-")
+            page.screenshot(path=str(ROOT / "docs" / f"dashboard-{slug}.png"))
     show_tab(page, "Motion")
     y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
                                   return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
