@@ -32,6 +32,7 @@ import viser.uplot as up
 import zenoh
 
 from dashboard.buffers import Store
+from dashboard.replay import Replay, recordings
 from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
@@ -107,16 +108,18 @@ class Dashboard:
     """The app: zenoh in, viser out.
 
     Args:
-        session: Open zenoh session.
+        session: Open zenoh session (``None`` when replaying).
         keys: Session keys.
         server: viser server.
         token: Control token (None: controls open, which ``--host`` forbids when public).
         rate: Plot update rate, Hz.
         auth: Signs the controls sent (gizmo target, netem requests).
+        replay: Recordings by role to play instead of live telemetry (:mod:`dashboard.replay`).
     """
 
-    def __init__(self, session: zenoh.Session, keys: Keys, server: viser.ViserServer, token: str | None,
-                 rate: float = 25.0, auth: Authenticator | None = None) -> None:  # fmt: skip
+    def __init__(self, session: zenoh.Session | None, keys: Keys, server: viser.ViserServer, token: str | None,
+                 rate: float = 25.0, auth: Authenticator | None = None,
+                 replay: dict[str, dict[str, Any]] | None = None) -> None:  # fmt: skip
         self.session, self.keys, self.server, self.token = session, keys, server, token
         self.auth = auth if auth is not None else Authenticator(keys.session)
         self.rate = rate
@@ -133,13 +136,17 @@ class Dashboard:
         self.drift_alert = 0.05
         self.running = True
         self._frame: dict[str, object] = {}  # per-frame cache of the role windows
+        self.player = Replay(self.store, replay) if replay is not None else None
         self._build_gui()
         self._build_scene()
-        session.declare_subscriber(keys.telemetry("*"), self._on_telemetry)
-        session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive, history=True)
-        self.target_pub = session.declare_publisher(keys.target())
-        self.token_alive = session.liveliness().declare_token(keys.alive("dashboard"))
-        server.on_client_connect(self._on_connect)
+        self.token_alive = None
+        if session is not None:
+            session.declare_subscriber(keys.telemetry("*"), self._on_telemetry)
+            session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive, history=True)
+            self.target_pub = session.declare_publisher(keys.target())
+            self.token_alive = session.liveliness().declare_token(keys.alive("dashboard"))
+        if self.player is None:
+            server.on_client_connect(self._on_connect)
         server.on_client_disconnect(lambda c: self.clients.pop(c.client_id, None))
         self.thread = threading.Thread(target=self._loop, name="dashboard-update", daemon=True)
         self.thread.start()
@@ -200,6 +207,20 @@ class Dashboard:
             self.stats_md = gui.add_markdown("")
         with tabs.add_tab("Status"):
             self.status_md = gui.add_markdown("waiting for telemetry…")
+        if self.player is not None:
+            with tabs.add_tab("Replay"):
+                self._build_replay(self.player)
+
+    def _build_replay(self, player: Replay) -> None:
+        """Play/pause, speed and a time slider for :attr:`player`."""
+        gui = self.server.gui
+        play = gui.add_checkbox("Play", True)
+        play.on_update(lambda _: setattr(player, "playing", bool(play.value)))
+        speed = gui.add_dropdown("Speed", ("0.25", "0.5", "1", "2", "4"), initial_value="1")
+        speed.on_update(lambda _: setattr(player, "speed", float(speed.value)))
+        self.replay_time = gui.add_slider("Time (s)", 0.0, max(player.duration, 0.1), 0.1, 0.0)
+        self.replay_time.on_update(lambda _: player.seek(float(self.replay_time.value)))
+        self.replay_md = gui.add_markdown("")
 
     def _add_plot(self, title: str, series: list[tuple[str, str, str, str]]) -> Any:
         ser = [up.Series(label="t (s)")]
@@ -530,6 +551,10 @@ class Dashboard:
                          f"| {m.get('ticks', '')} | {p99} | {lk} |")  # fmt: skip
         lines.append(f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
                      f"session `{self.keys.session}`")  # fmt: skip
+        if self.player is not None:
+            p = self.player
+            state = "playing" if p.playing and p.cursor < p.duration else "paused"
+            self.replay_md.content = f"**{p.cursor:.1f} s** of {p.duration:.1f} s, {state}, ×{p.speed:g}"
         self.status_md.content = "\n".join(lines)
         # Statistics of the chosen series.
         title, label = self.stat_dd.value.split(" / ", 1)
@@ -557,7 +582,10 @@ class Dashboard:
     def close(self) -> None:
         self.running = False
         self.thread.join(timeout=2.0)
-        self.token_alive.undeclare()
+        if self.player is not None:
+            self.player.close()
+        if self.token_alive is not None:
+            self.token_alive.undeclare()
 
 
 def _interp(t_out: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -584,6 +612,9 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
     add_zenoh_args(p, listen=False)
     add_key_args(p)
+    p.add_argument("--replay", nargs="+", metavar="PATH",
+                   help="play recordings instead of live telemetry: --record files or a directory with "
+                   "leader.rec / follower.rec (no Zenoh)")  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
@@ -597,19 +628,22 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     if not 1.0 <= args.rate <= 60.0:
         raise ConfigError(f"--rate {args.rate}: must be in [1, 60] Hz")
     keys = Keys(args.session)
+    replay = recordings(args.replay) if args.replay else None  # checked before anything starts
     _, connect = endpoints("dashboard", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
-    auth = session_auth(args, keys.session, connect)
+    auth = session_auth(args, keys.session, connect) if replay is None else None
     stop, restore_signals = stop_on_signals()
     session = server = dash = None
     try:
-        session = open_session(conf)
+        if replay is None:
+            session = open_session(conf)
         try:
             server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
         except OSError as e:
             raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
         server.gui.set_panel_label(f"teleop {args.session}")
-        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth)
+        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth,
+                         replay=replay)  # fmt: skip
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf

@@ -20,7 +20,7 @@ from teleop.launch import command
 from teleop.link import zenoh_config
 
 from .conftest import ROOT
-from .live import free_port, poll, rows, start, stop
+from .live import finish, free_port, poll, rows, start, stop
 
 CHROMIUM = "/usr/bin/chromium"
 pytestmark = [
@@ -323,3 +323,44 @@ def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -
     poll(lambda: slider.first.get_attribute("aria-disabled") == "false", 10, "controls unlocked")
     set_number(page, "l2f delay (ms)", 40)
     poll(lambda: session.netem()["settings"]["l2f"]["delay"]["base"] == 0.04, 20, "change accepted")
+
+
+def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any) -> None:
+    """``teleop dashboard --replay DIR`` plays a leader and follower recording with no
+    Zenoh: the plots fill, pausing holds them, and moving the time slider redraws the
+    window that ends at the chosen time (the newest drawn x0 is the recorded sample there)."""
+    from teleop.recording import load
+
+    port = free_port()
+    lst = ["--listen", f"tcp/127.0.0.1:{port}"]
+    s = ["--session", f"rep{os.getpid()}", "--duration", "6"]
+    conn = ["--connect", f"tcp/127.0.0.1:{port}"]
+    procs = [start("leader", *s, *lst, "--record", str(tmp_path / "leader.rec")),
+             start("follower", *s, *conn, "--record", str(tmp_path / "follower.rec"))]  # fmt: skip
+    for p in procs:
+        assert finish(p)[0] == 0
+    bad = subprocess.run([*command(), "dashboard", "--replay", str(tmp_path / "none.rec")], capture_output=True,
+                         text=True, timeout=30, cwd=ROOT)  # fmt: skip
+    assert bad.returncode == 2 and "none.rec" in bad.stderr
+    web = free_port()
+    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path))
+    try:
+        page = open_page(browser, f"http://127.0.0.1:{web}/")
+        show_tab(page, "Motion")
+        first = poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 20 and p, 20, "replayed samples")
+        poll(lambda: plot(page, "Position")["series"]["leader x0"] != first["series"]["leader x0"], 10, "playing")
+        page.get_by_role("tab", name="Replay", exact=True).first.click(force=True)
+        box = page.get_by_label("Play")
+        box.focus()
+        page.keyboard.press("Space")  # pause
+        poll(lambda: not box.is_checked(), 10, "paused")
+        set_number(page, "Time (s)", 2)
+        L = load(tmp_path / "leader.rec")
+        t = L["wall"][::10] - min(L["wall"][0], load(tmp_path / "follower.rec")["wall"][0])
+        want = float(L["x0"][::10, 0][t <= 2.0 + 1e-9][-1])
+        poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] == want, 20, "the window ending at 2 s")
+        held = plot(page, "Position")
+        time.sleep(1.0)
+        assert plot(page, "Position")["series"]["leader x0"] == held["series"]["leader x0"]  # paused: held
+    finally:
+        stop(dash)
