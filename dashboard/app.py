@@ -37,6 +37,7 @@ from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
+from teleop.stabilizers import COLORS as STABILIZER_COLORS
 
 WINDOWS = ("5", "10", "30", "60")
 MAX_POINTS = 200  # per series per frame
@@ -92,6 +93,22 @@ TABS: dict[str, dict[str, list[tuple[str, str, str, str]]]] = {
 }  # fmt: skip
 #: Every plot, title → series (the tabs flattened).
 PLOTS = {title: series for plots in TABS.values() for title, series in plots.items()}
+#: Suffix of the compared session's roles in the buffers (``leader:b``, ...).
+COMPARE = ":b"
+#: Dash patterns of the series within one session of a compare view (its colour is the stabilizer's).
+DASHES: tuple[list[int], ...] = ([], [6, 3], [2, 2], [8, 2, 2, 2], [1, 3])
+
+
+def compare_specs(series: list[tuple[str, str, str, str]], names: tuple[str, str]) -> list[tuple[str, str, str, str]]:
+    """A plot's series for two sessions side by side: each labelled with its stabilizer,
+    the second session's roles suffixed :data:`COMPARE`; one zero line."""
+    out = []
+    for suffix, name in zip(("", COMPARE), names, strict=True):
+        out += [(f"{name} {label}", f"{role}{suffix}", field, kind) for label, role, field, kind in series
+                if kind != "zero"]  # fmt: skip
+    return out + [s for s in series if s[3] == "zero"]
+
+
 #: Smallest y span drawn, per plot (units of the plot): millimetres stay visible as such.
 MIN_SPAN = {"Tracking (m)": 0.002, "Margins (J)": 0.01, "Follower PC velocity v_Fc (m/s)": 0.01,
             "Leader PC force f_Lc = α·v0 (N)": 0.5, "Loss (%)": 1.0}  # fmt: skip
@@ -115,11 +132,14 @@ class Dashboard:
         rate: Plot update rate, Hz.
         auth: Signs the controls sent (gizmo target, netem requests).
         replay: Recordings by role to play instead of live telemetry (:mod:`dashboard.replay`).
+        compare: A second session to overlay (``teleop demo --compare``): its plots share
+            the axes, one colour per stabilizer, and the network controls reach both proxies.
     """
 
     def __init__(self, session: zenoh.Session | None, keys: Keys, server: viser.ViserServer, token: str | None,
                  rate: float = 25.0, auth: Authenticator | None = None,
-                 replay: dict[str, dict[str, Any]] | None = None) -> None:  # fmt: skip
+                 replay: dict[str, dict[str, Any]] | None = None, compare: Keys | None = None,
+                 names: tuple[str, str] = ("A", "B")) -> None:  # fmt: skip
         self.session, self.keys, self.server, self.token = session, keys, server, token
         self.auth = auth if auth is not None else Authenticator(keys.session)
         self.rate = rate
@@ -137,6 +157,11 @@ class Dashboard:
         self.running = True
         self._frame: dict[str, object] = {}  # per-frame cache of the role windows
         self.player = Replay(self.store, replay) if replay is not None else None
+        self.compare = compare
+        self.names = names
+        self.sessions = [(keys, self.auth)] + ([(compare, Authenticator(compare.session, self.auth.key))]
+                                               if compare is not None else [])  # fmt: skip
+        self.specs = {t: compare_specs(ss, names) if compare is not None else ss for t, ss in PLOTS.items()}
         self._build_gui()
         self._build_scene()
         self.token_alive = None
@@ -145,6 +170,8 @@ class Dashboard:
             session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive, history=True)
             self.target_pub = session.declare_publisher(keys.target())
             self.token_alive = session.liveliness().declare_token(keys.alive("dashboard"))
+            if compare is not None:
+                session.declare_subscriber(compare.telemetry("*"), lambda s: self._on_telemetry(s, COMPARE))
         if self.player is None:
             server.on_client_connect(self._on_connect)
         server.on_client_disconnect(lambda c: self.clients.pop(c.client_id, None))
@@ -152,13 +179,13 @@ class Dashboard:
         self.thread.start()
 
     # ----------------------------------------------------------------- inputs
-    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+    def _on_telemetry(self, sample: zenoh.Sample, suffix: str = "") -> None:
         try:
             msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
             if msg.get("role") == "netem":
-                self.store.add_netem(msg, time.monotonic())
+                self.store.add_netem(msg, time.monotonic(), role="netem" + suffix)
             else:
-                self.store.add_batch(msg, time.monotonic())
+                self.store.add_batch({**msg, "role": f"{msg['role']}{suffix}"}, time.monotonic())
         except Exception:  # foreign or malformed telemetry never stops the dashboard
             return
 
@@ -185,8 +212,8 @@ class Dashboard:
         panel = gui.add_panel()  # the plots: the main surface, docked left
         for tab, plots in TABS.items():
             with panel.add_tab(tab):
-                for title, series in plots.items():
-                    self.plots[title] = self._add_plot(title, series)
+                for title in plots:
+                    self.plots[title] = self._add_plot(title, self.specs[title])
         panel.dock_left()
         panel.set_width(PLOTS_WIDTH)
         gui.main_panel.dock_right()  # view options, status and controls on the right
@@ -224,9 +251,13 @@ class Dashboard:
 
     def _add_plot(self, title: str, series: list[tuple[str, str, str, str]]) -> Any:
         ser = [up.Series(label="t (s)")]
-        for i, (label, _, _, kind) in enumerate(series):
+        per = sum(1 for s in series if s[3] != "zero") // 2  # series per session, compare mode
+        for i, (label, role, _, kind) in enumerate(series):
             if kind == "zero":
                 ser.append(up.Series(label=label, stroke=ZERO, width=1, dash=[4, 4]))
+            elif self.compare is not None:  # one colour per stabilizer, a dash per quantity
+                color = stabilizer_color(self.names[1 if role.endswith(COMPARE) else 0])
+                ser.append(up.Series(label=label, stroke=color, width=1.5, dash=DASHES[(i % per) % len(DASHES)]))
             else:
                 ser.append(up.Series(label=label, stroke=COLORS[i % len(COLORS)], width=1.5))
         if title in MIN_SPAN:  # see span_series
@@ -308,13 +339,15 @@ class Dashboard:
         if not self.allowed(client):
             return
         assert client is not None
-        try:
-            replies = list(self.session.get(f"teleop/{self.keys.session}/netem/config",
-                                            payload=seal_request(self.auth, "netem", {"update": update}),
-                                            timeout=2.0))  # fmt: skip
-        except Exception as e:
-            client.add_notification(title="netem", body=str(e), color="red", auto_close_seconds=4.0)
-            return
+        replies = []
+        for keys, auth in self.sessions:  # compare mode: both proxies get the same settings
+            try:
+                replies += list(self.session.get(f"teleop/{keys.session}/netem/config",
+                                                 payload=seal_request(auth, "netem", {"update": update}),
+                                                 timeout=2.0))  # fmt: skip
+            except Exception as e:
+                client.add_notification(title="netem", body=str(e), color="red", auto_close_seconds=4.0)
+                return
         if not replies:
             client.add_notification(title="No netem proxy", body="Is teleop netem running in this session?",
                                     color="yellow", auto_close_seconds=4.0)  # fmt: skip
@@ -468,7 +501,7 @@ class Dashboard:
         now = time.monotonic()
         start = now - self.window
         frames = {}
-        for title, series in PLOTS.items():
+        for title, series in self.specs.items():
             base_t = None
             cols = []
             for _label, role, name, kind in series:
@@ -588,6 +621,11 @@ class Dashboard:
             self.token_alive.undeclare()
 
 
+def stabilizer_color(name: str) -> str:
+    """The plot colour of a stabilizer, as in the study figures (:data:`teleop.stabilizers.COLORS`)."""
+    return STABILIZER_COLORS.get(name, "#17becf")
+
+
 def _interp(t_out: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
     if len(t) == 0:
         return np.full(len(t_out), np.nan)
@@ -612,6 +650,9 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
     add_zenoh_args(p, listen=False)
     add_key_args(p)
+    p.add_argument("--compare", metavar="SESSION",
+                   help="overlay a second session (teleop demo --compare); controls reach both")  # fmt: skip
+    p.add_argument("--names", metavar="A,B", help="legend names of the two sessions (default: their stabilizers)")
     p.add_argument("--replay", nargs="+", metavar="PATH",
                    help="play recordings instead of live telemetry: --record files or a directory with "
                    "leader.rec / follower.rec (no Zenoh)")  # fmt: skip
@@ -642,8 +683,12 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         except OSError as e:
             raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
         server.gui.set_panel_label(f"teleop {args.session}")
+        names = tuple(args.names.split(",")) if args.names else (args.session, args.compare or "")
+        if len(names) != 2:
+            raise ConfigError(f"--names {args.names}: give two names, A,B")
         dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth,
-                         replay=replay)  # fmt: skip
+                         replay=replay, compare=Keys(args.compare) if args.compare else None,
+                         names=names)  # type: ignore[arg-type]  # fmt: skip
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf

@@ -78,12 +78,12 @@ class Store:
         t = np.asarray(samples["t"], dtype=float).reshape(-1)
         times = now - (t[-1] - t)
         values = {k: np.asarray(v, dtype=float).reshape(len(t), -1) for k, v in samples.items() if k != "t"}
-        self.ring(role).add(times, {**values, **derived(role, values)})
+        self.ring(role).add(times, {**values, **derived(role.split(":")[0], values)})
         with self.lock:
             self.meta[role] = {k: v for k, v in msg.items() if k != "samples"}
 
-    def add_netem(self, msg: dict[str, object], now: float) -> None:
-        """Store one netem statistics message received at ``now`` (s)."""
+    def add_netem(self, msg: dict[str, object], now: float, role: str = "netem") -> None:
+        """Store one netem statistics message received at ``now`` (s), as ``role``."""
         snap = msg["netem"]
         assert isinstance(snap, dict)
         stats = snap["stats"]
@@ -93,9 +93,9 @@ class Store:
             for key in ("configured_delay_s", "applied_delay_mean_s", "loss_rate", "queue"):
                 v = s.get(key)
                 vals[f"{d}_{key}"] = np.array([[np.nan if v is None else float(v)]])
-        self.ring("netem").add(np.array([now]), {**vals, **derived("netem", vals)})
+        self.ring(role).add(np.array([now]), {**vals, **derived("netem", vals)})
         with self.lock:
-            self.meta["netem"] = {"settings": snap.get("settings"), "stats": stats}
+            self.meta[role] = {"settings": snap.get("settings"), "stats": stats}
 
 
 def derived(role: str, v: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

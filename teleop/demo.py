@@ -21,8 +21,12 @@ from pathlib import Path
 from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key
 from teleop.config import ConfigError
 from teleop.launch import spawn, terminate
+from teleop.link import DEFAULT_PORTS
 from teleop.signals import stop_on_signals
+from teleop.stabilizers import REGISTRY
 
+#: Port offset of the second pair's endpoints in ``--compare`` (7457–7459).
+COMPARE_PORT_OFFSET = 10
 #: The demo's network: the paper's hardware-experiment delay each way.
 DEMO_NETEM = [
     "--set", "l2f.delay.kind=sine", "--set", "l2f.delay.base=0.1", "--set", "l2f.delay.amplitude=0.02",
@@ -33,6 +37,9 @@ DEMO_NETEM = [
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--session", default="demo", help="session name")
     p.add_argument("--stabilizer", default="tbps2", help="stabilizer of both halves")
+    p.add_argument("--compare", metavar="A,B",
+                   help="two stabilizers side by side: two leader/follower pairs, the same operator script, two "
+                   "proxies with the same settings and seed, one dashboard overlaying both")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="scenario YAML for leader and follower")
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
@@ -74,13 +81,36 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = ["--config", args.config] if args.config else []
     net = ["--config", args.netem] if args.netem else DEMO_NETEM
     dash = ["--port", str(args.port), "--host", args.host] + (["--token", args.token] if args.token else [])
-    side = [*s, *cfg, "--stabilizer", args.stabilizer, "--link", "proxy", "--quiet"]
-    specs = [
-        ("leader", ["leader", *side, *rec["leader"]]),
-        ("follower", ["follower", *side, *rec["follower"]]),
-        ("netem", ["netem", *s, *net, "--quiet"]),
-        ("dashboard", ["dashboard", *s, *dash]),
-    ]
+    stabs = [args.stabilizer]
+    if args.compare is not None:
+        stabs = [x.strip() for x in args.compare.split(",")]
+        if len(stabs) != 2 or any(x not in REGISTRY for x in stabs) or stabs[0] == stabs[1]:
+            raise ConfigError(f"--compare {args.compare}: give two different stabilizers of {sorted(REGISTRY)}")
+        if args.record is not None:
+            raise ConfigError("--record: not with --compare (record each pair with teleop study)")
+    specs = []
+    for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
+        sess = args.session if i == 0 else f"{args.session}-b"
+        s_i = ["--session", sess]
+        ep: dict[str, list[str]] = {"leader": [], "follower": [], "netem": []}
+        if i == 1:
+            lp, fp, np_ = (DEFAULT_PORTS[r] + COMPARE_PORT_OFFSET for r in ("leader", "follower", "netem"))
+            ep = {"leader": ["--listen", f"tcp/127.0.0.1:{lp}"],
+                  "follower": ["--listen", f"tcp/127.0.0.1:{fp}", "--connect", f"tcp/127.0.0.1:{lp}"],
+                  "netem": ["--listen", f"tcp/127.0.0.1:{np_}", "--connect", f"tcp/127.0.0.1:{lp}",
+                            "--connect", f"tcp/127.0.0.1:{fp}"]}  # fmt: skip
+        side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet"]
+        tag = "" if i == 0 else "-b"
+        specs += [
+            (f"leader{tag}", ["leader", *side, *ep["leader"], *rec["leader"]]),
+            (f"follower{tag}", ["follower", *side, *ep["follower"], *rec["follower"]]),
+            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *ep["netem"], "--quiet"]),
+        ]
+    if len(stabs) == 2:
+        every = [f"tcp/127.0.0.1:{p + off}" for off in (0, COMPARE_PORT_OFFSET) for p in DEFAULT_PORTS.values()]
+        dash += [a for e in every for a in ("--connect", e)]
+        dash += ["--compare", f"{args.session}-b", "--names", ",".join(stabs)]
+    specs.append(("dashboard", ["dashboard", *s, *dash]))
     # One session key per run (unless the user gave one): every packet, gizmo target and
     # netem request of the demo is authenticated, with nothing to set up.
     env = dict(os.environ)
@@ -95,7 +125,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for name, a in specs:
             procs[name] = spawn(a, env=env, die_with_parent=True)
         url = f"http://{args.host}:{args.port}/"
-        print(f"teleop demo: session {args.session!r}, {args.stabilizer}, delay 100 + 20 sin(t) ms each way")
+        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, delay 100 + 20 sin(t) ms each way")
         answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
         note = "" if answered else " (not answering yet)"
         print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)

@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from teleop.report import REPORT_METRICS, Table, stars, wilcoxon_p
+from teleop.stabilizers import COLORS
 
 #: Metrics in metres, clipped for drawing when a trial diverged.
 POSITION_METRICS = ("drift_mean_m", "tracking_error_mean_m")
@@ -33,20 +34,10 @@ POSITION_METRICS = ("drift_mean_m", "tracking_error_mean_m")
 FORMATS = ("png", "svg")
 #: Pixel density of the PNGs.
 DPI = 110
-#: Stable colour per stabilizer.
-COLORS = {
-    "tbps2": "#d62728",
-    "tdpa": "#7f7f7f",
-    "tdpa-cf": "#1f77b4",
-    "tdpa-ps": "#2ca02c",
-    "tdpa-eng": "#9467bd",
-    "tdpa-rad": "#ff7f0e",
-    "none": "#8c564b",
-}
 
 
 def color(name: str) -> str:
-    """The plot colour of a stabilizer (one per registry name)."""
+    """The plot colour of a stabilizer (:data:`teleop.stabilizers.COLORS`)."""
     return COLORS.get(name, "#17becf")
 
 

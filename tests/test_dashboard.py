@@ -360,7 +360,54 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         want = float(L["x0"][::10, 0][t <= 2.0 + 1e-9][-1])
         poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] == want, 20, "the window ending at 2 s")
         held = plot(page, "Position")
+        if os.environ.get("TELEOP_SCREENSHOTS"):
+            page.screenshot(path=str(ROOT / "docs" / "dashboard-replay.png"))
         time.sleep(1.0)
         assert plot(page, "Position")["series"]["leader x0"] == held["series"]["leader x0"]  # paused: held
     finally:
         stop(dash)
+
+
+def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(tmp_path: Path,
+                                                                                browser: Any) -> None:  # fmt: skip
+    """``teleop demo --compare tbps2,tdpa-cf``: two pairs, two proxies; each plot shows both
+    stabilizers (one colour each), and a network control changes both proxies."""
+    from teleop.auth import load_key, write_key_file
+
+    key_file = write_key_file(tmp_path / "cmp.key")
+    port = free_port()
+    name = f"cmp{os.getpid()}"
+    demo = subprocess.Popen([*command(), "demo", "--compare", "tbps2,tdpa-cf", "--session", name, "--port", str(port),
+                             "--key-file", str(key_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    eps = [f"tcp/127.0.0.1:{p}" for p in (7447, 7448, 7449, 7457, 7458, 7459)]
+    try:
+        page = open_page(browser, f"http://127.0.0.1:{port}/")
+        margins = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50
+                       and max(p["series"]["tdpa-cf leader margin"]) > 0 and p, 40, "both pairs plotted")  # fmt: skip
+        assert max(margins["series"]["tbps2 leader margin"]) > 0
+        colors = page.evaluate(f"""() => ({UPLOTS})().find(c => c.root.textContent.startsWith("Margins"))
+                                         .series.slice(1).map(s => [s.label, s._stroke || s.stroke()])""")  # fmt: skip
+        stroke = {label: c for label, c in colors}
+        assert stroke["tbps2 leader margin"] == stroke["tbps2 follower margin"] != stroke["tdpa-cf leader margin"]
+        if os.environ.get("TELEOP_SCREENSHOTS"):
+            show_tab(page, "Motion")
+            time.sleep(2.0)
+            page.screenshot(path=str(ROOT / "docs" / "dashboard-compare.png"))
+            show_tab(page, "Stabilizer")
+        set_number(page, "l2f delay (ms)", 150)
+        key = load_key(str(key_file))
+        with zenoh.open(zenoh_config((), eps)) as z:
+
+            def base(session: str) -> float | None:
+                req = seal_request(Authenticator(session, key), "netem", {})  # type: ignore[arg-type]
+                for r in z.get(f"teleop/{session}/netem/config", payload=req, timeout=2.0):
+                    if r.ok is not None:
+                        return float(json.loads(r.ok.payload.to_bytes())["settings"]["l2f"]["delay"]["base"])
+                return None
+
+            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 30, "both proxies at 150 ms")
+    finally:
+        demo.send_signal(2)
+        _, err = demo.communicate(timeout=30)
+    assert demo.returncode == 0, err

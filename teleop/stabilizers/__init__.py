@@ -20,6 +20,16 @@ from teleop.stabilizers.base import (
     Stabilizer,
 )
 
+#: One plot colour per stabilizer, shared by the study figures and the dashboard.
+COLORS = {
+    "tbps2": "#d62728",
+    "tdpa": "#7f7f7f",
+    "tdpa-cf": "#1f77b4",
+    "tdpa-ps": "#2ca02c",
+    "tdpa-eng": "#9467bd",
+    "tdpa-rad": "#ff7f0e",
+    "none": "#8c564b",
+}
 REGISTRY: dict[str, Stabilizer] = {
     m.STABILIZER.name: m.STABILIZER for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
 }
