@@ -570,7 +570,7 @@ class Dashboard:
     def _update_text(self, start: float) -> None:
         meta = dict(self.store.meta)
         lines = [
-            "| process | alive | stabilizer | rate | ticks | p99 lateness | rx / lost / bad |",
+            "| process | alive | stabilizer | rate | ticks | p99 lateness | rx / lost / late / dup / bad |",
             "|---|---|---|---|---|---|---|",
         ]
         for role in ("leader", "follower", "netem", "dashboard"):
@@ -579,7 +579,8 @@ class Dashboard:
             link = m.get("link") or {}
             rate = f"{1 / m['dt']:.0f} Hz" if m.get("dt") else ""
             p99 = f"{loop['lateness_p99_s'] * 1e3:.2f} ms" if "lateness_p99_s" in loop else ""
-            lk = f"{link.get('accepted', '')} / {link.get('lost', '')} / {link.get('malformed', '')}" if link else ""
+            counts = ("accepted", "lost", "stale", "duplicate", "malformed")
+            lk = " / ".join(str(link.get(c, "")) for c in counts) if link else ""
             lines.append(f"| {role} | {'yes' if self.alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
                          f"| {m.get('ticks', '')} | {p99} | {lk} |")  # fmt: skip
         lines.append(f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
