@@ -488,7 +488,9 @@ class Dashboard:
         vals = vals[np.isfinite(vals)]
         mid = float((vals.min() + vals.max()) / 2) if len(vals) else 0.0
         out = np.full(len(ys[0]), mid)
-        out[0], out[-1] = mid - span / 2, mid + span / 2
+        i = len(out) // 2  # mid-window: always inside the x range uPlot ranges y over
+        out[i] = mid - span / 2
+        out[min(i + 1, len(out) - 1)] = mid + span / 2 if len(out) > 1 else mid
         return out
 
     def update(self) -> None:
