@@ -32,7 +32,7 @@ import viser.uplot as up
 import zenoh
 
 from dashboard.buffers import Store
-from dashboard.replay import Replay, recordings
+from dashboard.replay import Replay, recordings, stabilizer_of
 from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
@@ -131,14 +131,15 @@ class Dashboard:
         token: Control token (None: controls open, which ``--host`` forbids when public).
         rate: Plot update rate, Hz.
         auth: Signs the controls sent (gizmo target, netem requests).
-        replay: Recordings by role to play instead of live telemetry (:mod:`dashboard.replay`).
+        replay: One or two recorded sessions to play instead of live telemetry
+            (:mod:`dashboard.replay`); two are overlaid as in compare mode.
         compare: A second session to overlay (``teleop demo --compare``): its plots share
             the axes, one colour per stabilizer, and the network controls reach both proxies.
     """
 
     def __init__(self, session: zenoh.Session | None, keys: Keys, server: viser.ViserServer, token: str | None,
                  rate: float = 25.0, auth: Authenticator | None = None,
-                 replay: dict[str, dict[str, Any]] | None = None, compare: Keys | None = None,
+                 replay: list[dict[str, dict[str, Any]]] | None = None, compare: Keys | None = None,
                  names: tuple[str, str] = ("A", "B")) -> None:  # fmt: skip
         self.session, self.keys, self.server, self.token = session, keys, server, token
         self.auth = auth if auth is not None else Authenticator(keys.session)
@@ -156,12 +157,13 @@ class Dashboard:
         self.drift_alert = 0.05
         self.running = True
         self._frame: dict[str, object] = {}  # per-frame cache of the role windows
-        self.player = Replay(self.store, replay) if replay is not None else None
+        self.player = Replay(self.store, replay, COMPARE) if replay is not None else None
         self.compare = compare
+        self.compared = compare is not None or (replay is not None and len(replay) == 2)
         self.names = names
         self.sessions = [(keys, self.auth)] + ([(compare, Authenticator(compare.session, self.auth.key))]
                                                if compare is not None else [])  # fmt: skip
-        self.specs = {t: compare_specs(ss, names) if compare is not None else ss for t, ss in PLOTS.items()}
+        self.specs = {t: compare_specs(ss, names) if self.compared else ss for t, ss in PLOTS.items()}
         self._build_gui()
         self._build_scene()
         self.token_alive = None
@@ -255,7 +257,7 @@ class Dashboard:
         for i, (label, role, _, kind) in enumerate(series):
             if kind == "zero":
                 ser.append(up.Series(label=label, stroke=ZERO, width=1, dash=[4, 4]))
-            elif self.compare is not None:  # one colour per stabilizer, a dash per quantity
+            elif self.compared:  # one colour per stabilizer, a dash per quantity
                 color = stabilizer_color(self.names[1 if role.endswith(COMPARE) else 0])
                 ser.append(up.Series(label=label, stroke=color, width=1.5, dash=DASHES[(i % per) % len(DASHES)]))
             else:
@@ -657,8 +659,8 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
                    help="overlay a second session (teleop demo --compare); controls reach both")  # fmt: skip
     p.add_argument("--names", metavar="A,B", help="legend names of the two sessions (default: their stabilizers)")
     p.add_argument("--replay", nargs="+", metavar="PATH",
-                   help="play recordings instead of live telemetry: --record files or a directory with "
-                   "leader.rec / follower.rec (no Zenoh)")  # fmt: skip
+                   help="play recordings instead of live telemetry (no Zenoh): --record files, or a directory "
+                   "with leader.rec / follower.rec; two directories are overlaid to compare")  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
@@ -686,7 +688,14 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         except OSError as e:
             raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
         server.gui.set_panel_label(f"teleop {args.session}")
-        names = tuple(args.names.split(",")) if args.names else (args.session, args.compare or "")
+        if args.names:
+            names = tuple(args.names.split(","))
+        elif replay is not None:
+            names = tuple(stabilizer_of(r) for r in replay) + ("",) * (2 - len(replay))
+            if len(replay) == 2 and names[0] == names[1]:
+                names = (f"{names[0]} (1)", f"{names[1]} (2)")
+        else:
+            names = (args.session, args.compare or "")
         if len(names) != 2:
             raise ConfigError(f"--names {args.names}: give two names, A,B")
         dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth,

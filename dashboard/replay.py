@@ -6,7 +6,8 @@ files, or a directory holding ``leader.rec`` / ``follower.rec``, as ``teleop stu
 rate, into the dashboard's ring buffers at ``speed`` × real time from a playback cursor.
 Pausing stops the feed (the plots hold); seeking refills the window that ends at the new
 cursor. Time is the recordings' ``wall`` clock (one machine's monotonic clock), counted
-from the earliest first row.
+from each session's earliest first row; two sessions (two directories) are replayed
+side by side, as ``teleop demo --compare`` shows them live.
 """
 
 from __future__ import annotations
@@ -31,25 +32,37 @@ STEP = 0.02
 HISTORY = 60.0
 
 
-def recordings(paths: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """The recordings named by ``paths`` (files, or directories with ``leader.rec`` /
-    ``follower.rec``), by role (from each file's header).
+def recordings(paths: Sequence[str]) -> list[dict[str, dict[str, Any]]]:
+    """The sessions named by ``paths``: each directory (with ``leader.rec`` /
+    ``follower.rec``) is one session, loose recording files together form one; at most
+    two sessions (two to compare). Each session is its recordings by role (from each
+    file's header).
 
     Raises:
-        ConfigError: a path that does not exist, is not a recording, or repeats a role.
+        ConfigError: a path that does not exist, is not a recording, repeats a role
+            within a session, or more than two sessions.
     """
-    files: list[Path] = []
+    groups: list[list[Path]] = []
+    loose: list[Path] = []
     for raw in paths:
         p = Path(raw)
         if p.is_dir():
             found = [p / f"{r}.rec" for r in ("leader", "follower") if (p / f"{r}.rec").is_file()]
             if not found:
                 raise ConfigError(f"--replay {p}: no leader.rec or follower.rec in the directory")
-            files += found
+            groups.append(found)
         elif p.is_file():
-            files.append(p)
+            loose.append(p)
         else:
             raise ConfigError(f"--replay {p}: no such file or directory")
+    if loose:
+        groups.append(loose)
+    if len(groups) > 2:
+        raise ConfigError(f"--replay: {len(groups)} sessions given, at most two (to compare)")
+    return [_session(g) for g in groups]
+
+
+def _session(files: list[Path]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for f in files:
         try:
@@ -60,11 +73,20 @@ def recordings(paths: Sequence[str]) -> dict[str, dict[str, Any]]:
         if role not in ("leader", "follower"):
             raise ConfigError(f"--replay {f}: role {role!r} is not leader or follower")
         if role in out:
-            raise ConfigError(f"--replay {f}: a second {role} recording (one session at a time)")
+            raise ConfigError(f"--replay {f}: a second {role} recording in one session")
         if len(rec["wall"]) < 2:
             raise ConfigError(f"--replay {f}: fewer than two rows")
         out[role] = rec
     return out
+
+
+def stabilizer_of(session: dict[str, dict[str, Any]]) -> str:
+    """The stabilizer a recorded session ran (from its recordings' configuration)."""
+    for rec in session.values():
+        name = rec["meta"].get("config", {}).get("stabilizer", {}).get("name")
+        if name:
+            return str(name)
+    return "?"
 
 
 class Replay:
@@ -72,24 +94,20 @@ class Replay:
 
     Args:
         store: The dashboard's buffers.
-        recs: Recordings by role (:func:`recordings`).
+        sessions: One or two recorded sessions (:func:`recordings`); the second's roles
+            are stored with ``suffix`` (compare), each session timed from its own start.
+        suffix: Role suffix of the second session.
     """
 
-    def __init__(self, store: Store, recs: dict[str, dict[str, Any]]) -> None:
+    def __init__(self, store: Store, sessions: list[dict[str, dict[str, Any]]], suffix: str = ":b") -> None:
         self.store = store
-        self.t0 = min(float(r["wall"][0]) for r in recs.values())
-        self.duration = max(float(r["wall"][-1]) for r in recs.values()) - self.t0
+        self.duration = 0.0
         self.roles: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, Any]]] = {}
-        for role, r in recs.items():
-            every = max(1, round(1.0 / (RATE * float(np.median(np.diff(r["t"]))))))
-            names = [k for k, v in r.items() if isinstance(v, np.ndarray) and k not in ("t", "wall")]
-            t = np.asarray(r["wall"][::every], float) - self.t0
-            cfg = r["meta"].get("config", {})
-            meta = {"role": role, "stabilizer": cfg.get("stabilizer", {}).get("name", ""), "replay": True,
-                    "dt": float(np.median(np.diff(r["t"]))), "dof": int(cfg.get("dof", 1))}  # fmt: skip
-            if role == "follower":
-                meta["environment"] = cfg.get("follower", {}).get("environment", {})
-            self.roles[role] = (t, {k: np.asarray(r[k][::every], float) for k in names}, meta)
+        for j, recs in enumerate(sessions):
+            t0 = min(float(r["wall"][0]) for r in recs.values())
+            self.duration = max(self.duration, max(float(r["wall"][-1]) for r in recs.values()) - t0)
+            for role, r in recs.items():
+                self._add(role + (suffix if j else ""), r, t0)
         self.cursor = 0.0
         self.speed = 1.0
         self.playing = True
@@ -98,6 +116,18 @@ class Replay:
         self.thread = threading.Thread(target=self._loop, name="dashboard-replay", daemon=True)
         self.seek(0.0)
         self.thread.start()
+
+    def _add(self, role: str, r: dict[str, Any], t0: float) -> None:
+        """One recording, decimated to :data:`RATE`, timed from ``t0`` (s), as ``role``."""
+        every = max(1, round(1.0 / (RATE * float(np.median(np.diff(r["t"]))))))
+        names = [k for k, v in r.items() if isinstance(v, np.ndarray) and k not in ("t", "wall")]
+        t = np.asarray(r["wall"][::every], float) - t0
+        cfg = r["meta"].get("config", {})
+        meta = {"role": role, "stabilizer": cfg.get("stabilizer", {}).get("name", ""), "replay": True,
+                "dt": float(np.median(np.diff(r["t"]))), "dof": int(cfg.get("dof", 1))}  # fmt: skip
+        if role == "follower":
+            meta["environment"] = cfg.get("follower", {}).get("environment", {})
+        self.roles[role] = (t, {k: np.asarray(r[k][::every], float) for k in names}, meta)
 
     def seek(self, cursor: float) -> None:
         """Move the cursor to ``cursor`` s (clamped to the recordings) and refill the window

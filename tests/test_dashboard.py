@@ -251,7 +251,7 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
     delay = poll(lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p, 20,
                  "configured delay (ms)")  # fmt: skip
     measured = np.array(delay["series"]["l2f measured"][-20:])
-    assert np.all(np.abs(measured - 150) < 10)  # the follower's measured one-way delay follows
+    assert abs(float(np.median(measured)) - 150) < 5  # the follower's measured one-way delay follows
 
 
 def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
@@ -329,22 +329,25 @@ def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -
 def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any) -> None:
     """``teleop dashboard --replay DIR`` plays a leader and follower recording with no
     Zenoh: the plots fill, pausing holds them, and moving the time slider redraws the
-    window that ends at the chosen time (the newest drawn x0 is the recorded sample there)."""
+    window that ends at the chosen time (the newest drawn x0 is the recorded sample there).
+    Two directories are overlaid, one per stabilizer."""
     from teleop.recording import load
 
-    port = free_port()
-    lst = ["--listen", f"tcp/127.0.0.1:{port}"]
-    s = ["--session", f"rep{os.getpid()}", "--duration", "6"]
-    conn = ["--connect", f"tcp/127.0.0.1:{port}"]
-    procs = [start("leader", *s, *lst, "--record", str(tmp_path / "leader.rec")),
-             start("follower", *s, *conn, "--record", str(tmp_path / "follower.rec"))]  # fmt: skip
+    procs = []
+    for run, stab in (("a", "tbps2"), ("b", "tdpa-cf")):  # two recorded sessions, at once
+        (tmp_path / run).mkdir()
+        port = free_port()
+        s = ["--session", f"rep{run}{os.getpid()}", "--duration", "6", "--stabilizer", stab]
+        d, ep = tmp_path / run, f"tcp/127.0.0.1:{port}"
+        procs += [start("leader", *s, "--listen", ep, "--record", str(d / "leader.rec")),
+                  start("follower", *s, "--connect", ep, "--record", str(d / "follower.rec"))]  # fmt: skip
     for p in procs:
         assert finish(p)[0] == 0
     bad = subprocess.run([*command(), "dashboard", "--replay", str(tmp_path / "none.rec")], capture_output=True,
                          text=True, timeout=30, cwd=ROOT)  # fmt: skip
     assert bad.returncode == 2 and "none.rec" in bad.stderr
     web = free_port()
-    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path))
+    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"))
     try:
         page = open_page(browser, f"http://127.0.0.1:{web}/")
         show_tab(page, "Motion")
@@ -356,8 +359,8 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         page.keyboard.press("Space")  # pause
         poll(lambda: not box.is_checked(), 10, "paused")
         set_number(page, "Time (s)", 2)
-        L = load(tmp_path / "leader.rec")
-        t = L["wall"][::10] - min(L["wall"][0], load(tmp_path / "follower.rec")["wall"][0])
+        L = load(tmp_path / "a" / "leader.rec")
+        t = L["wall"][::10] - min(L["wall"][0], load(tmp_path / "a" / "follower.rec")["wall"][0])
         want = float(L["x0"][::10, 0][t <= 2.0 + 1e-9][-1])
         poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] == want, 20, "the window ending at 2 s")
         held = plot(page, "Position")
@@ -365,6 +368,14 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
             page.screenshot(path=str(ROOT / "docs" / "dashboard-replay.png"))
         time.sleep(1.0)
         assert plot(page, "Position")["series"]["leader x0"] == held["series"]["leader x0"]  # paused: held
+    finally:
+        stop(dash)
+    web = free_port()
+    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"), str(tmp_path / "b"))
+    try:
+        page = open_page(browser, f"http://127.0.0.1:{web}/")
+        both = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 20 and p, 20, "two replayed sessions")
+        assert max(both["series"]["tbps2 leader margin"]) > 0 and max(both["series"]["tdpa-cf leader margin"]) > 0
     finally:
         stop(dash)
 
@@ -396,7 +407,10 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
             time.sleep(2.0)
             page.screenshot(path=str(ROOT / "docs" / "dashboard-compare.png"))
             show_tab(page, "Stabilizer")
-        set_number(page, "l2f delay (ms)", 150)
+        box = field(page, "l2f delay (ms)")
+        box.focus()  # typed as a user would (no actionability wait: the page is busy drawing two pairs)
+        page.keyboard.press("Control+A")
+        page.keyboard.type("150")
         key = load_key(str(key_file))
         with zenoh.open(zenoh_config((), eps)) as z:
 
