@@ -205,11 +205,16 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
             time.sleep(1.0)
             slug = tab.lower().replace(" & ", "-").replace(" ", "-")
             page.screenshot(path=str(ROOT / "docs" / f"dashboard-{slug}.png"))
-    show_tab(page, "Motion")  # remounted: wait for its first frame of data, then read its y range
-    poll(lambda: (p := plot(page, "Tracking")) and len(p["x"]) > 50, 20, "tracking data")
-    y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
-                                  return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
-    assert y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12
+    show_tab(page, "Motion")  # remounted: its scales follow its data on a later animation frame
+
+    def span() -> float | None:
+        if not ((p := plot(page, "Tracking")) and len(p["x"]) > 50):
+            return None
+        y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
+                                      return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
+        return y[1] - y[0] if y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12 else None
+
+    poll(span, 20, "the tracking plot drawn over at least its minimum span")
 
 
 def visible_box(page: Any, title: str) -> dict[str, float] | None:
