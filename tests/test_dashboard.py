@@ -401,7 +401,8 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
     try:
         page = open_page(browser, f"http://127.0.0.1:{port}/")
         margins = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50
-                       and max(p["series"]["tdpa-cf leader margin"]) > 0 and p, 40, "both pairs plotted")  # fmt: skip
+                       and max(p["series"]["tdpa-cf leader margin"]) > 0 and p, 120,
+                       "both pairs plotted (seven processes start on two cores)")  # fmt: skip
         assert max(margins["series"]["tbps2 leader margin"]) > 0
         colors = page.evaluate(f"""() => ({UPLOTS})().find(c => c.root.textContent.startsWith("Margins"))
                                          .series.slice(1).map(s => [s.label, s._stroke || s.stroke()])""")  # fmt: skip
