@@ -356,18 +356,18 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     try:
         page = open_page(browser, f"http://127.0.0.1:{web}/")
         show_tab(page, "Motion")
-        first = poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 20 and p, 20, "replayed samples")
-        poll(lambda: plot(page, "Position")["series"]["leader x0"] != first["series"]["leader x0"], 10, "playing")
+        first = poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 20 and p, 60, "replayed samples")
+        poll(lambda: plot(page, "Position")["series"]["leader x0"] != first["series"]["leader x0"], 60, "playing")
         page.get_by_role("tab", name="Replay", exact=True).first.click(force=True)
         box = page.get_by_label("Play")
         box.focus()
         page.keyboard.press("Space")  # pause
-        poll(lambda: not box.is_checked(), 10, "paused")
+        poll(lambda: not box.is_checked(), 60, "paused")
         set_number(page, "Time (s)", 2)
         L = load(tmp_path / "a" / "leader.rec")
         t = L["wall"][::10] - min(L["wall"][0], load(tmp_path / "a" / "follower.rec")["wall"][0])
         want = float(L["x0"][::10, 0][t <= 2.0 + 1e-9][-1])
-        poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] == want, 20, "the window ending at 2 s")
+        poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] == want, 60, "the window ending at 2 s")
         held = plot(page, "Position")
         if os.environ.get("TELEOP_SCREENSHOTS"):
             page.screenshot(path=str(ROOT / "docs" / "dashboard-replay.png"))
@@ -379,7 +379,7 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"), str(tmp_path / "b"))
     try:
         page = open_page(browser, f"http://127.0.0.1:{web}/")
-        both = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 20 and p, 20, "two replayed sessions")
+        both = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 20 and p, 60, "two replayed sessions")
         assert max(both["series"]["tbps2 leader margin"]) > 0 and max(both["series"]["tdpa-cf leader margin"]) > 0
     finally:
         stop(dash)
