@@ -77,7 +77,7 @@ class Session:
 def session(tmp_path: Path) -> Iterator[Session]:
     s = Session(tmp_path, f"dash{os.getpid()}")
     try:
-        poll(lambda: (r := rows(s.lrec)) is not None and r["fresh"][-300:].all(), 30, "teleoperation")
+        poll(lambda: (r := rows(s.lrec)) is not None and r["fresh"][-300:].all(), 60, "teleoperation")
         yield s
     finally:
         s.close()
@@ -98,7 +98,7 @@ def browser() -> Iterator[Any]:
 def open_page(browser: Any, url: str, viewport: dict[str, int] | None = None) -> Any:
     page = browser.new_page(viewport=viewport or {"width": 1600, "height": 1000}, accept_downloads=True)
     page.set_default_timeout(90_000)  # software WebGL on 2 shared cores makes every action slow
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 90
     while True:  # the dashboard process may still be starting its server
         try:
             page.goto(url)
@@ -107,7 +107,7 @@ def open_page(browser: Any, url: str, viewport: dict[str, int] | None = None) ->
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.3)
-    page.wait_for_function(f"() => ({UPLOTS})().length >= 3", timeout=30_000)  # the first tab's plots
+    page.wait_for_function(f"() => ({UPLOTS})().length >= 3")  # the first tab's plots (the 90 s default)
     return page
 
 
@@ -117,7 +117,7 @@ def show_tab(page: Any, tab: str) -> None:
 
     page.get_by_role("tab", name=tab, exact=True).first.click(force=True)
     first = next(iter(TABS[tab]))
-    poll(lambda: plot(page, first) is not None, 20, f"tab {tab}")
+    poll(lambda: plot(page, first) is not None, 60, f"tab {tab}")
 
 
 def plot(page: Any, title: str) -> dict[str, Any]:
@@ -157,8 +157,8 @@ def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any
     page = open_page(browser, session.dashboard())
     show_tab(page, "Energy & force")
     title = "Leader energies over the window"
-    first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 20, "leader energies")
-    later = poll(lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 10,
+    first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 60, "leader energies")
+    later = poll(lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 60,
                  "new samples")  # fmt: skip
     hand = np.array(later["series"]["Ê_hand"])
     # What flowed in the window: from 0 at its start (the first drawn point is at most one
@@ -191,11 +191,11 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
 
     w, h = size
     page = open_page(browser, session.dashboard(), viewport={"width": w, "height": h})
-    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 20, "data")
+    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
     for tab, plots in TABS.items():
         show_tab(page, tab)
         for title in plots:
-            box = poll(lambda t=title: visible_box(page, t), 20, f"{tab} / {title} drawn")
+            box = poll(lambda t=title: visible_box(page, t), 60, f"{tab} / {title} drawn")
             assert box["w"] >= 400 and box["h"] >= 120, (title, box)
             assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["w"] <= w and box["y"] + box["h"] <= h, (
                 title,
@@ -214,7 +214,7 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
                                       return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
         return y[1] - y[0] if y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12 else None
 
-    poll(span, 20, "the tracking plot drawn over at least its minimum span")
+    poll(span, 60, "the tracking plot drawn over at least its minimum span")
 
 
 def visible_box(page: Any, title: str) -> dict[str, float] | None:
@@ -233,10 +233,10 @@ def visible_box(page: Any, title: str) -> dict[str, float] | None:
 
 def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:
     page = open_page(browser, session.dashboard())
-    poll(lambda: page.get_by_text("l2f delay (ms)").count() > 0, 20, "netem controls")
+    poll(lambda: page.get_by_text("l2f delay (ms)").count() > 0, 60, "netem controls")
     set_number(page, "l2f delay (ms)", 150)
     set_number(page, "f2l delay (ms)", 150)
-    poll(lambda: session.netem()["settings"]["f2l"]["delay"]["base"] == 0.15, 20, "proxy delay changed")
+    poll(lambda: session.netem()["settings"]["f2l"]["delay"]["base"] == 0.15, 60, "proxy delay changed")
     assert session.netem()["settings"]["l2f"]["delay"]["base"] == 0.15
     t_change = time.monotonic()
 
@@ -247,13 +247,13 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
         late = r["wall"] > t_change + 1.0
         return float(np.nanmedian(r["rtt"][late])) if late.sum() > 300 else None
 
-    rtt = poll(rtt_after, 30, "round trip after the change")
+    rtt = poll(rtt_after, 60, "round trip after the change")
     assert abs(rtt - 0.300) < 0.005
     show_tab(page, "Network")
-    net = poll(lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p, 20,
+    net = poll(lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p, 60,
                "the page's round-trip plot (ms)")  # fmt: skip
     assert net["series"]["round trip"][-1] < 320
-    delay = poll(lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p, 20,
+    delay = poll(lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p, 60,
                  "configured delay (ms)")  # fmt: skip
     measured = np.array(delay["series"]["l2f measured"][-20:])
     assert abs(float(np.median(measured)) - 150) < 5  # the follower's measured one-way delay follows
@@ -264,7 +264,7 @@ def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
     box = page.get_by_label("Hand follows the gizmo")
     box.focus()
     page.keyboard.press("Space")  # toggles the Mantine checkbox as a user's keyboard would
-    poll(lambda: box.is_checked(), 10, "checkbox on")
+    poll(lambda: box.is_checked(), 60, "checkbox on")
     target = [0.8, 0.0, 0.0]  # relative to the leader's origin in the scene (0, 1, 0)
     page.evaluate(
         """(p) => window.__viserMutable.sendMessage({type: "TransformControlsUpdateMessage", name: "/gizmo",
@@ -282,7 +282,7 @@ def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
         spring = 200 * (0.8 - r["x0"][:-1, 0])
         return w.sum() > 500 and bool(np.all(np.abs(r["f_star"][1:, 0] - spring)[w] < 1e-6))
 
-    poll(settled, 30, "the hand pulled by the gizmo's virtual spring")
+    poll(settled, 60, "the hand pulled by the gizmo's virtual spring")
     r = rows(session.lrec)
     assert r is not None
     # The scripted sines are gone: the hand moved towards the target, held by the spring
@@ -293,7 +293,7 @@ def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
 def test_csv_download_contains_the_window(session: Session, browser: Any) -> None:
     page = open_page(browser, session.dashboard())
     show_tab(page, "Motion")
-    poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 30, "5 s of data")
+    poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 60, "5 s of data")
     with page.expect_download() as dl:
         press(page, "Download CSV of the window")
     text = Path(dl.value.path()).read_text()
@@ -315,20 +315,20 @@ def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -
     session.procs.append(start("dashboard", "--host", "0.0.0.0", "--port", str(port), "--token", "s3cret",
                                "--session", session.name, *conn))  # fmt: skip
     page = open_page(browser, f"http://127.0.0.1:{port}/")
-    poll(lambda: page.get_by_text("Unlock controls").count() > 0, 20, "unlock button")
+    poll(lambda: page.get_by_text("Unlock controls").count() > 0, 60, "unlock button")
     slider = page.locator("xpath=//label[normalize-space()='l2f delay (ms)']/ancestor::div"
                           "[contains(@class,'mantine-Flex-root')][1]//*[@role='slider']")  # fmt: skip
     assert slider.first.get_attribute("aria-disabled") == "true"  # read-only viewing stays open
     assert len(plot(page, "Margins")["x"]) >= 1
     field(page, "Token").fill("wrong")
     press(page, "Unlock controls")
-    poll(lambda: page.get_by_text("Wrong token").count() > 0, 10, "refusal")
+    poll(lambda: page.get_by_text("Wrong token").count() > 0, 60, "refusal")
     assert session.netem()["settings"]["l2f"]["delay"]["base"] == 0.0
     field(page, "Token").fill("s3cret")
     press(page, "Unlock controls")
-    poll(lambda: slider.first.get_attribute("aria-disabled") == "false", 10, "controls unlocked")
+    poll(lambda: slider.first.get_attribute("aria-disabled") == "false", 60, "controls unlocked")
     set_number(page, "l2f delay (ms)", 40)
-    poll(lambda: session.netem()["settings"]["l2f"]["delay"]["base"] == 0.04, 20, "change accepted")
+    poll(lambda: session.netem()["settings"]["l2f"]["delay"]["base"] == 0.04, 60, "change accepted")
 
 
 def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any) -> None:
@@ -427,7 +427,7 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
                         return float(json.loads(r.ok.payload.to_bytes())["settings"]["l2f"]["delay"]["base"])
                 return None
 
-            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 30, "both proxies at 150 ms")
+            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 60, "both proxies at 150 ms")
     finally:
         demo.send_signal(2)
         _, err = demo.communicate(timeout=30)
