@@ -7,8 +7,8 @@ commands, each on its own key: netem settings (the proxy's queryable) and the gi
 target of the simulated hand (``teleop/S/leader/target``).
 
 Bound to 127.0.0.1 by default. With ``--host 0.0.0.0`` every control that changes the
-running system needs the ``--token`` (typed once per browser in "Unlock"); viewing
-stays open.
+running system needs the control token (from ``--token-file`` or ``$TELEOP_TOKEN``,
+typed once per browser in "Unlock"); viewing stays open.
 """
 
 from __future__ import annotations
@@ -18,11 +18,13 @@ import contextlib
 import io
 import json
 import math
+import os
 import secrets
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import msgpack
@@ -33,12 +35,15 @@ import zenoh
 
 from dashboard.buffers import Store
 from dashboard.replay import Replay, recordings, stabilizer_of
+from teleop.args import entry_parser
 from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 from teleop.stabilizers import COLORS as STABILIZER_COLORS
 
+#: Environment variable holding the control token (alternative to ``--token-file``).
+ENV_TOKEN = "TELEOP_TOKEN"
 WINDOWS = ("5", "10", "30", "60")
 MAX_POINTS = 200  # per series per frame
 SCENE_EVERY = 3  # frames per 3D-scene update (software WebGL renders each change)
@@ -275,7 +280,7 @@ class Dashboard:
         g = client.gui
         with g.add_folder("Controls"):
             if public:
-                tok = g.add_text("Token", "", hint="the --token given to teleop dashboard")
+                tok = g.add_text("Token", "", hint="this dashboard's control token (--token-file, $TELEOP_TOKEN)")
                 unlock = g.add_button("Unlock controls")
             csv = g.add_button("Download CSV of the window")
             csv.on_click(lambda e: self._send_csv(e.client))
@@ -376,17 +381,20 @@ class Dashboard:
         client.send_file_download("teleop-window.csv", self.window_csv().encode(), save_immediately=True)
 
     def window_csv(self) -> str:
-        """The current window of every leader and follower series, one row per leader sample;
-        follower and netem series are interpolated onto the leader's times."""
+        """The current window of every leader and follower series, one row per leader sample
+        (``t_s``: s before now); follower series are interpolated onto the leader's times.
+        Columns are named as in every flat table: ``leader.margin``, ``leader.x0[0]``."""
         now = time.monotonic()
         start = now - self.window
-        tl, lf = self.store.ring("leader").window(start)
-        tf, ff = self.store.ring("follower").window(start)
+        rings = {role: self.store.ring(role) for role in ("leader", "follower")}
+        tl, lf = rings["leader"].window(start)
+        tf, ff = rings["follower"].window(start)
         cols: dict[str, np.ndarray] = {"t_s": tl - now}
         for prefix, t, fields in (("leader", tl, lf), ("follower", tf, ff)):
+            vector = rings[prefix].per_dof
             for name, v in sorted(fields.items()):
-                for i in range(v.shape[1]):
-                    col = f"{prefix}.{name}" + (f"[{i}]" if v.shape[1] > 1 else "")
+                for i in range(v.shape[1]):  # the flat-table names of docs/formats.md
+                    col = f"{prefix}.{name}" + (f"[{i}]" if name in vector or v.shape[1] > 1 else "")
                     cols[col] = v[:, i] if prefix == "leader" else _interp(tl, t, v[:, i])
         out = io.StringIO()
         out.write(",".join(cols) + "\n")
@@ -646,12 +654,31 @@ def _xyz(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def load_token(path: str | None) -> str | None:
+    """The control token: the first line of ``path`` if given, else ``$TELEOP_TOKEN``
+    (never a command-line value: those are visible in ``ps``); None if neither.
+
+    Raises:
+        ConfigError: unreadable or empty token file (names the file).
+    """
+    if path is None:
+        return os.environ.get(ENV_TOKEN) or None
+    try:
+        text = Path(path).read_text().strip()
+    except OSError as e:
+        raise ConfigError(f"--token-file {path}: {e.strerror or e}") from None
+    if not text:
+        raise ConfigError(f"--token-file {path}: empty (write the token on its first line)")
+    return text.splitlines()[0].strip()
+
+
 def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or argparse.ArgumentParser(prog="teleop-dashboard", description=__doc__.splitlines()[0])
+    p = p or entry_parser("teleop-dashboard", __doc__ or "")
     p.add_argument("--session", default="default", help="session name")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: public, needs --token)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: public, needs a control token)")
     p.add_argument("--port", type=int, default=8080, help="HTTP port (0: any free port)")
-    p.add_argument("--token", help="token required for controls when bound publicly")
+    p.add_argument("--token-file", metavar="FILE",
+                   help=f"file holding the token that controls need when bound publicly (or ${ENV_TOKEN})")  # fmt: skip
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
     add_zenoh_args(p, listen=False)
     add_key_args(p)
@@ -669,8 +696,10 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
     public = args.host not in ("127.0.0.1", "localhost", "::1")
-    if public and not args.token:
-        raise ConfigError(f"--host {args.host} is public: give --token so that only you can change the system")
+    token = load_token(args.token_file)
+    if public and not token:
+        raise ConfigError(f"--host {args.host} is public: give a control token (--token-file FILE or ${ENV_TOKEN}) "
+                          "so that only you can change the system")  # fmt: skip
     if not 1.0 <= args.rate <= 60.0:
         raise ConfigError(f"--rate {args.rate}: must be in [1, 60] Hz")
     keys = Keys(args.session)
@@ -698,7 +727,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             names = (args.session, args.compare or "")
         if len(names) != 2:
             raise ConfigError(f"--names {args.names}: give two names, A,B")
-        dash = Dashboard(session, keys, server, args.token if public else None, rate=args.rate, auth=auth,
+        dash = Dashboard(session, keys, server, token if public else None, rate=args.rate, auth=auth,
                          replay=replay, compare=Keys(args.compare) if args.compare else None,
                          names=names)  # type: ignore[arg-type]  # fmt: skip
         if not args.quiet:

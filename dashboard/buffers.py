@@ -22,6 +22,7 @@ class Ring:
     capacity: int
     times: np.ndarray = field(init=False)
     fields: dict[str, np.ndarray] = field(default_factory=dict, init=False)
+    per_dof: set[str] = field(default_factory=set, init=False)  # fields sent as one value per DoF
     n: int = field(default=0, init=False)  # samples written in total
     lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
@@ -78,7 +79,9 @@ class Store:
         t = np.asarray(samples["t"], dtype=float).reshape(-1)
         times = now - (t[-1] - t)
         values = {k: np.asarray(v, dtype=float).reshape(len(t), -1) for k, v in samples.items() if k != "t"}
-        self.ring(role).add(times, {**values, **derived(role.split(":")[0], values)})
+        ring = self.ring(role)
+        ring.per_dof.update(k for k, v in samples.items() if isinstance(v, list) and v and isinstance(v[0], list))
+        ring.add(times, {**values, **derived(role.split(":")[0], values)})
         with self.lock:
             self.meta[role] = {k: v for k, v in msg.items() if k != "samples"}
 

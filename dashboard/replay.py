@@ -15,14 +15,13 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dashboard.buffers import Store
 from teleop.config import ConfigError
-from teleop.recording import load
+from teleop.recording import sessions
 
 #: Samples per second fed to the buffers (the live telemetry rate).
 RATE = 100.0
@@ -33,51 +32,17 @@ HISTORY = 60.0
 
 
 def recordings(paths: Sequence[str]) -> list[dict[str, dict[str, Any]]]:
-    """The sessions named by ``paths``: each directory (with ``leader.rec`` /
-    ``follower.rec``) is one session, loose recording files together form one; at most
-    two sessions (two to compare). Each session is its recordings by role (from each
-    file's header).
+    """The sessions named by ``paths`` (:func:`teleop.recording.sessions`): at most two
+    (two to compare).
 
     Raises:
         ConfigError: a path that does not exist, is not a recording, repeats a role
             within a session, or more than two sessions.
     """
-    groups: list[list[Path]] = []
-    loose: list[Path] = []
-    for raw in paths:
-        p = Path(raw)
-        if p.is_dir():
-            found = [p / f"{r}.rec" for r in ("leader", "follower") if (p / f"{r}.rec").is_file()]
-            if not found:
-                raise ConfigError(f"--replay {p}: no leader.rec or follower.rec in the directory")
-            groups.append(found)
-        elif p.is_file():
-            loose.append(p)
-        else:
-            raise ConfigError(f"--replay {p}: no such file or directory")
-    if loose:
-        groups.append(loose)
-    if len(groups) > 2:
-        raise ConfigError(f"--replay: {len(groups)} sessions given, at most two (to compare)")
-    return [_session(g) for g in groups]
-
-
-def _session(files: list[Path]) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {}
-    for f in files:
-        try:
-            rec = load(f)
-        except (ValueError, OSError) as e:
-            raise ConfigError(f"--replay {f}: {e}") from None
-        role = str(rec["meta"].get("role", ""))
-        if role not in ("leader", "follower"):
-            raise ConfigError(f"--replay {f}: role {role!r} is not leader or follower")
-        if role in out:
-            raise ConfigError(f"--replay {f}: a second {role} recording in one session")
-        if len(rec["wall"]) < 2:
-            raise ConfigError(f"--replay {f}: fewer than two rows")
-        out[role] = rec
-    return out
+    try:
+        return sessions(paths, "--replay", most=2)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def stabilizer_of(session: dict[str, dict[str, Any]]) -> str:

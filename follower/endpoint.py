@@ -12,6 +12,7 @@ import numpy as np
 
 from teleop.auth import Authenticator
 from teleop.config import Config, to_dict
+from teleop.device_link import zenoh_device
 from teleop.node import FOLLOWER_SERIES, FollowerNode
 from teleop.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
 from teleop.wire import Packet
@@ -31,7 +32,12 @@ class FollowerEndpoint(Endpoint):
     """
 
     def __init__(self, cfg: Config, auth: Authenticator) -> None:
-        super().__init__(cfg, auth, FollowerNode(cfg), cfg.follower.period, "f2l")
+        device = zenoh_device("follower", cfg, auth)  # None: the simulated one
+        super().__init__(cfg, auth, FollowerNode(cfg, device=device), cfg.follower.period, "f2l")
+        self.device = device
+        if self.device is not None:
+            self.inputs.update(self.device.inputs)
+            self.outputs.update(self.device.outputs)
         # Lets the dashboard draw the environment (wall, spring anchor).
         self.telemetry_head = {"environment": to_dict(cfg.follower.environment)}
 
@@ -41,4 +47,4 @@ class FollowerEndpoint(Endpoint):
         fresh, age = self.take(now, pkt, arrival)
         msg, vals = self.node.tick(np.array([fresh]), fresh, age)
         data = self.send(msg, pkt, arrival)
-        return data, row_of(vals, t=k * self.dt, wall=now, pkt=pkt, arrival=arrival)
+        return data, row_of(vals, t=k * self.dt, wall=now, pkt=pkt, arrival=arrival, offset=self.sync.offset)

@@ -16,6 +16,7 @@ import numpy as np
 
 from teleop.auth import Authenticator, ReplayGuard, open_request
 from teleop.config import Config
+from teleop.device_link import zenoh_device
 from teleop.link import Keys
 from teleop.node import LEADER_SERIES, LeaderNode
 from teleop.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
@@ -44,7 +45,9 @@ class LeaderEndpoint(Endpoint):
     """
 
     def __init__(self, cfg: Config, auth: Authenticator) -> None:
-        super().__init__(cfg, auth, LeaderNode(cfg), cfg.leader.period, "l2f")
+        device = zenoh_device("leader", cfg, auth)  # None: the simulated one
+        super().__init__(cfg, auth, LeaderNode(cfg, device=device), cfg.leader.period, "l2f")
+        self.device = device
         self.replay = ReplayGuard()
         self.rtt = math.nan
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
@@ -52,8 +55,12 @@ class LeaderEndpoint(Endpoint):
         self.targets_refused = 0
         self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
         self._block_start = 0
-        # The dashboard's gizmo drives the simulated hand.
+        self.x0 = np.zeros((1, self.dof))  # hand position after the last tick, m
+        # The dashboard's gizmo drives the simulated hand; a driver process the real one.
         self.inputs = {Keys(cfg.live.session).target(): self.on_target}
+        if self.device is not None:
+            self.inputs.update(self.device.inputs)
+            self.outputs.update(self.device.outputs)
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,
@@ -85,7 +92,7 @@ class LeaderEndpoint(Endpoint):
         x, k = target
         f = np.zeros((1, self.dof))
         n = min(3, self.dof)
-        f[0, :n] = k * (x[:n] - self.node.op.x[0, :n])
+        f[0, :n] = k * (x[:n] - self.x0[0, :n])
         return f
 
     def _scripted(self, t: float) -> np.ndarray:
@@ -109,6 +116,7 @@ class LeaderEndpoint(Endpoint):
         t = k * self.dt
         msg, vals = self.node.tick(np.array([fresh]), fresh, self.force(t), age)
         data = self.send(msg, pkt, arrival)
-        row = row_of(vals, t=t, wall=now, pkt=pkt, arrival=arrival)
+        row = row_of(vals, t=t, wall=now, pkt=pkt, arrival=arrival, offset=self.sync.offset)
         row["rtt"] = self.rtt
+        self.x0 = vals["x0"]
         return data, row

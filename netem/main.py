@@ -21,6 +21,7 @@ from typing import Any
 from netem import scenario as scen
 from netem import settings as st
 from netem.proxy import Proxy, open_log
+from teleop.args import entry_parser
 from teleop.auth import add_key_args, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
@@ -34,7 +35,7 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or argparse.ArgumentParser(prog="teleop-netem", description=__doc__.splitlines()[0])
+    p = p or entry_parser("teleop-netem", __doc__ or "")
     _zenoh_args(p)
     p.add_argument("--config", metavar="FILE", help="netem settings YAML (see netem/settings.py)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")

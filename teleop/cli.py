@@ -11,40 +11,39 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from teleop.args import Parser, add_version
 from teleop.config import ConfigError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse exits 2 as well; keep its format
-        self.print_usage(sys.stderr)
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``teleop`` argument parser with all subcommands."""
-    parser = _Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    from teleop.commands import experiment, grid, keygen, report, sim, study
+    parser = Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
+    add_version(parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
+    from teleop.commands import experiment, export, grid, keygen, report, sim, study
 
-    for command in (sim, grid, experiment, report, study):
+    for command in (sim, grid, experiment, report, study, export):
         command.add(sub)
-    from follower.main import build_parser as follower_parser
-    from leader.main import build_parser as leader_parser
+    import dashboard.app
+    import follower.main
+    import leader.main
+    import netem.main
+    import teleop.demo
+    import teleop.status
 
-    leader_parser(sub.add_parser("leader", help="run the leader process (operator + leader half)"))
-    follower_parser(sub.add_parser("follower", help="run the follower process (robot + follower half)"))
-    from netem.main import build_parser as netem_parser
-    from teleop.status import add_args as status_args
-
-    netem_parser(sub.add_parser("netem", help="run the impairment proxy (or: netem set / netem get)"))
-    from dashboard.app import build_parser as dashboard_parser
-
-    dashboard_parser(sub.add_parser("dashboard", help="run the live web dashboard (viser)"))
-    from teleop.demo import add_args as demo_args
-
-    demo_args(sub.add_parser("demo", help="leader + follower + netem + dashboard on this machine"))
-
-    status_args(sub.add_parser("status", help="who is alive in a session, live (like ros2 topic echo)"))
+    processes = (
+        ("leader", "run the leader process (operator + leader half)", leader.main),
+        ("follower", "run the follower process (robot + follower half)", follower.main),
+        ("netem", "run the impairment proxy (or: netem set / netem get)", netem.main),
+        ("dashboard", "run the live web dashboard (viser)", dashboard.app),
+    )
+    for name, summary, module in processes:
+        module.build_parser(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
+    for name, summary, module in (
+        ("demo", "leader + follower + netem + dashboard on this machine", teleop.demo),
+        ("status", "who is alive in a session, live (like ros2 topic echo)", teleop.status),
+    ):
+        module.add_args(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
     keygen.add(sub)
     return parser
 

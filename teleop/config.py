@@ -56,26 +56,46 @@ class StabilizerConfig:
 
 
 @dataclass(frozen=True)
+class DeviceConfig:
+    """Where a side's device is (:mod:`teleop.devices`; live processes only).
+
+    Attributes:
+        kind: ``simulated`` (the model in this process: the operator's hand, or the
+            robot in its environment) or ``zenoh`` (a driver process speaking the Zenoh
+            device protocol, ``docs/devices.md``).
+        timeout: Seconds without a device state before it counts as lost (``zenoh``):
+            the leader then reads zero velocity, the follower holds the last state.
+    """
+
+    kind: Literal["simulated", "zenoh"] = "simulated"
+    timeout: float = 0.05
+
+
+@dataclass(frozen=True)
 class LeaderConfig:
     """Leader side: period, hand EoP bound, operator model and force profile.
 
     Attributes:
         period: ``ΔT_L``, s.
         xi: Lower bound of the operator's excess of passivity ``ξ``, Ns/m.
+        device: The haptic device (default: the simulated hand, ``operator``).
     """
 
     period: float = 0.001
     xi: float = 25.0
     operator: OperatorParams = OperatorParams()
     force: ForceProfile = ForceProfile()
+    device: DeviceConfig = DeviceConfig()
 
 
 @dataclass(frozen=True)
 class FollowerConfig:
-    """Follower side: period and environment. ``period`` is ``ΔT_F``, s."""
+    """Follower side: period (``ΔT_F``, s), environment, and the robot ``device``
+    (default: simulated in ``environment``)."""
 
     period: float = 0.001
     environment: EnvironmentParams = EnvironmentParams()
+    device: DeviceConfig = DeviceConfig()
 
 
 @dataclass(frozen=True)
@@ -158,6 +178,8 @@ _RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
     "leader.force.segment": (lambda v: v > 0, "> 0 s"),
     "follower.environment.mass": (lambda v: v >= 0, ">= 0 kg"),
     "follower.environment.yield_tau": (lambda v: v > 0, "> 0 s"),
+    "leader.device.timeout": (lambda v: 0 < v <= 1, "in (0, 1] s"),
+    "follower.device.timeout": (lambda v: 0 < v <= 1, "in (0, 1] s"),
     "live.timeout": (lambda v: v > 0, "> 0 s"),
     "live.ramp": (lambda v: v > 0, "> 0 s"),
     "live.telemetry_rate": (lambda v: 0 < v <= 1000, "in (0, 1000] Hz"),

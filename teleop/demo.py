@@ -21,7 +21,7 @@ from pathlib import Path
 from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key
 from teleop.config import ConfigError
 from teleop.launch import spawn, terminate
-from teleop.link import DEFAULT_PORTS
+from teleop.link import BASE_PORT, one_machine_ports
 from teleop.signals import stop_on_signals
 from teleop.stabilizers import REGISTRY
 
@@ -43,8 +43,12 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="scenario YAML for leader and follower")
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
+    p.add_argument("--zenoh-port", type=int, default=BASE_PORT, metavar="PORT",
+                   help="first Zenoh TCP port: leader PORT, follower PORT+1, netem PORT+2 (--compare: the second "
+                   f"pair at PORT+{COMPARE_PORT_OFFSET}…)")  # fmt: skip
     p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
-    p.add_argument("--token", help="dashboard control token (needed with a public --host)")
+    p.add_argument("--token-file", metavar="FILE",
+                   help="dashboard control token file (needed with a public --host; or $TELEOP_TOKEN)")  # fmt: skip
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--key-file", metavar="FILE", help="session key file (default: a new key for this run)")
     p.add_argument(
@@ -80,7 +84,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
     cfg = ["--config", args.config] if args.config else []
     net = ["--config", args.netem] if args.netem else DEMO_NETEM
-    dash = ["--port", str(args.port), "--host", args.host] + (["--token", args.token] if args.token else [])
+    dash = ["--port", str(args.port), "--host", args.host]
+    dash += ["--token-file", args.token_file] if args.token_file else []
     stabs = [args.stabilizer]
     if args.compare is not None:
         stabs = [x.strip() for x in args.compare.split(",")]
@@ -89,26 +94,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
         if args.record is not None:
             raise ConfigError("--record: not with --compare (record each pair with teleop study)")
     specs = []
+    bases = [args.zenoh_port, args.zenoh_port + COMPARE_PORT_OFFSET][: len(stabs)]
+    for base in bases:
+        one_machine_ports(base)  # checked before anything starts
     for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
         sess = args.session if i == 0 else f"{args.session}-b"
         s_i = ["--session", sess]
-        ep: dict[str, list[str]] = {"leader": [], "follower": [], "netem": []}
-        if i == 1:
-            lp, fp, np_ = (DEFAULT_PORTS[r] + COMPARE_PORT_OFFSET for r in ("leader", "follower", "netem"))
-            ep = {"leader": ["--listen", f"tcp/127.0.0.1:{lp}"],
-                  "follower": ["--listen", f"tcp/127.0.0.1:{fp}", "--connect", f"tcp/127.0.0.1:{lp}"],
-                  "netem": ["--listen", f"tcp/127.0.0.1:{np_}", "--connect", f"tcp/127.0.0.1:{lp}",
-                            "--connect", f"tcp/127.0.0.1:{fp}"]}  # fmt: skip
-        side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet"]
+        zp = ["--zenoh-port", str(bases[i])]
+        side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
         tag = "" if i == 0 else "-b"
         specs += [
-            (f"leader{tag}", ["leader", *side, *ep["leader"], *rec["leader"]]),
-            (f"follower{tag}", ["follower", *side, *ep["follower"], *rec["follower"]]),
-            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *ep["netem"], "--quiet"]),
+            (f"leader{tag}", ["leader", *side, *rec["leader"]]),
+            (f"follower{tag}", ["follower", *side, *rec["follower"]]),
+            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet"]),
         ]
     if len(stabs) == 2:
-        every = [f"tcp/127.0.0.1:{p + off}" for off in (0, COMPARE_PORT_OFFSET) for p in DEFAULT_PORTS.values()]
+        every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
         dash += [a for e in every for a in ("--connect", e)]
+    else:
+        dash += ["--zenoh-port", str(bases[0])]
         dash += ["--compare", f"{args.session}-b", "--names", ",".join(stabs)]
     specs.append(("dashboard", ["dashboard", *s, *dash]))
     # One session key per run (unless the user gave one): every packet, gizmo target and

@@ -51,7 +51,7 @@ def _run_one(cfg: Config) -> dict[str, Any]:
 
     np.seterr(all="ignore")
     res = simulate([cfg], record=RECORD)
-    out: dict[str, Any] = {"leader_t": res.leader_t, "follower_t": res.follower_t, "metrics": res.metrics()[0]}
+    out: dict[str, Any] = {"leader.t": res.leader_t, "follower.t": res.follower_t, "metrics": res.metrics()[0]}
     for side, d in (("leader", res.leader), ("follower", res.follower)):
         for k, v in d.items():
             out[f"{side}.{k}"] = np.asarray(v[:, 0], dtype=float)
@@ -116,7 +116,7 @@ def figures(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
         )
         for j, s in enumerate(names):
             r = results[s]
-            tl, tf = r["leader_t"], r["follower_t"]
+            tl, tf = r["leader.t"], r["follower.t"]
             step = max(1, len(tl) // 3000)
             for a in range(dof):
                 ax = axes[a, j]

@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teleop.report import REPORT_METRICS, Table, stars, wilcoxon_p
+from teleop.report import REPORT_METRICS, Table, holm, report_tests, stars
 from teleop.stabilizers import COLORS
 
 #: Metrics in metres, clipped for drawing when a trial diverged.
@@ -119,8 +119,11 @@ def side_views(t: Table, out: Path) -> list[Path]:
 
 
 def box_plots(t: Table, out: Path) -> list[Path]:
-    """Per environment: box plots per stabilizer with TBPS²-vs-each significance marks."""
+    """Per environment: box plots per stabilizer with TBPS²-vs-each significance marks
+    (two-sided Wilcoxon, Holm-adjusted over the report as in ``report.md``)."""
     paths: list[Path] = []
+    _, paired = report_tests(t)
+    adjusted = holm({k: w[0] if w else None for k, w in paired.items()})
     for env, by_stab in t.values.items():
         names = list(by_stab)
         fig, axes = plt.subplots(1, len(REPORT_METRICS), figsize=(5 * len(REPORT_METRICS), 4.2))
@@ -142,12 +145,12 @@ def box_plots(t: Table, out: Path) -> list[Path]:
                 for i, s in enumerate(names):
                     if s == "tbps2":
                         continue
-                    w = wilcoxon_p(by_stab["tbps2"][metric], by_stab[s][metric])
-                    ax.text(i + 1, top + 0.04 * span, stars(w[0] if w else None), ha="center", fontsize=9)
+                    mark = stars(adjusted.get((env, s, metric)))
+                    ax.text(i + 1, top + 0.04 * span, mark, ha="center", fontsize=9)
             ax.set_ylim(bottom - 0.05 * span, top + 0.15 * span)
             ax.set_ylabel(_label(metric))
             ax.grid(alpha=0.3, axis="y")
-        fig.suptitle(f"{env}: per stabilizer over the grid; marks: Wilcoxon TBPS² vs each")
+        fig.suptitle(f"{env}: per stabilizer over the grid; marks: Wilcoxon TBPS² vs each (Holm-adjusted)")
         paths += save(fig, out, f"box_{env}")
     return paths
 
@@ -171,9 +174,9 @@ def case(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str] | 
     fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
         d = showcase[s]
-        step = max(1, len(d["leader_t"]) // 4000)  # a readable (and small) SVG
-        ax.plot(d["leader_t"][::step], d["leader.x0"][::step, 0], color="k", lw=1, label="leader x0")
-        ax.plot(d["follower_t"][::step], d["follower.x3"][::step, 0], color=color(s), lw=1, label="follower x3")
+        step = max(1, len(d["leader.t"]) // 4000)  # a readable (and small) SVG
+        ax.plot(d["leader.t"][::step], d["leader.x0"][::step, 0], color="k", lw=1, label="leader x0")
+        ax.plot(d["follower.t"][::step], d["follower.x3"][::step, 0], color=color(s), lw=1, label="follower x3")
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("position [m]")
@@ -194,7 +197,7 @@ def impulse(showcase: dict[str, dict[str, Any]], out: Path, names: Sequence[str]
     floor = 1e-12
     for s in names:
         d = showcase[s]
-        t = d["follower_t"]
+        t = d["follower.t"]
         v3, x3, f3 = d["follower.v3"][:, 0], d["follower.x3"][:, 0], d["follower.f3"][:, 0]
         with np.errstate(all="ignore"):
             p = f3 * v3

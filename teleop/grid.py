@@ -277,8 +277,8 @@ def _run_job(job: Job, job_id: int) -> tuple[int, list[dict[str, float | None]],
     show: dict[str, Any] = {}
     for s, name in enumerate(job.showcases):
         show[name] = {
-            "leader_t": res.leader_t,
-            "follower_t": res.follower_t,
+            "leader.t": res.leader_t,
+            "follower.t": res.follower_t,
             **{key: arr[:, s] for key, arr in res.detail.items()},
             "metrics": rows[n_grid + s],
         }
@@ -461,7 +461,7 @@ def write(result: GridResult, out_dir: Path) -> dict[str, Path]:
             for key, arr in series.items():
                 if key != "metrics":
                     with np.errstate(over="ignore"):  # diverged series beyond float32 become ±inf
-                        shows[f"{name}/{s}/{key}"] = np.asarray(arr, np.float64 if key.endswith("_t") else np.float32)
+                        shows[f"{name}/{s}/{key}"] = np.asarray(arr, np.float64 if key.endswith(".t") else np.float32)
     if shows:
         tmpz = out_dir / "showcases.part.npz"
         np.savez(tmpz, **shows)

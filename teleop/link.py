@@ -11,6 +11,8 @@ mix:
 ``teleop/S/telemetry/<role>``      decimated telemetry, msgpack
 ``teleop/S/alive/<role>``          liveliness tokens
 ``teleop/S/leader/target``         dashboard gizmo → leader's simulated hand
+``teleop/S/device/<role>/state``   device driver → leader / follower
+``teleop/S/device/<role>/command`` leader / follower → device driver
 =================================  ============================================
 
 The embedded default is peer mode on loopback with multicast scouting off and
@@ -36,6 +38,8 @@ _SESSION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Default endpoints on one machine: each process listens on its own port and the
 #: others connect to it, so leader, follower, proxy and dashboard form a full mesh.
 DEFAULT_PORTS = {"leader": 7447, "follower": 7448, "netem": 7449}
+#: The first of :data:`DEFAULT_PORTS` (``--zenoh-port`` moves all of them).
+BASE_PORT = DEFAULT_PORTS["leader"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,11 @@ class Keys:
 
     def alive(self, role: str = "*") -> str:
         return self._k("alive", role)
+
+    def device(self, role: str, kind: str) -> str:
+        """Device protocol key of ``role`` (``leader``/``follower``): ``state`` (driver →
+        process) or ``command`` (process → driver); ``docs/devices.md``."""
+        return self._k("device", role, kind)
 
     def target(self) -> str:
         """Where the dashboard publishes the gizmo target of the leader's hand."""
@@ -131,6 +140,9 @@ def add_zenoh_args(p: argparse.ArgumentParser, listen: bool = True) -> None:
                    help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable; "
                    "default: the one-machine endpoints)")  # fmt: skip
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+    p.add_argument("--zenoh-port", type=int, default=BASE_PORT, metavar="PORT",
+                   help="first TCP port of the one-machine endpoints (leader PORT, follower PORT+1, netem PORT+2); "
+                   "ignored with --listen/--connect/--zenoh-config")  # fmt: skip
 
 
 def endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -139,14 +151,22 @@ def endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]
     listen, connect = getattr(args, "listen", None), getattr(args, "connect", None)
     if listen is not None or connect is not None or getattr(args, "zenoh_config", None) is not None:
         return list(listen or []), list(connect or [])
-    return default_endpoints(role)
+    return default_endpoints(role, base=getattr(args, "zenoh_port", BASE_PORT))
 
 
-def default_endpoints(role: str, host: str = "127.0.0.1") -> tuple[list[str], list[str]]:
-    """Embedded one-machine endpoints of ``role``: (listen, connect)."""
-    mine = DEFAULT_PORTS.get(role)
+def one_machine_ports(base: int = BASE_PORT) -> dict[str, int]:
+    """The one-machine TCP port of each listening role, from ``base`` (:data:`DEFAULT_PORTS` at 7447)."""
+    if not 1 <= base <= 65535 - len(DEFAULT_PORTS):
+        raise ConfigError(f"--zenoh-port {base}: must be in [1, {65535 - len(DEFAULT_PORTS)}]")
+    return {r: p - BASE_PORT + base for r, p in DEFAULT_PORTS.items()}
+
+
+def default_endpoints(role: str, host: str = "127.0.0.1", base: int = BASE_PORT) -> tuple[list[str], list[str]]:
+    """Embedded one-machine endpoints of ``role``: (listen, connect), ports from ``base``."""
+    ports = one_machine_ports(base)
+    mine = ports.get(role)
     listen = [f"tcp/{host}:{mine}"] if mine is not None else []
-    connect = [f"tcp/{host}:{p}" for r, p in DEFAULT_PORTS.items() if r != role and _rank(r) < _rank(role)]
+    connect = [f"tcp/{host}:{p}" for r, p in ports.items() if r != role and _rank(r) < _rank(role)]
     return listen, connect
 
 

@@ -26,7 +26,8 @@ from typing import NamedTuple
 import numpy as np
 
 from teleop.config import Config
-from teleop.models import Environment, operator_init, operator_step, robot_init
+from teleop.devices import FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
+from teleop.models import Environment
 from teleop.stabilizers import F2L, L2F, get
 from teleop.stabilizers.base import Array, zeros_f2l, zeros_l2f
 
@@ -134,16 +135,17 @@ class LeaderNode:
         cfg: The trials' common configuration; uses ``dof``, ``stabilizer``, ``leader``
             (but for its force) and ``live``.
         batch: Number of trials.
+        device: The haptic device (:mod:`teleop.devices`); default the simulated hand
+            (``leader.operator``).
     """
 
-    def __init__(self, cfg: Config, batch: int = 1) -> None:
+    def __init__(self, cfg: Config, batch: int = 1, device: LeaderDevice | None = None) -> None:
         self.dof = cfg.dof
         self.dt = cfg.leader.period
-        self.params = cfg.leader.operator
         self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
         shape = (batch, self.dof)
         self.state = self.half.init(shape)
-        self.op = operator_init(shape)
+        self.device: LeaderDevice = device if device is not None else SimulatedHand(cfg.leader.operator, shape, self.dt)
         self.budgets = Budgets(F2L, shape)
         self.gain = np.zeros((batch, 1))
         self.step_gain = self.dt / cfg.live.ramp
@@ -174,12 +176,11 @@ class LeaderNode:
             rx = self.rx._replace(f=self.rx.f * self.gain)
         else:
             rx = self.rx
-        v0 = self.op.v
-        x_pre = self.op.x
+        x_pre, v0 = self.device.read()
         self.state, out = self.half.step(self.state, v0, rx, x_pre)
-        self.op = operator_step(self.params, self.op, f_star, out.f0, self.dt)
+        x0 = self.device.render(out.f0, f_star)
         s = self.state
-        row = {"fresh": fresh[:, None], "gain": self.gain, "rx_age": rx_age, "x0": self.op.x, "v0": v0,
+        row = {"fresh": fresh[:, None], "gain": self.gain, "rx_age": rx_age, "x0": x0, "v0": v0,
                "f_star": f_star, "f1": rx.f, "f0": out.f0, "alpha": out.alpha, "e1_in": s.e1_in,
                "e1_out": s.e1_out, "e_hand": s.e_hand, "e_lc": s.e_lc, "e_ret_rx": rx.e_ret,
                "margin": out.margin}  # fmt: skip
@@ -205,17 +206,21 @@ class FollowerNode:
         cfg: The trials' common configuration; uses ``dof``, ``stabilizer``,
             ``follower.period`` and ``live``.
         environments: One environment per trial (default: ``cfg``'s, one trial).
+        device: The robot (:mod:`teleop.devices`); default the simulated robot in
+            ``environments``.
     """
 
-    def __init__(self, cfg: Config, environments: Environment | None = None) -> None:
+    def __init__(
+        self, cfg: Config, environments: Environment | None = None, device: FollowerDevice | None = None
+    ) -> None:
         self.dof = cfg.dof
         self.dt = cfg.follower.period
         self.half = get(cfg.stabilizer.name).follower(self.dt, cfg.stabilizer.build_options())
-        self.env = environments if environments is not None else Environment.stack([cfg.follower.environment])
-        batch = int(np.shape(self.env.stiffness)[0])
+        env = environments if environments is not None else Environment.stack([cfg.follower.environment])
+        batch = int(np.shape(env.stiffness)[0])
         shape = (batch, self.dof)
         self.state = self.half.init(shape)
-        self.robot = robot_init(shape)
+        self.device: FollowerDevice = device if device is not None else SimulatedRobot(env, shape, self.dt)
         self.budgets = Budgets(L2F, shape)
         self.rx = zeros_l2f(shape)
         self.have = np.zeros(batch, bool)
@@ -255,7 +260,7 @@ class FollowerNode:
             self._linked = np.where(fresh, self._run, -1)
             self._all_linked = bool(all_fresh)
         pre = self.state
-        f3 = self.env.force(self.robot, self.dt)
+        _, f3 = self.device.read()
         state, out = self.half.step(pre, f3, rx)
         v3, beta, v_fc, margin, msg, v2 = out.v3, out.beta, out.v_fc, out.margin, out.msg, rx.v
         if not all_fresh:  # the safe state: zero velocity, the half not stepped
@@ -267,13 +272,13 @@ class FollowerNode:
             margin = np.where(hold, idle, margin)
             msg = F2L(f=f3, e_ret=state.e_ret)
         self.state = state
-        self.robot = self.env.step(self.robot, v3, self.dt)
+        xr = self.device.command(v3)
         err = rx.x - pre.x3
         if not self._have_all:
             err = np.where(self.have[:, None], err, np.nan)
         x0_rx = rx.x if self._have_all else np.where(self.have[:, None], rx.x, np.nan)
         row = {"fresh": fresh[:, None], "rx_age": rx_age, "v2": v2, "v3": v3, "x2": state.x2, "x3": state.x3,
-               "x0_rx": x0_rx, "tracking_error": err, "xr": self.robot.x, "f3": f3, "beta": beta,
+               "x0_rx": x0_rx, "tracking_error": err, "xr": xr, "f3": f3, "beta": beta,
                "v_fc": v_fc, "e2_out": state.e2_out, "e_fc": state.e_fc, "e_ret": state.e_ret,
                "e_in_rx": rx.e_in, "e_hand_rx": rx.e_hand, "e_lc_rx": rx.e_lc, "margin": margin}  # fmt: skip
         return Tick(msg, row)

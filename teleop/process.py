@@ -25,22 +25,27 @@ import numpy as np
 import zenoh
 
 from teleop import config as cfgmod
+from teleop.args import entry_parser
 from teleop.auth import Authenticator, add_key_args, session_auth
 from teleop.config import Config, ConfigError
+from teleop.device_link import ZenohDevice
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.node import SCALAR_SERIES, is_fresh
 from teleop.realtime import Rate, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
+from teleop.timesync import OffsetEstimator
 from teleop.wire import Kind, Packet, Receiver, encode, new_run
 
 #: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
 #: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
 #: clock), the tick's ``lateness`` (s), the held packet's sequence number ``rx_seq``
-#: (−1: none) and ``rx_latency`` = arrival − the sender's stamp (s; one clock only on
-#: one machine).
+#: (−1: none), ``rx_latency`` = arrival − the sender's stamp (s; mixes the two
+#: machines' clocks, true latency + ``clock_offset``) and ``clock_offset`` = the peer's
+#: clock − this one's, s, estimated from the echo stamps (:mod:`teleop.timesync`).
 RUNTIME_FIELDS: tuple[tuple[str, bool], ...] = (
     ("t", False), ("wall", False), ("lateness", False), ("rx_seq", False), ("rx_latency", False),
+    ("clock_offset", False),
 )  # fmt: skip
 
 
@@ -49,21 +54,35 @@ def node_fields(series: Sequence[str]) -> tuple[tuple[str, bool], ...]:
     return tuple((n, n not in SCALAR_SERIES) for n in series)
 
 
-def row_of(vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | None, arrival: float) -> dict[str, object]:
+def row_of(
+    vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | None, arrival: float, offset: float = math.nan
+) -> dict[str, object]:
     """A recorded row: a one-trial node row (``(1, dof)`` / ``(1, 1)`` arrays) and the
-    runtime fields but ``lateness`` (set by the loop)."""
+    runtime fields but ``lateness`` (set by the loop); ``offset``: the peer's clock − ours, s."""
     row: dict[str, object] = {
         "t": t, "wall": wall, "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
-        "rx_latency": arrival - pkt.t if pkt is not None else math.nan,
+        "rx_latency": arrival - pkt.t if pkt is not None else math.nan, "clock_offset": offset,
     }  # fmt: skip
     for n, v in vals.items():
         row[n] = float(v[0, 0]) if n in SCALAR_SERIES else v[0]
     return row
 
 
+def clock_stamp() -> dict[str, float]:
+    """This machine's clocks read together: ``{"epoch_s": time.time(), "monotonic_s":
+    time.monotonic()}``; a monotonic time ``w`` is the epoch time ``epoch_s + (w − monotonic_s)``."""
+    m0 = time.monotonic()
+    e = time.time()
+    m1 = time.monotonic()
+    return {"epoch_s": e, "monotonic_s": (m0 + m1) / 2}
+
+
 class Endpoint:
     """The wire around a one-trial node (:mod:`teleop.node`): hands it each new packet once
     and encodes what it sends. The leader's and follower's endpoints derive from it.
+
+    ``device`` is the side's device driver link (:class:`teleop.device_link.ZenohDevice`)
+    or None for the simulated device.
 
     Args:
         cfg: The scenario (uses ``dof`` and ``live.timeout``).
@@ -72,6 +91,8 @@ class Endpoint:
         dt: The side's tick period, s.
         kind: What this side sends (``l2f`` or ``f2l``).
     """
+
+    device: ZenohDevice | None = None
 
     def __init__(self, cfg: Config, auth: Authenticator, node: Any, dt: float, kind: Kind) -> None:
         self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
@@ -82,13 +103,18 @@ class Endpoint:
         self.held = Held()
         self.telemetry_head: dict[str, Any] = {}
         self.inputs: dict[str, Callable[[bytes], None]] = {}
+        self.outputs: dict[str, Callable[[], bytes | None]] = {}
+        self.sync = OffsetEstimator()  # the peer's clock − ours, from the echo stamps
 
     def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, np.ndarray]:
         """Freshness of the held packet at clock ``now`` (s), handing it to the node if new;
-        also its age since it was sent, s, ``(1, 1)`` (NaN: none)."""
+        also its age since it was sent, s, ``(1, 1)`` (NaN: none; the sender's stamp on
+        this clock, as if the two clocks were one)."""
         fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
         if pkt is not None and self.held.is_new(pkt):
             self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
+            if pkt.echo is not None:
+                self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
         return fresh, np.array([[now - pkt.t if pkt is not None else math.nan]])
 
     def send(self, msg: Sequence[np.ndarray], pkt: Packet | None, arrival: float) -> bytes:
@@ -127,17 +153,24 @@ class Node(Protocol):
         dt: Tick period, s.
         dof: Degrees of freedom.
         run: This process's run id.
+        sync: The estimate of the peer's clock (:mod:`teleop.timesync`).
+        device: The device driver link, or None (simulated device).
         telemetry_head: Extra fields of every telemetry message (e.g. the follower's
             environment, for the dashboard's scene).
         inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
-            the leader's gizmo target).
+            the leader's gizmo target, a device driver's state).
+        outputs: Further publications, Zenoh key → what to publish after each tick
+            (None: nothing; e.g. the command to a device driver).
     """
 
     dt: float
     dof: int
     run: int
+    sync: OffsetEstimator
+    device: ZenohDevice | None
     telemetry_head: dict[str, Any]
     inputs: dict[str, Callable[[bytes], None]]
+    outputs: dict[str, Callable[[], bytes | None]]
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]: ...
 
@@ -202,8 +235,10 @@ def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], l
 class Telemetry:
     """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack).
 
-    Message: ``{"v": 1, "role", "run", "session", "stabilizer", "dt", "dof", "ticks",
-    "samples": {field: [[per-DoF values] or value, ...]}, "loop": {...}, "link": {...}}``.
+    Message: ``{"v": 1, "role", "run", "session", "stabilizer", "dt", "dof", "clock",
+    "ticks", "samples": {field: [[per-DoF values] or value, ...]}, "loop": {...},
+    "link": {...}, "clock_offset_s"}`` (``clock``: :func:`clock_stamp` at start;
+    ``clock_offset_s``: the peer's monotonic clock − this one's, s, or None).
     """
 
     def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config) -> None:
@@ -212,7 +247,8 @@ class Telemetry:
         self.every = max(1, round(1.0 / (cfg.live.telemetry_rate * node.dt)))
         self.batch = cfg.live.telemetry_batch
         self.head = {"v": 1, "role": role, "run": node.run, "session": cfg.live.session,
-                     "stabilizer": cfg.stabilizer.name, "dt": node.dt, "dof": node.dof}  # fmt: skip
+                     "stabilizer": cfg.stabilizer.name, "dt": node.dt, "dof": node.dof,
+                     "clock": clock_stamp()}  # fmt: skip
         self.head.update(node.telemetry_head)
         self.rows: list[dict[str, object]] = []
         self.published = 0
@@ -267,8 +303,9 @@ def run_process(
         session = open_session(conf)
         if args.record:
             try:
-                recorder = Recorder(args.record, fields_w, {"role": role, "config": cfgmod.to_dict(cfg)},
-                                    flush_interval=cfg.live.flush_interval)  # fmt: skip
+                meta = {"role": role, "session": cfg.live.session, "run": node.run, "clock": clock_stamp(),
+                        "config": cfgmod.to_dict(cfg)}  # fmt: skip
+                recorder = Recorder(args.record, fields_w, meta, flush_interval=cfg.live.flush_interval)
             except OSError as e:
                 raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
         # The callback stamps the arrival and hands the bytes to the receiver, whose flood
@@ -288,6 +325,9 @@ def run_process(
         )  # fmt: skip
         for key, handler in node.inputs.items():
             session.declare_subscriber(key, lambda s, h=handler: h(s.payload.to_bytes()))
+        outputs = [(session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
+                                              priority=zenoh.Priority.REAL_TIME, express=True), get)
+                   for key, get in node.outputs.items()]  # fmt: skip
         token = session.liveliness().declare_token(keys.alive(role))
         if not args.quiet:
             if not auth.keyed:
@@ -316,7 +356,12 @@ def run_process(
             now = time.monotonic()
             if now - loop_summary["at"] >= SUMMARY_EVERY_S:  # percentiles of 4096 ticks: not every batch
                 loop_summary.update(at=now, value=rate.stats.summary())
-            return {"loop": loop_summary["value"], "link": receiver.stats.as_dict()}
+            offset = node.sync.offset
+            out = {"loop": loop_summary["value"], "link": receiver.stats.as_dict(),
+                   "clock_offset_s": offset if math.isfinite(offset) else None}  # fmt: skip
+            if node.device is not None:
+                out["device"] = node.device.counters()
+            return out
 
         k = 0
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
@@ -328,6 +373,10 @@ def run_process(
             pkt, arrival = receiver.latest()
             data, row = node.tick(k, now, pkt, arrival)
             pub.put(data)
+            for out_pub, get in outputs:
+                payload = get()
+                if payload is not None:
+                    out_pub.put(payload)
             row["lateness"] = lateness
             if recorder is not None:
                 recorder.append_row(row)
@@ -340,7 +389,8 @@ def run_process(
         if not args.quiet:
             p99 = summary["lateness_p99_s"] * 1e3
             print(f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, cpu={cpu:.1%} of a core, "
-                  f"skipped {summary['skipped']}, link {receiver.stats.as_dict()}",
+                  f"skipped {summary['skipped']}, link {receiver.stats.as_dict()}"
+                  + (f", device {node.device.counters()}" if node.device is not None else ""),
                   file=sys.stderr, flush=True)  # fmt: skip
     finally:
         if recorder is not None:
@@ -372,7 +422,7 @@ def role_entry(
         return run_process(role, make_node(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
 
     def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-        p = p or argparse.ArgumentParser(prog=f"teleop-{role}", description=doc.splitlines()[0])
+        p = p or entry_parser(f"teleop-{role}", doc)
         add_process_args(p, role)
         p.set_defaults(func=cmd)
         return p

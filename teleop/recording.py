@@ -4,8 +4,15 @@ File layout (``docs/protocol.md``): one JSON header line, then fixed-size rows o
 little-endian float64::
 
     {"format": "tbps-teleop-recording", "version": 1, "fields": [[name, width], ...],
-     "meta": {...}}\\n
+     "meta": {"role", "session", "run", "clock": {"epoch_s", "monotonic_s"}, "config"}}\\n
     <row 0><row 1>...
+
+Times: ``t`` is the nominal tick time, ``wall`` the machine's monotonic clock;
+:func:`epoch` maps ``wall`` to seconds since the epoch (the machine's wall clock) and
+:func:`peer_clock` to the peer's monotonic clock (the ``clock_offset`` estimated from the
+echo stamps, :mod:`teleop.timesync`), so two machines' files align either way.
+:func:`to_dataframe` gives a pandas table (the ``pandas`` extra); :func:`sessions` finds
+the leader and follower files of runs on disk.
 
 Rows are buffered and written every ``flush_interval`` seconds (and on close) by a
 writer thread, so the control loop never waits for the disk and a process killed with
@@ -20,7 +27,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -157,4 +164,120 @@ def load(path: str | Path) -> dict[str, Any]:
     for name, w in fields:
         out[name] = data[:, col] if w == 0 else data[:, col : col + w]
         col += max(w, 1)
+    return out
+
+
+def epoch(rec: Mapping[str, Any]) -> np.ndarray:
+    """Each row's ``wall`` time as seconds since the epoch on the recording machine's
+    wall clock: ``epoch_s + (wall − monotonic_s)`` from the header's ``clock``.
+
+    Raises:
+        ValueError: the recording carries no clock stamp (written before they existed).
+    """
+    clock = rec["meta"].get("clock")
+    if not isinstance(clock, dict) or "epoch_s" not in clock or "monotonic_s" not in clock:
+        raise ValueError("recording has no clock stamp (meta.clock): record it again to get epoch times")
+    return float(clock["epoch_s"]) + (np.asarray(rec["wall"], float) - float(clock["monotonic_s"]))
+
+
+def peer_clock(rec: Mapping[str, Any]) -> np.ndarray:
+    """Each row's ``wall`` time on the peer's monotonic clock, ``wall + clock_offset``
+    (the offset held forward from its first estimate, back-filled before it; NaN if there
+    was never one). The follower's rows on the leader's clock, or the other way round.
+    """
+    off = np.asarray(rec.get("clock_offset", np.full(len(rec["wall"]), np.nan)), float)
+    ok = np.isfinite(off)
+    if not ok.any():
+        return np.full(len(off), np.nan)
+    idx = np.where(ok, np.arange(len(off)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    filled = off[idx]
+    filled[: int(np.argmax(ok))] = off[ok][0]
+    return np.asarray(rec["wall"], float) + filled
+
+
+def columns(rec: Mapping[str, Any], prefix: str | None = None) -> Iterator[tuple[str, np.ndarray]]:
+    """Flat ``(name, values)`` columns of a recording: ``<prefix>.<series>`` for a
+    scalar series, ``<prefix>.<series>[i]`` for axis i of a per-DoF one (the naming of
+    every flat table: CSV, data frames; ``prefix`` defaults to the recording's role)."""
+    pre = prefix if prefix is not None else str(rec["meta"].get("role", ""))
+    for name, v in rec.items():
+        if name == "meta":
+            continue
+        head = f"{pre}.{name}" if pre else name
+        if v.ndim == 1:
+            yield head, v
+        else:
+            for i in range(v.shape[1]):
+                yield f"{head}[{i}]", v[:, i]
+
+
+def to_dataframe(rec: Mapping[str, Any] | str | Path) -> Any:
+    """A recording (or its path) as a ``pandas.DataFrame``: one row per tick, the flat
+    columns of :func:`columns` plus ``<role>.epoch`` (s since the epoch) when the file
+    carries a clock stamp; the index is the nominal tick time ``<role>.t``, s.
+
+    Raises:
+        ImportError: pandas is not installed (``pip install 'tbps-teleop[pandas]'``).
+    """
+    try:
+        import pandas as pd
+    except ImportError:  # an optional extra
+        raise ImportError("to_dataframe needs pandas: pip install 'tbps-teleop[pandas]'") from None
+    r = load(rec) if isinstance(rec, (str, Path)) else rec
+    role = str(r["meta"].get("role", ""))
+    cols = dict(columns(r))
+    if isinstance(r["meta"].get("clock"), dict):
+        cols[f"{role}.epoch"] = epoch(r)
+    index = cols.pop(f"{role}.t")
+    return pd.DataFrame(cols, index=pd.Index(index, name=f"{role}.t"))
+
+
+def sessions(paths: Sequence[str | Path], flag: str, most: int | None = None) -> list[dict[str, dict[str, Any]]]:
+    """The runs named by ``paths``: each directory (with ``leader.rec`` / ``follower.rec``,
+    as ``teleop demo --record`` and ``teleop study`` write them) is one run, loose
+    recording files together form one. Each run is its recordings by role (from each
+    file's header).
+
+    Raises:
+        ValueError: a path that does not exist or is not a recording, a role twice in
+            one run, fewer than two rows, or more than ``most`` runs (``flag`` names the
+            option in the message).
+    """
+    groups: list[list[Path]] = []
+    loose: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = [p / f"{r}.rec" for r in ("leader", "follower") if (p / f"{r}.rec").is_file()]
+            if not found:
+                raise ValueError(f"{flag} {p}: no leader.rec or follower.rec in the directory")
+            groups.append(found)
+        elif p.is_file():
+            loose.append(p)
+        else:
+            raise ValueError(f"{flag} {p}: no such file or directory")
+    if loose:
+        groups.append(loose)
+    if most is not None and len(groups) > most:
+        raise ValueError(f"{flag}: {len(groups)} runs given, at most {most}")
+    return [_run(g, flag) for g in groups]
+
+
+def _run(files: list[Path], flag: str) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for f in files:
+        try:
+            rec = load(f)
+        except (ValueError, OSError) as e:
+            raise ValueError(f"{flag} {f}: {e}") from None
+        role = str(rec["meta"].get("role", ""))
+        if role not in ("leader", "follower"):
+            raise ValueError(f"{flag} {f}: role {role!r} is not leader or follower")
+        if role in out:
+            raise ValueError(f"{flag} {f}: a second {role} recording in one run")
+        if len(rec["wall"]) < 2:
+            raise ValueError(f"{flag} {f}: fewer than two rows")
+        rec["meta"]["path"] = str(f)
+        out[role] = rec
     return out

@@ -8,10 +8,16 @@ undefined). The same table comes from ``teleop grid`` (offline) and ``teleop stu
 Statistics, per environment and metric:
 
 * median and interquartile range ``[Q1, Q3]`` over the finite values;
-* Kolmogorov–Smirnov normality: ``scipy.stats.kstest`` of the z-scored values against
-  N(0, 1) (a Lilliefors-style use of KS, as in the paper; "normal" at p ≥ 0.05);
+* Lilliefors normality (:func:`lilliefors`): the Kolmogorov–Smirnov statistic of the
+  values against the normal fitted to them, its p-value from the statistic's own null
+  distribution (a plain KS test against the fitted normal overstates p several-fold);
 * Wilcoxon signed-rank, two-sided, of TBPS² against each other stabilizer, paired by
   grid point (pairs with a non-finite value dropped; ``zero_method="wilcox"``).
+
+Multiple comparisons: each family of tests in a report (the normality tests, the
+Wilcoxon table, the Wilcoxon tests behind the claims) is adjusted with Holm's step-down
+method (:func:`holm`, family-wise error ≤ :data:`ALPHA`); the report shows the raw and
+the adjusted p, and decisions ("normal", significance marks, claims) use the adjusted.
 
 Claims are those of ``shared/docs/stabilizers.md`` (last section); each is evaluated
 with the thresholds stated in :func:`claims` and reported as holds / does not hold /
@@ -20,9 +26,10 @@ not evaluated (and why).
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -103,18 +110,64 @@ def summary(values: np.ndarray) -> Summary:
     return Summary(float(q2), float(q1), float(q3), int(ok.size), int(v.size))
 
 
-def ks_normal(values: np.ndarray) -> tuple[float, float] | None:
-    """KS statistic and p-value of the z-scored finite values against N(0, 1).
+#: Monte-Carlo samples of the Lilliefors null distribution (p resolution 1e-4).
+LILLIEFORS_SAMPLES = 9999
 
-    ``None`` with fewer than 3 finite values or zero spread (normality undefined).
+
+def _ks_fitted(x: np.ndarray) -> np.ndarray:
+    """KS distance of each row of ``x`` to the normal fitted to that row (its mean and
+    sample standard deviation, ddof = 1, as Lilliefors and ``scipy.stats.goodness_of_fit``)."""
+    n = x.shape[-1]
+    z = np.sort((x - x.mean(axis=-1, keepdims=True)) / x.std(axis=-1, ddof=1, keepdims=True), axis=-1)
+    cdf = stats.norm.cdf(z)
+    i = np.arange(1, n + 1)
+    return np.maximum((i / n - cdf).max(axis=-1), (cdf - (i - 1) / n).max(axis=-1))
+
+
+@functools.lru_cache(maxsize=64)
+def _lilliefors_null(n: int) -> np.ndarray:
+    """Sorted null distribution of :func:`_ks_fitted` for samples of size ``n``: the
+    normal is a location–scale family, so it depends on ``n`` only (seed 0, drawn once)."""
+    rng = np.random.default_rng(0)
+    chunks = [min(1000, LILLIEFORS_SAMPLES - i) for i in range(0, LILLIEFORS_SAMPLES, 1000)]
+    return np.sort(np.concatenate([_ks_fitted(rng.standard_normal((m, n))) for m in chunks]))
+
+
+def lilliefors(values: np.ndarray) -> tuple[float, float] | None:
+    """Lilliefors test of normality: KS statistic D of the finite values against the
+    normal fitted to them, and its p-value by Monte Carlo under the fitted null
+    (``(1 + #{D_null ≥ D}) / (1 + N)``, N = :data:`LILLIEFORS_SAMPLES`). The same test
+    as ``scipy.stats.goodness_of_fit(scipy.stats.norm, v, statistic="ks")``, with the
+    null drawn once per sample size.
+
+    ``None`` with fewer than 4 finite values or zero spread (normality undefined).
     """
     v = np.asarray(values, float).ravel()
     v = v[np.isfinite(v)]
-    if v.size < 3 or not np.std(v) > 0:
+    if v.size < 4 or not np.std(v) > 0:
         return None
-    z = (v - v.mean()) / v.std(ddof=1)
-    r = stats.kstest(z, "norm")
-    return float(r.statistic), float(r.pvalue)
+    d = float(_ks_fitted(v[None, :])[0])
+    null = _lilliefors_null(int(v.size))
+    greater = null.size - np.searchsorted(null, d * (1 - 1e-12), side="left")
+    return d, float((1 + greater) / (1 + null.size))
+
+
+def holm(pvalues: Mapping[Hashable, float | None]) -> dict[Hashable, float | None]:
+    """Holm's step-down adjustment of a family of p-values (``None``: no test, left out
+    of the family): the k-th smallest of m becomes max over j ≤ k of min(1, (m − j + 1) p_j).
+    Rejecting where the adjusted p < α keeps the family-wise error rate ≤ α."""
+    done = sorted(((p, k) for k, p in pvalues.items() if p is not None and math.isfinite(p)), key=lambda x: x[0])
+    m = len(done)
+    out: dict[Hashable, float | None] = {k: None for k in pvalues}
+    running = 0.0
+    for j, (p, k) in enumerate(done):
+        running = max(running, min(1.0, (m - j) * p))
+        out[k] = running
+    return out
+
+
+#: A report's test: (environment, stabilizer, metric).
+TestKey = tuple[str, str, str]
 
 
 def wilcoxon_p(a: np.ndarray, b: np.ndarray, alternative: str = "two-sided") -> tuple[float, int] | None:
@@ -177,10 +230,47 @@ def _claim(number: int, text: str, parts: list[tuple[bool, str]]) -> Claim:
     return Claim(number, text, status, "; ".join(f"{'✓' if ok else '✗'} {ev}" for ok, ev in parts))
 
 
+#: The one-sided Wilcoxon tests behind claims 1–3: (metric, other stabilizer, alternative for TBPS²).
+CLAIM_TESTS = (
+    ("drift_mean_m", "tdpa-cf", "less"),
+    ("drift_mean_m", "tdpa-ps", "less"),
+    ("spearman_v", "tdpa-cf", "greater"),
+    ("spearman_v", "tdpa-ps", "greater"),
+    ("spearman_f", "tdpa-ps", "greater"),
+    ("spearman_f", "tdpa-eng", "greater"),
+    ("spearman_f", "tdpa-rad", "greater"),
+)
+
+
+def claim_tests(t: Table) -> dict[tuple[str, str], tuple[float | None, float | None]]:
+    """The Wilcoxon tests of :data:`CLAIM_TESTS` on the resistive grid, as one family:
+    ``(metric, other) → (raw p, Holm-adjusted p)`` (``None`` where not run)."""
+    raw: dict[Hashable, float | None] = {}
+    for metric, other, alt in CLAIM_TESTS:
+        a, b = t.get("resistive", "tbps2", metric), t.get("resistive", other, metric)
+        w = wilcoxon_p(a, b, alt) if a is not None and b is not None else None
+        raw[(metric, other)] = w[0] if w else None
+    adj = holm(raw)
+    return {k: (raw[k], adj[k]) for k in raw}  # type: ignore[misc]
+
+
+def _p(test: tuple[float | None, float | None]) -> str:
+    raw, adj = test
+    if raw is None:
+        return "p n/a"
+    return f"p = {raw:.2g} (Holm {adj:.2g})"
+
+
 def claims(t: Table) -> list[Claim]:
-    """Evaluate the paper's five claims on ``t`` (thresholds in the evidence text)."""
+    """Evaluate the paper's five claims on ``t`` (thresholds in the evidence text); the
+    Wilcoxon tests are one family, judged on their Holm-adjusted p (:func:`claim_tests`)."""
     out: list[Claim] = []
     res = "resistive"
+    tests = claim_tests(t)
+
+    def significant(metric: str, other: str) -> bool:
+        adj = tests[(metric, other)][1]
+        return adj is not None and adj < ALPHA
 
     text = (
         "Resistive grid: TBPS² drift ≈ 0 everywhere; CF and PS drift grows roughly linearly with delay; "
@@ -213,11 +303,10 @@ def claims(t: Table) -> list[Claim]:
                     f"{lin.rvalue**2:.3f}, Spearman {rho:.3f} (needs slope > 0 and R² > 0.8)",
                 )
             )
-            w = wilcoxon_p(tb, d, "less")
             parts.append(
                 (
-                    w is not None and w[0] < ALPHA,
-                    f"TBPS² drift lower than {o}: one-sided Wilcoxon p = {w[0] if w else math.nan:.2g}",
+                    significant("drift_mean_m", o),
+                    f"TBPS² drift lower than {o}: one-sided Wilcoxon {_p(tests[('drift_mean_m', o)])}",
                 )
             )
         out.append(_claim(1, text, parts))
@@ -231,11 +320,8 @@ def claims(t: Table) -> list[Claim]:
         parts = [(sv > SPEARMAN_ONE, f"TBPS² median {sv:.3f} (≈ 1: > {SPEARMAN_ONE})")]
         for o in ("tdpa-cf", "tdpa-ps"):
             so = _med(t, res, o, "spearman_v")
-            tb_v, o_v = t.get(res, "tbps2", "spearman_v"), t.get(res, o, "spearman_v")
-            assert tb_v is not None and o_v is not None
-            w = wilcoxon_p(tb_v, o_v, "greater")
-            ok = sv > so and w is not None and w[0] < ALPHA
-            parts.append((ok, f"above {o} (median {so:.3f}): one-sided Wilcoxon p = {w[0] if w else math.nan:.2g}"))
+            ok = sv > so and significant("spearman_v", o)
+            parts.append((ok, f"above {o} (median {so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_v', o)])}"))
         out.append(_claim(2, text, parts))
 
     text = "Spearman(f1, f0) of TBPS² above PS, Eng and Rad; Eng lowest of group 1 (TBPS², CF, PS, Eng)."
@@ -247,12 +333,9 @@ def claims(t: Table) -> list[Claim]:
         parts = []
         for o in ("tdpa-ps", "tdpa-eng", "tdpa-rad"):
             so = _med(t, res, o, "spearman_f")
-            tb_f, o_f = t.get(res, "tbps2", "spearman_f"), t.get(res, o, "spearman_f")
-            assert tb_f is not None and o_f is not None
-            w = wilcoxon_p(tb_f, o_f, "greater")
-            ok = sf > so and w is not None and w[0] < ALPHA
+            ok = sf > so and significant("spearman_f", o)
             parts.append(
-                (ok, f"TBPS² ({sf:.3f}) above {o} ({so:.3f}): one-sided Wilcoxon p = {w[0] if w else math.nan:.2g}")
+                (ok, f"TBPS² ({sf:.3f}) above {o} ({so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_f', o)])}")
             )
         group = {n: _med(t, res, n, "spearman_f") for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng")}
         lowest = min(group, key=group.__getitem__)
@@ -308,8 +391,27 @@ def _fmt(x: float) -> str:
     return "–" if not math.isfinite(x) else f"{x:.3g}"
 
 
+def report_tests(t: Table) -> tuple[dict[TestKey, tuple[float, float] | None], dict[TestKey, tuple[float, int] | None]]:
+    """Every normality test ``(env, stabilizer, metric) → (D, p)`` and every two-sided
+    Wilcoxon test of TBPS² ``(env, other, metric) → (p, pairs)`` of a report."""
+    normal: dict[TestKey, tuple[float, float] | None] = {}
+    paired: dict[TestKey, tuple[float, int] | None] = {}
+    for env, by_stab in t.values.items():
+        for s in by_stab:
+            for m in REPORT_METRICS:
+                v = t.get(env, s, m)
+                normal[(env, s, m)] = lilliefors(v) if v is not None else None
+                if s != "tbps2" and "tbps2" in by_stab:
+                    a, b = t.get(env, "tbps2", m), t.get(env, s, m)
+                    paired[(env, s, m)] = wilcoxon_p(a, b) if a is not None and b is not None else None
+    return normal, paired
+
+
 def markdown(t: Table) -> str:
     """The whole report as Markdown."""
+    normal, paired = report_tests(t)
+    normal_adj = holm({k: r[1] if r else None for k, r in normal.items()})
+    paired_adj = holm({k: w[0] if w else None for k, w in paired.items()})
     lines = [f"# {t.title}", ""]
     lines += t.notes + ([""] if t.notes else [])
     if t.evaluate_claims:
@@ -341,22 +443,23 @@ def markdown(t: Table) -> str:
                 sm = summary(v) if v is not None else Summary(math.nan, math.nan, math.nan, 0, 0)
                 cells.append(f"{_fmt(sm.median)} [{_fmt(sm.q1)}, {_fmt(sm.q3)}]")
             lines.append(f"| `{s}` | " + " | ".join(cells) + f" | {int(t.diverged(env, s).sum())} |")
-        lines += ["", "### Kolmogorov–Smirnov normality (z-scored values vs N(0, 1))", ""]
+        lines += ["", "### Lilliefors normality (KS against the fitted normal; Holm-adjusted over the report)", ""]
         lines += ["| stabilizer | " + " | ".join(REPORT_METRICS[m][0] for m in REPORT_METRICS) + " |"]
         lines += ["|---|" + "---|" * len(REPORT_METRICS)]
         for s in by_stab:
             cells = []
             for m in REPORT_METRICS:
-                v = t.get(env, s, m)
-                r = ks_normal(v) if v is not None else None
-                cells.append(
-                    "undefined"
-                    if r is None
-                    else f"D = {r[0]:.3f}, p = {r[1]:.2g} ({'normal' if r[1] >= ALPHA else 'not normal'})"
-                )
+                r = normal[(env, s, m)]
+                if r is None:
+                    cells.append("undefined")
+                    continue
+                adj = normal_adj[(env, s, m)]
+                verdict = "normal" if adj is not None and adj >= ALPHA else "not normal"
+                cells.append(f"D = {r[0]:.3f}, p = {r[1]:.2g}, Holm {adj:.2g} ({verdict})")
             lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
         if "tbps2" in by_stab and len(by_stab) > 1:
-            lines += ["", "### Wilcoxon signed-rank, TBPS² vs each (two-sided, paired by grid point)", ""]
+            lines += ["", "### Wilcoxon signed-rank, TBPS² vs each (two-sided, paired by grid point; Holm-adjusted "
+                      "over the report)", ""]  # fmt: skip
             lines += ["| vs | " + " | ".join(REPORT_METRICS[m][0] for m in REPORT_METRICS) + " |"]
             lines += ["|---|" + "---|" * len(REPORT_METRICS)]
             for s in by_stab:
@@ -364,9 +467,10 @@ def markdown(t: Table) -> str:
                     continue
                 cells = []
                 for m in REPORT_METRICS:
-                    a, b = t.get(env, "tbps2", m), t.get(env, s, m)
-                    w = wilcoxon_p(a, b) if a is not None and b is not None else None
-                    cells.append("no differing pairs" if w is None else f"p = {w[0]:.2g} {stars(w[0])} (n = {w[1]})")
+                    w = paired[(env, s, m)]
+                    adj = paired_adj[(env, s, m)]
+                    cells.append("no differing pairs" if w is None or adj is None
+                                 else f"p = {w[0]:.2g}, Holm {adj:.2g} {stars(adj)} (n = {w[1]})")  # fmt: skip
                 lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

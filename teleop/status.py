@@ -3,7 +3,8 @@
 Subscribes to the session's liveliness tokens and telemetry and prints, about once a
 second, one line per process (or with ``--json`` one JSON object per line): alive,
 stabilizer, period, ticks, loop lateness, link counters, measured round trip, current
-drift and margins.
+drift and margins. Without ``--session`` it lists the sessions it sees on the mesh and
+the processes alive in each; every report names the endpoints it connected to.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ ROLES = ("leader", "follower", "netem", "dashboard")
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--session", default="default", help="session name")
+    p.add_argument("--session", help="session name (none: list the sessions seen and their processes)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     add_zenoh_args(p, listen=False)
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="seconds between reports")
@@ -134,22 +135,63 @@ def _line(rep: dict[str, Any]) -> str:
     return " | ".join(parts) if parts else "no process seen yet"
 
 
+class Sessions:
+    """Which roles are alive in which session, from every session's liveliness tokens
+    (``teleop/*/alive/*``; thread-safe)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.alive: dict[str, dict[str, bool]] = {}
+
+    def on_alive(self, sample: Any) -> None:
+        parts = str(sample.key_expr).split("/")
+        if len(parts) != 4 or parts[0] != "teleop" or parts[2] != "alive":
+            return
+        with self.lock:
+            self.alive.setdefault(parts[1], {})[parts[3]] = str(sample.kind).endswith("PUT")
+
+    def report(self) -> dict[str, Any]:
+        """``{"t", "sessions": {name: [roles alive]}}``."""
+        with self.lock:
+            seen = {s: sorted(r for r, up in roles.items() if up) for s, roles in sorted(self.alive.items())}
+        return {"t": time.time(), "sessions": {s: roles for s, roles in seen.items() if roles}}
+
+
+def _sessions_line(rep: dict[str, Any]) -> str:
+    if not rep["sessions"]:
+        return f"no session seen yet (tried {', '.join(rep['endpoints']) or 'nothing'})"
+    listed = "; ".join(f"{s}: {', '.join(roles)}" for s, roles in rep["sessions"].items())
+    return f"sessions: {listed} (teleop status --session NAME for one)"
+
+
 def cmd_status(args: argparse.Namespace) -> int:
-    """Print the session's status every ``--interval`` s."""
-    keys = Keys(args.session)
+    """Print the session's status (or, without ``--session``, the sessions seen) every
+    ``--interval`` s."""
     _, connect = endpoints("status", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
-    col = Collector()
+    shown = connect or ["(from --zenoh-config)"]
     stop, restore_signals = stop_on_signals()
     session = open_session(conf)
     try:
-        session.liveliness().declare_subscriber(keys.alive("*"), col.on_alive, history=True)
-        session.declare_subscriber(keys.telemetry("*"), col.on_telemetry)
+        col: Collector | Sessions
+        if args.session is None:
+            col = Sessions()
+            session.liveliness().declare_subscriber("teleop/*/alive/*", col.on_alive, history=True)
+        else:
+            keys = Keys(args.session)
+            col = Collector()
+            session.liveliness().declare_subscriber(keys.alive("*"), col.on_alive, history=True)
+            session.declare_subscriber(keys.telemetry("*"), col.on_telemetry)
         n = 0
         while not stop.wait(args.interval):
             rep = col.report()
-            rep["session"] = args.session
-            print(json.dumps(rep) if args.json else _line(rep), flush=True)
+            rep["endpoints"] = shown
+            if args.session is not None:
+                rep["session"] = args.session
+                line = _line(rep) if rep["processes"] else f"{_line(rep)} (tried {', '.join(shown)})"
+            else:
+                line = _sessions_line(rep)
+            print(json.dumps(rep) if args.json else line, flush=True)
             n += 1
             if args.count and n >= args.count:
                 break

@@ -216,8 +216,8 @@ def table(result: StudyResult) -> Any:
     for s in result.stabilizers:
         r0 = result.runs[s][0]
         show[s] = {
-            "leader_t": r0["leader"]["t"],
-            "follower_t": r0["follower"]["t"],
+            "leader.t": r0["leader"]["t"],
+            "follower.t": r0["follower"]["t"],
             "leader.x0": r0["leader"]["x0"],
             "follower.x3": r0["follower"]["x3"],
             "leader.rtt": r0["leader"]["rtt"],

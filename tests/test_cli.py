@@ -29,8 +29,8 @@ def test_sim_json_prints_one_object_with_the_metrics(tmp_path: Path) -> None:
 
     # The series load with one numpy call and reproduce the printed drift.
     data = np.load(out)
-    assert data["leader_t"].shape == (3000,) and data["follower_x3"].shape == (3000, 1)
-    drift = np.abs(data["follower_x2"] - data["follower_x3"]).mean()
+    assert data["leader.t"].shape == (3000,) and data["follower.x3"].shape == (3000, 1)
+    drift = np.abs(data["follower.x2"] - data["follower.x3"]).mean()
     assert drift == pytest.approx(row["drift_mean_m"], rel=1e-12, abs=1e-15)
     assert json.loads(str(data["config_json"]))["stabilizer"]["name"] == "tbps2"
     assert not list(tmp_path.glob("*.part*"))
@@ -122,3 +122,24 @@ def test_every_shipped_config_loads(path: Path) -> None:
         load_scenario(path)
     else:
         config.load(path)
+
+
+def test_version_and_every_subcommand_has_a_description_and_shows_its_defaults() -> None:
+    from teleop.args import HelpFormatter, version_string
+    from teleop.cli import build_parser
+
+    r = run_teleop("--version")
+    assert r.returncode == 0 and r.stdout.strip() == version_string() and version_string().startswith("tbps-teleop ")
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    names = set(sub.choices)  # type: ignore[union-attr]
+    assert {"sim", "grid", "experiment", "report", "study", "export", "leader", "follower", "netem", "dashboard",
+            "demo", "status", "keygen"} <= names  # fmt: skip
+    for name, p in sub.choices.items():  # type: ignore[union-attr]
+        assert p.description and len(p.description) > 20, name
+        assert issubclass(p.formatter_class, HelpFormatter), name
+        fmt = HelpFormatter(name)
+        for a in p._actions:
+            if a.option_strings and a.default not in (None, False, [], "==SUPPRESS==") and a.help:
+                assert "default" in fmt._get_help_string(a), f"{name} {a.option_strings[0]}: no default in --help"
+    assert "(default: 7447)" in sub.choices["demo"].format_help()  # type: ignore[union-attr]

@@ -299,20 +299,25 @@ def test_csv_download_contains_the_window(session: Session, browser: Any) -> Non
     text = Path(dl.value.path()).read_text()
     lines = text.strip().splitlines()
     header = lines[0].split(",")
-    assert header[0] == "t_s" and "leader.x0" in header and "follower.x3" in header and "leader.margin" in header
+    # The names of every flat table (docs/formats.md): per-DoF series carry their axis.
+    assert header[0] == "t_s" and "leader.x0[0]" in header and "follower.x3[0]" in header
+    assert "leader.margin[0]" in header and "leader.gain" in header and "follower.fresh" in header
     t = np.array([float(x.split(",")[0]) for x in lines[1:]])
     # Every leader sample of the window (100 Hz telemetry), not the plots' decimated points.
     assert len(t) > 450 and t.min() >= -10.0 - 0.05 and t.max() <= 0.0 and t.min() < -4.5
 
 
-def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any) -> None:
+def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any, tmp_path: Path) -> None:
     port = free_port()
     conn = [a for ep in session.eps for a in ("--connect", ep)]
     cmd = [*command(), "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session",
            session.name, *conn]  # fmt: skip
-    bad = subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT)
-    assert bad.returncode == 2 and "--token" in bad.stderr
-    session.procs.append(start("dashboard", "--host", "0.0.0.0", "--port", str(port), "--token", "s3cret",
+    env = {k: v for k, v in os.environ.items() if k != "TELEOP_TOKEN"}
+    bad = subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT, env=env)
+    assert bad.returncode == 2 and "--token-file" in bad.stderr
+    token = tmp_path / "token"
+    token.write_text("s3cret\n")  # from a file, never the command line (visible in ps)
+    session.procs.append(start("dashboard", "--host", "0.0.0.0", "--port", str(port), "--token-file", str(token),
                                "--session", session.name, *conn))  # fmt: skip
     page = open_page(browser, f"http://127.0.0.1:{port}/")
     poll(lambda: page.get_by_text("Unlock controls").count() > 0, 60, "unlock button")
@@ -392,12 +397,17 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
     from teleop.auth import load_key, write_key_file
 
     key_file = write_key_file(tmp_path / "cmp.key")
+    # Seven processes and a browser on two cores: the pairs run at 500 / 400 Hz here so that
+    # the page is not starved (what is tested is the overlay and the controls, not timing).
+    scenario = tmp_path / "half-rate.yaml"
+    scenario.write_text("leader: {period: 0.002}\nfollower: {period: 0.0025}\n")
     port = free_port()
     name = f"cmp{os.getpid()}"
+    base = 27000 + (os.getpid() % 1000) * 20  # not the standard 7447: a user's own demo may hold it
     demo = subprocess.Popen([*command(), "demo", "--compare", "tbps2,tdpa-cf", "--session", name, "--port", str(port),
-                             "--key-file", str(key_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
-    eps = [f"tcp/127.0.0.1:{p}" for p in (7447, 7448, 7449, 7457, 7458, 7459)]
+                             "--key-file", str(key_file), "--config", str(scenario), "--zenoh-port", str(base)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    eps = [f"tcp/127.0.0.1:{base + d}" for d in (0, 1, 2, 10, 11, 12)]
     try:
         page = open_page(browser, f"http://127.0.0.1:{port}/")
         margins = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50

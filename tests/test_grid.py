@@ -83,13 +83,13 @@ def test_report_statistics_agree_with_scipy_on_the_same_arrays(study: Path) -> N
             want = stats.wilcoxon(tb[ok], o[ok]).pvalue
             got = report.wilcoxon_p(tb, o)
             assert got is not None and got[0] == pytest.approx(want) and got[1] == ok.sum()
-            assert f"p = {want:.2g}" in md
+            assert f"p = {want:.2g}, Holm " in md  # raw and adjusted p side by side
         v = arr[f"{env}/tdpa/spearman_f"].ravel()
-        z = (v - v.mean()) / v.std(ddof=1)
-        ks = stats.kstest(z, "norm")
-        got_ks = report.ks_normal(v)
-        assert got_ks == pytest.approx((ks.statistic, ks.pvalue))
-        assert f"D = {ks.statistic:.3f}, p = {ks.pvalue:.2g}" in md
+        gof = stats.goodness_of_fit(stats.norm, v, statistic="ks", random_state=0)
+        got_ks = report.lilliefors(v)
+        assert got_ks is not None and got_ks[0] == pytest.approx(gof.statistic)
+        assert abs(got_ks[1] - gof.pvalue) < 0.02 + 0.1 * gof.pvalue  # two Monte-Carlo estimates of one p
+        assert f"D = {gof.statistic:.3f}, p = {got_ks[1]:.2g}, Holm " in md
     assert md.count("\n| 1 |") == 1 and "| 5 |" in md
     for status in ("holds", "partly holds", "does not hold", "not evaluated"):
         md = md.replace(f"**{status}**", "")

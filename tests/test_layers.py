@@ -18,12 +18,13 @@ from pathlib import Path
 from .conftest import ROOT
 
 PACKAGES = ("teleop", "leader", "follower", "netem", "dashboard", "configs")
-CORE = {"teleop", "teleop.stabilizers", "teleop.models", "teleop.channel", "teleop.config", "teleop.node",
-        "teleop.metrics", "teleop.sim", "configs"}  # fmt: skip
+CORE = {"teleop", "teleop.stabilizers", "teleop.models", "teleop.devices", "teleop.channel", "teleop.config",
+        "teleop.node", "teleop.metrics", "teleop.sim", "configs"}  # fmt: skip
 RUNTIME = {"teleop.wire", "teleop.auth", "teleop.link", "teleop.process", "teleop.recording", "teleop.realtime",
-           "teleop.signals", "teleop.launch"}  # fmt: skip
+           "teleop.signals", "teleop.launch", "teleop.args", "teleop.timesync",
+           "teleop.device_link"}  # fmt: skip
 STUDIES = {"teleop.grid", "teleop.experiment", "teleop.report", "teleop.figures", "teleop.study",
-           "teleop.reliability", "teleop.demo", "teleop.status"}  # fmt: skip
+           "teleop.reliability", "teleop.demo", "teleop.status", "teleop.export"}  # fmt: skip
 CLI = {"teleop.cli", "teleop.__main__"}
 
 

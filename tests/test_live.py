@@ -234,7 +234,8 @@ def run_status(*args: str) -> str:
 def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> None:
     port = free_port()
     session = f"demo{port}"
-    p = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port)],
+    base = 26000 + (port % 500) * 10  # --zenoh-port moves the demo off the standard 7447..7449
+    p = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         assert p.stdout is not None
@@ -243,10 +244,16 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         pids = {kv.split("=")[0]: int(kv.split("=")[1]) for kv in lines[2].split("pids ")[1].split()}
         assert set(pids) == {"leader", "follower", "netem", "dashboard"}
         out = run_status("--session", session, "--json", "--count", "6", "--interval", "0.5",
-                         "--connect", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7448",
-                         "--connect", "tcp/127.0.0.1:7449")  # fmt: skip
+                         "--zenoh-port", str(base))  # fmt: skip
         seen = json.loads(out.splitlines()[-1])["processes"]
         assert all(seen.get(r, {}).get("alive") for r in ("leader", "follower", "netem", "dashboard")), seen
+        # Without --session: the sessions seen on the mesh, and the endpoints tried.
+        listing = json.loads(run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port",
+                                        str(base)).splitlines()[-1])  # fmt: skip
+        assert listing["sessions"][session] == ["dashboard", "follower", "leader", "netem"]
+        assert listing["endpoints"] == [f"tcp/127.0.0.1:{base + i}" for i in range(3)]
+        text = run_status("--count", "1", "--interval", "0.3", "--zenoh-port", str(base + 5))
+        assert "no session seen yet (tried tcp/127.0.0.1:" in text
     finally:
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=30)

@@ -76,9 +76,38 @@ def test_statistics_match_scipy_and_handle_degenerate_input() -> None:
     p, n = report.wilcoxon_p(a, b)  # type: ignore[misc]
     assert p == pytest.approx(stats.wilcoxon(a[ok], b[ok]).pvalue) and n == 39
     assert report.wilcoxon_p(a, a) is None  # no pair differs
-    assert report.ks_normal(np.ones(10)) is None  # no spread
+    assert report.lilliefors(np.ones(10)) is None  # no spread
     assert report.summary(np.array([np.nan, np.inf])).n == 0
     assert [report.stars(x) for x in (1e-4, 5e-3, 0.02, 0.2, None)] == ["***", "**", "*", "ns", "n/a"]
+
+
+def test_lilliefors_is_calibrated_where_a_plain_ks_on_z_scores_is_not() -> None:
+    """Under H0 (normal data, parameters estimated) the Lilliefors p is uniform: about 5 %
+    of samples fall below 0.05; the plain KS test on z-scored data gives far fewer."""
+    rng = np.random.default_rng(7)
+    p_lf, p_ks = [], []
+    for _ in range(400):
+        v = rng.normal(3.0, 2.0, size=30)
+        r = report.lilliefors(v)
+        assert r is not None
+        p_lf.append(r[1])
+        p_ks.append(stats.kstest((v - v.mean()) / v.std(ddof=1), "norm").pvalue)
+    assert 0.025 < np.mean(np.array(p_lf) < 0.05) < 0.085
+    assert np.mean(np.array(p_ks) < 0.05) < 0.01  # the test it replaces almost never rejects
+    skewed = rng.exponential(size=60)
+    assert report.lilliefors(skewed)[1] < 0.01  # type: ignore[index]
+
+
+def test_holm_matches_its_definition_and_keeps_untested_entries() -> None:
+    adj = report.holm({"a": 0.01, "b": 0.04, "c": 0.03, "none": None})
+    assert adj == pytest.approx({"a": 0.03, "b": 0.06, "c": 0.06, "none": None})
+    assert report.holm({}) == {}
+    rng = np.random.default_rng(0)
+    raw = dict(enumerate(rng.uniform(size=25)))
+    out = report.holm(raw)
+    order = sorted(raw, key=raw.__getitem__)
+    assert all(out[k] >= raw[k] for k in raw) and all(out[k] <= 1 for k in raw)
+    assert [out[k] for k in order] == sorted(out[k] for k in order)  # monotone in the raw p
 
 
 @settings(max_examples=60, deadline=None)

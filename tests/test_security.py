@@ -124,7 +124,8 @@ def test_two_sessions_on_one_machine_never_see_each_other(tmp_path: Path) -> Non
         ("leader", ["--connect", "not-an-endpoint"], "not-an-endpoint"),
         ("netem", ["--set", "l2f.delay.base=-1"], "l2f.delay.base"),
         ("netem", ["--config", "/nonexistent-netem.yaml"], "/nonexistent-netem.yaml"),
-        ("dashboard", ["--host", "0.0.0.0"], "--token"),
+        ("dashboard", ["--host", "0.0.0.0"], "--token-file"),
+        ("dashboard", ["--host", "0.0.0.0", "--token-file", "/nonexistent-token"], "/nonexistent-token"),
         ("leader", ["--zenoh-config", "/nonexistent.json5"], "/nonexistent.json5"),
     ],
 )

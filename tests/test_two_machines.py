@@ -74,3 +74,42 @@ def test_leader_and_follower_in_two_namespaces(netns_pair: tuple[str, str, str],
     assert F["fresh"].mean() > 0.8 and L["fresh"].mean() > 0.8
     assert np.nanmedian(L["rtt"]) > 0
     check_live_invariants(L, F)
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare (time namespaces)")
+def test_clocks_of_two_machines_are_estimated_and_recordings_align(netns_pair: tuple[str, str, str],
+                                                                   tmp_path: Path) -> None:  # fmt: skip
+    """The follower runs in its own time namespace, its monotonic clock 1000 s ahead (two
+    machines' clocks never agree): each side's estimate of the other's clock is within
+    2 ms of the truth, and the recordings align on one clock through it and by epoch."""
+    from teleop.export import log_times
+    from teleop.recording import epoch, load
+
+    ns_a, ns_b, leader_ip = netns_pair
+    lrec, frec = tmp_path / "leader.rec", tmp_path / "follower.rec"
+    key = write_key_file(tmp_path / "two.key")
+    common = ["--session", "clk", "--duration", "4", "--key-file", str(key)]
+    lead = start("leader", "--listen", f"tcp/{leader_ip}:7447", "--record", str(lrec), *common,
+                 prefix=("ip", "netns", "exec", ns_a))  # fmt: skip
+    fol = start("follower", "--connect", f"tcp/{leader_ip}:7447", "--record", str(frec), *common,
+                prefix=("ip", "netns", "exec", ns_b, "unshare", "--time", "--monotonic", "1000"))  # fmt: skip
+    for p in (lead, fol):
+        code, err = finish(p, 60)
+        assert code == 0, err
+    L, F = load(lrec), load(frec)
+    assert F["meta"]["clock"]["monotonic_s"] - L["meta"]["clock"]["monotonic_s"] == pytest.approx(1000, abs=5)
+    ok_l, ok_f = np.isfinite(L["clock_offset"]), np.isfinite(F["clock_offset"])
+    assert ok_l.mean() > 0.8 and ok_f.mean() > 0.8
+    assert np.abs(L["clock_offset"][ok_l][-500:] - 1000).max() < 2e-3  # follower − leader
+    assert np.abs(F["clock_offset"][ok_f][-500:] + 1000).max() < 2e-3  # leader − follower
+    # The sender's stamp against the arrival mixes both clocks (≈ 1000 s); on one clock it
+    # is the transport latency.
+    got = np.isfinite(F["rx_latency"]) & ok_f
+    assert np.nanmedian(F["rx_latency"]) > 999
+    latency = F["rx_latency"][got] + F["clock_offset"][got]  # arrival on the leader's clock − stamp
+    assert 0 < np.median(latency) < 5e-3 and np.percentile(latency, 5) > -1e-3
+    # Epoch times (one machine's wall clock here) and the offset put the follower's
+    # rows on the leader's timeline alike: both within 2 ms.
+    on_leader = log_times({"leader": L, "follower": F}, align=True)["follower"] * 1e-9
+    assert np.nanmax(np.abs(on_leader - epoch(F))[-1000:]) < 2e-3
+    assert abs(epoch(F)[0] - epoch(L)[0]) < 5.0

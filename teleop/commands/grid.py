@@ -20,7 +20,8 @@ def add(sub: argparse._SubParsersAction) -> None:
         help="run the paper's delay × B_e grids: results, statistics, claims, figures",
         description="Run the paper's Sec. IV delay × B_e grids for each stabilizer (paper Table I settings "
         "by default) on all cores, then write results.json, arrays.npz, report.md (medians/IQR, "
-        "Kolmogorov–Smirnov, Wilcoxon TBPS² vs each, the paper's claims) and figures/ (PNG and SVG).",
+        "Lilliefors normality, Wilcoxon TBPS² vs each with Holm-adjusted p, the paper's claims) and figures/ "
+        "(PNG and SVG).",
     )
     p.add_argument(
         "--env",

@@ -84,10 +84,10 @@ def save_series(path: str | Path, res: Any, trial: int = 0) -> Path:
     from teleop.node import SCALAR_SERIES
 
     p = check_out(path)
-    arrays: dict[str, np.ndarray] = {"leader_t": res.leader_t, "follower_t": res.follower_t}
+    arrays: dict[str, np.ndarray] = {"leader.t": res.leader_t, "follower.t": res.follower_t}
     for side, series in (("leader", res.leader), ("follower", res.follower)):  # per-trial scalars: (n, 1)
         arrays.update(
-            {f"{side}_{k}": v[:, trial, :1] if k in SCALAR_SERIES else v[:, trial] for k, v in series.items()}
+            {f"{side}.{k}": v[:, trial, :1] if k in SCALAR_SERIES else v[:, trial] for k, v in series.items()}
         )
     arrays["config_json"] = np.array(json.dumps(cfgmod.to_dict(res.configs[trial])))
     tmp = p.with_name(p.name + ".part.npz")
