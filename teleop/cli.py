@@ -20,9 +20,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
-    from teleop.commands import experiment, export, grid, keygen, report, sim, study
+    from teleop.commands import device, experiment, export, grid, keygen, report, sim, study
 
-    for command in (sim, grid, experiment, report, study, export):
+    for command in (sim, grid, experiment, report, study, export, device):
         command.add(sub)
     import dashboard.app
     import follower.main

@@ -111,9 +111,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if len(stabs) == 2:
         every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
         dash += [a for e in every for a in ("--connect", e)]
+        dash += ["--compare", f"{args.session}-b", "--names", ",".join(stabs)]
     else:
         dash += ["--zenoh-port", str(bases[0])]
-        dash += ["--compare", f"{args.session}-b", "--names", ",".join(stabs)]
     specs.append(("dashboard", ["dashboard", *s, *dash]))
     # One session key per run (unless the user gave one): every packet, gizmo target and
     # netem request of the demo is authenticated, with nothing to set up.

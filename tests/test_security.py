@@ -120,6 +120,8 @@ def test_two_sessions_on_one_machine_never_see_each_other(tmp_path: Path) -> Non
         ("leader", ["--config", "/nonexistent.yaml"], "/nonexistent.yaml"),
         ("follower", ["--set", "follower.period=-1"], "follower.period"),
         ("leader", ["--set", "leader.nope=1"], "leader.nope"),
+        ("leader", ["--set", "leader.device.kind=usb"], "leader.device.kind"),
+        ("follower", ["--set", "follower.device.timeout=0"], "follower.device.timeout"),
         ("follower", ["--listen", "tcp/10.255.255.1:7447"], "10.255.255.1"),  # not an address of this machine
         ("leader", ["--connect", "not-an-endpoint"], "not-an-endpoint"),
         ("netem", ["--set", "l2f.delay.base=-1"], "l2f.delay.base"),
