@@ -455,7 +455,9 @@ def markdown(t: Table) -> str:
                     continue
                 adj = normal_adj[(env, s, m)]
                 verdict = "normal" if adj is not None and adj >= ALPHA else "not normal"
-                cells.append(f"D = {r[0]:.3f}, p = {r[1]:.2g}, Holm {adj:.2g} ({verdict})")
+                floor = r[1] <= 1.0 / (1 + LILLIEFORS_SAMPLES)  # no null sample reached D
+                shown = f"p ≤ {r[1]:.2g}" if floor else f"p = {r[1]:.2g}"
+                cells.append(f"D = {r[0]:.3f}, {shown}, Holm {adj:.2g} ({verdict})")
             lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
         if "tbps2" in by_stab and len(by_stab) > 1:
             lines += ["", "### Wilcoxon signed-rank, TBPS² vs each (two-sided, paired by grid point; Holm-adjusted "

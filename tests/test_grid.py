@@ -89,7 +89,7 @@ def test_report_statistics_agree_with_scipy_on_the_same_arrays(study: Path) -> N
         got_ks = report.lilliefors(v)
         assert got_ks is not None and got_ks[0] == pytest.approx(gof.statistic)
         assert abs(got_ks[1] - gof.pvalue) < 0.02 + 0.1 * gof.pvalue  # two Monte-Carlo estimates of one p
-        assert f"D = {gof.statistic:.3f}, p = {got_ks[1]:.2g}, Holm " in md
+        assert f"D = {gof.statistic:.3f}, p {'≤' if got_ks[1] <= 1e-4 else '='} {got_ks[1]:.2g}, Holm " in md
     assert md.count("\n| 1 |") == 1 and "| 5 |" in md
     for status in ("holds", "partly holds", "does not hold", "not evaluated"):
         md = md.replace(f"**{status}**", "")
