@@ -111,6 +111,25 @@ class GridSpec:
         lo, hi = self.be_ranges[self.envs.index(env)]
         return np.linspace(lo, hi, self.n)
 
+    @classmethod
+    def from_args(cls, a: dict[str, Any]) -> GridSpec:
+        """The spec of :meth:`args` output ``a`` (``results.json``'s or a partial run's).
+
+        Raises:
+            KeyError, TypeError, ValueError: ``a`` lacks a key or has a bad value.
+        """
+        return cls(
+            envs=tuple(a["envs"]),
+            stabilizers=tuple(a["stabilizers"]),
+            n=int(a["n"]),
+            duration=float(a["duration_s"]),
+            delay_max=float(a["delay_max_s"]),
+            be_ranges=tuple(tuple(a["be_ranges_ns_per_m"][e]) for e in a["envs"]),  # type: ignore[misc]
+            seed=int(a["seed"]),
+            showcases=bool(a["showcases"]),
+            base=a.get("base", {}),
+        )
+
     def args(self) -> dict[str, Any]:
         """The spec as JSON-able arguments (written to ``results.json``)."""
         return {
@@ -325,20 +344,53 @@ def run(
     workers: int | None = None,
     progress: bool | None = None,
     on_progress: Callable[[float], None] | None = None,
+    scheduler: str | None = None,
+    checkpoint: Path | None = None,
+    resume: bool = False,
 ) -> GridResult:
     """Run a grid study.
 
     Args:
         spec: What to run.
-        workers: Processes (spawned); ``None`` uses every core, 1 runs in this process.
+        workers: Local processes (spawned); ``None`` uses every core, 1 runs in this
+            process. Batches are planned for this many workers (with ``scheduler``: for
+            twice the cluster's worker threads; when resuming: as the partial run was).
         progress: Show a progress bar on stderr (``None``: only on a terminal).
         on_progress: Called with the fraction done (0..1) now and then.
+        scheduler: A Dask scheduler address (``tcp://HOST:PORT``): run the batches there
+            (:func:`teleop.batches.dask_map`) instead of a local pool.
+        checkpoint: Keep each finished batch in ``checkpoint/partial/``
+            (:class:`teleop.batches.Checkpoint`).
+        resume: Continue the partial run in ``checkpoint`` (same spec): only the batches
+            not yet kept are run.
     """
     from tqdm import tqdm
 
-    workers = workers or os.cpu_count() or 1
+    from teleop.batches import Checkpoint, connect, dask_map
+
     all_trials = trials(spec)
-    jobs = plan(spec, all_trials, workers)
+    store = Checkpoint(checkpoint) if checkpoint is not None else None
+    workers = workers or os.cpu_count() or 1
+    if resume:  # the batches of the partial run, whatever runs them now
+        assert store is not None
+        planned = int(store.plan()["args"].get("planned_workers", workers))
+    elif scheduler is not None:
+        client = connect(scheduler)
+        try:
+            planned = 2 * max(1, sum(client.nthreads().values()))
+        finally:
+            client.close()
+    else:
+        planned = workers
+    jobs = plan(spec, all_trials, planned)
+    kind_args = {**spec.args(), "planned_workers": planned}
+    done_before: set[int] = set()
+    if store is not None:
+        if resume:
+            store.check("grid", kind_args, len(jobs))
+            done_before = store.done()
+        else:
+            store.start("grid", kind_args, len(jobs))
     weights = [len(j.configs) for j in jobs]
     done = [0.0] * len(jobs)
     rows: list[dict[str, float | None] | None] = [None] * len(all_trials)
@@ -357,18 +409,26 @@ def run(
         if on_progress is not None:
             on_progress(bar.n / sum(weights))
 
-    def collect(job_id: int, job_rows: list[dict[str, float | None]], show: dict[str, Any]) -> None:
+    def collect(job_id: int, job_rows: list[dict[str, float | None]], show: dict[str, Any], keep: bool = True) -> None:
         job = jobs[job_id]
+        if store is not None and keep:
+            store.save(job_id, (job_id, job_rows, show))
         for k, r in zip(job.trial_ids, job_rows, strict=True):
             rows[k] = r
         for name, series in show.items():
             shows.setdefault(name, {})[job.stabilizer] = series
         advance(job_id, 1.0)
 
+    for jid in sorted(done_before):
+        collect(*store.load(jid), keep=False)  # type: ignore[union-attr]
+    todo = [(jid, job) for jid, job in enumerate(jobs) if jid not in done_before]
     t0 = time.perf_counter()
     try:
-        if workers == 1:
-            for jid, job in enumerate(jobs):
+        if scheduler is not None:
+            for _, result in dask_map(scheduler, _run_job, [(jid, (job, jid)) for jid, job in todo]):
+                collect(*result)
+        elif workers == 1:
+            for jid, job in todo:
                 collect(*_run_job(job, jid))
         else:
             ctx = mp.get_context("spawn")
@@ -376,8 +436,8 @@ def run(
             with ProcessPoolExecutor(
                 max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,)
             ) as pool:
-                futures = [pool.submit(_run_job, job, jid) for jid, job in enumerate(jobs)]
-                pending = set(range(len(futures)))
+                futures = {jid: pool.submit(_run_job, job, jid) for jid, job in todo}
+                pending = set(futures)
                 while pending:
                     try:
                         jid, d, tot = q.get(timeout=0.2)
@@ -525,17 +585,7 @@ def load_table(out_dir: str | Path) -> Any:
     data = load_results(d / "results.json")
     a = data["args"]
     try:
-        spec = GridSpec(
-            envs=tuple(a["envs"]),
-            stabilizers=tuple(a["stabilizers"]),
-            n=int(a["n"]),
-            duration=float(a["duration_s"]),
-            delay_max=float(a["delay_max_s"]),
-            be_ranges=tuple(tuple(a["be_ranges_ns_per_m"][e]) for e in a["envs"]),  # type: ignore[misc]
-            seed=int(a["seed"]),
-            showcases=bool(a["showcases"]),
-            base=a.get("base", {}),
-        )
+        spec = GridSpec.from_args(a)
     except (KeyError, TypeError, ValueError) as e:
         raise ConfigError(f"{d / 'results.json'}: bad 'args' ({e})") from e
     try:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from teleop.config import live_defaults
+from teleop.events import RESUME_HOLD, first_time, resumed_from
 from teleop.recording import load as load_recording
 from teleop.study import StudyScenario, load_scenario, run_one
 
@@ -115,25 +116,6 @@ FAULTS: tuple[Fault, ...] = (
 )
 
 
-def _first(t: np.ndarray, mask: np.ndarray, after: float) -> float | None:
-    idx = np.flatnonzero(mask & (t >= after))
-    return float(t[idx[0]]) if idx.size else None
-
-
-#: How long a side must stay up to count as resumed, s.
-RESUME_HOLD = 0.5
-
-
-def _resumed_from(t: np.ndarray, ok: np.ndarray, after: float, hold: float = RESUME_HOLD) -> float | None:
-    """First time ≥ ``after`` from which ``ok`` holds at every tick of the next ``hold`` s
-    (or up to the end, if that is sooner); ``None`` if there is none."""
-    for i in np.flatnonzero(ok & (t >= after)):
-        span = (t >= t[i]) & (t < t[i] + hold)
-        if ok[span].all():
-            return float(t[i])
-    return None
-
-
 def _up_at_end(t: np.ndarray, fresh: np.ndarray, span: float = 1.0) -> bool:
     """Whether the side is fresh at ≥ 90 % of its ticks in the last ``span`` s: up at the
     end, a single host stall (every process late at once, a few ticks stale) aside."""
@@ -154,9 +136,9 @@ def analyse(files: dict[str, Path], fault: Fault) -> dict[str, Any]:
         keep = r0["wall"] <= t_end
         r = {k: v[keep] for k, v in r0.items() if isinstance(v, np.ndarray) and len(v) == len(keep)}
         t, fresh = r["wall"], r["fresh"] > 0.5
-        safe_at = _first(t, ~fresh, t_on)
+        safe_at = first_time(t, ~fresh, t_on)
         ok = fresh & (r["gain"] >= 1.0) if side == "leader" else fresh
-        back = _resumed_from(t, ok, t_back)
+        back = resumed_from(t, ok, t_back)
         cmd = r["f0"] if side == "leader" else r["v3"]
         out[side] = {
             "safe_s": None if safe_at is None or safe_at > t_off + 1.0 else safe_at - t_on,
@@ -247,8 +229,8 @@ def run_kill(victim: str, workdir: Path, kill_at: float = 2.5, down: float = 1.0
         r = load_recording(recs[side])
         t, fresh = r["wall"], r["fresh"] > 0.5
         ok = fresh & (r["gain"] >= 1.0) if side == "leader" else fresh
-        safe_at = _first(t, ~fresh, t_kill)
-        back = _resumed_from(t, ok, t_restart)
+        safe_at = first_time(t, ~fresh, t_kill)
+        back = resumed_from(t, ok, t_restart)
         cmd = r["f0"] if side == "leader" else r["v3"]
         out[side] = {
             "safe_s": None if safe_at is None else safe_at - t_kill,

@@ -1,5 +1,6 @@
 """Live fault and jitter studies: the real leader, follower and netem proxy, headless,
-through one scenario, once per stabilizer (and repeat), with the report of ``teleop grid``.
+through a scenario and the conditions of its sweep, once per stabilizer and repeat,
+on this machine or a Dask cluster; the report is :mod:`teleop.study_report`.
 
 A study scenario is one YAML file::
 
@@ -12,8 +13,15 @@ A study scenario is one YAML file::
     events:                   # optional timeline, as `teleop netem --scenario`
       - {at: 5.0, blackout: {duration: 0.5, direction: both}}
       - {at: 10.0, set: {l2f: {loss: {kind: bernoulli, p: 0.2}}}}
+    sweep:                    # optional axes, crossed: 2 × 2 conditions here
+      events.0.blackout.duration: [0.5, 2.0]
+      netem.l2f.loss.p,netem.f2l.loss.p: [0.0, 0.1]   # keys set together
 
-Everything is validated before any process starts. Each run starts the proxy (its clock
+A sweep axis is a key of the file (``duration``, ``config.<key>``, ``netem.<key>``,
+``events.<i>.<key>``), or several separated by commas that take each value together,
+with a non-empty list of values; the conditions are every combination, each crossed
+with the stabilizers and repeats. Everything (every condition) is validated before any
+process starts. Each run starts the proxy (its clock
 is the timeline's zero), then the follower and the leader (``--link proxy``, their own
 ports on 127.0.0.1 and a session of their own), records both sides, and stops them. The
 metrics are those of ``teleop sim --json``, computed from the recordings; run ``r`` of
@@ -30,18 +38,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from netem import scenario as netem_scenario
 from netem import settings as netem_settings
 from teleop import config as cfgmod
 from teleop.config import ConfigError
 from teleop.launch import free_port, spawn, terminate
-from teleop.metrics import METRICS, recording_metrics
+from teleop.metrics import recording_metrics
 from teleop.recording import load as load_recording
 
 #: Keys a study scenario may have.
-SCENARIO_KEYS = ("duration", "config", "netem", "events", "seed")
+SCENARIO_KEYS = ("duration", "config", "netem", "events", "seed", "sweep")
+#: First parts a sweep key may start with.
+SWEEP_ROOTS = ("duration", "config", "netem", "events")
 #: Seconds the follower and proxy outlive the leader, so its last packets are answered.
 TAIL = 1.0
 
@@ -68,16 +76,58 @@ class StudyScenario:
 
 
 def load_scenario(path: str | Path) -> StudyScenario:
-    """Read and validate a study scenario; :class:`ConfigError` names the file and key."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"--scenario {p}: file not found")
-    data = cfgmod.read_yaml(p)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping with {', '.join(SCENARIO_KEYS)}")
-    unknown = set(data) - set(SCENARIO_KEYS)
-    if unknown:
-        raise ConfigError(f"{p}: unknown key {sorted(unknown)[0]!r} (known: {', '.join(SCENARIO_KEYS)})")
+    """Read and validate a study scenario without sweep axes (the base of a sweep);
+    :class:`ConfigError` names the file and key."""
+    return load_study(path).base
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study: its base scenario, sweep axes and their conditions.
+
+    Attributes:
+        base: The scenario as written (no sweep value applied).
+        axes: Sweep axes in file order: key (one, or several joined by commas) → values.
+        conditions: Every combination, ``(values by axis, scenario)`` (one, the base,
+            without a sweep).
+    """
+
+    base: StudyScenario
+    axes: dict[str, list[Any]]
+    conditions: list[tuple[dict[str, Any], StudyScenario]]
+
+
+def _apply(data: dict[str, Any], key: str, value: Any, where: str) -> None:
+    """Set sweep key ``key`` (dotted, see :data:`SWEEP_ROOTS`) to ``value`` in ``data``."""
+    root, _, rest = key.partition(".")
+    if root not in SWEEP_ROOTS or (root == "duration") != (rest == ""):
+        raise ConfigError(f"{where}: sweep key {key!r}: must be duration or start with config., netem. or events.")
+    if root == "duration":
+        data["duration"] = value
+        return
+    if root == "events":
+        idx, _, sub = rest.partition(".")
+        events = data.get("events") or []
+        if not idx.isdigit() or int(idx) >= len(events) or not sub:
+            raise ConfigError(f"{where}: sweep key {key!r}: needs events.<i>.<key> with i < {len(events)}")
+        node = events[int(idx)]
+        *path, last = sub.split(".")
+        for k in path:
+            if not isinstance(node.get(k), dict):
+                raise ConfigError(f"{where}: sweep key {key!r}: events[{idx}] has no section {k!r}")
+            node = node[k]
+        if last not in node:
+            raise ConfigError(f"{where}: sweep key {key!r}: events[{idx}] has no key {last!r}")
+        node[last] = value
+        return
+    section = data.setdefault(root, {})
+    if not isinstance(section, dict):
+        raise ConfigError(f"{where}: {root} must be a mapping")
+    cfgmod.set_dotted(section, rest, value)
+
+
+def _scenario(p: Path, data: dict[str, Any]) -> StudyScenario:
+    """One scenario from the file's data (no ``sweep``); :class:`ConfigError` names the key."""
     duration = data.get("duration", 20.0)
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 3600:
         raise ConfigError(f"{p}: duration must be in (0, 3600] s, got {duration!r}")
@@ -105,13 +155,56 @@ def load_scenario(path: str | Path) -> StudyScenario:
     return StudyScenario(p.stem, float(duration), cfgmod.to_dict(cfg), cfgmod.to_dict(net), list(events), int(seed))
 
 
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study scenario and every condition of its sweep;
+    :class:`ConfigError` names the file and key (of the sweep, with the value)."""
+    import itertools
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--scenario {p}: file not found")
+    data = cfgmod.read_yaml(p)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping with {', '.join(SCENARIO_KEYS)}")
+    unknown = set(data) - set(SCENARIO_KEYS)
+    if unknown:
+        raise ConfigError(f"{p}: unknown key {sorted(unknown)[0]!r} (known: {', '.join(SCENARIO_KEYS)})")
+    sweep = data.pop("sweep", None) or {}
+    if not isinstance(sweep, dict):
+        raise ConfigError(f"{p}: sweep must be a mapping of key → list of values")
+    base = _scenario(p, data)
+    axes: dict[str, list[Any]] = {}
+    for axis, values in sweep.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{p}: sweep {axis}: expected a non-empty list of values, got {values!r}")
+        if len(set(map(json.dumps, values))) != len(values):
+            raise ConfigError(f"{p}: sweep {axis}: a value is listed twice")
+        axes[str(axis)] = values
+    conditions: list[tuple[dict[str, Any], StudyScenario]] = []
+    for combo in itertools.product(*axes.values()):
+        values = dict(zip(axes, combo, strict=True))
+        variant = json.loads(json.dumps(data))
+        for axis, value in values.items():
+            for key in axis.split(","):
+                _apply(variant, key.strip(), value, str(p))
+        try:
+            conditions.append((values, _scenario(p, variant)))
+        except ConfigError as e:
+            shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+            raise ConfigError(f"sweep {shown}: {e}") from None
+    return Study(base, axes, conditions)
+
+
 class StudyError(RuntimeError):
     """A run failed (a process exited with an error); the message says which and why."""
 
 
-def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: bool = False) -> dict[str, Path]:
+def run_one(
+    scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: bool = False, tag: str = ""
+) -> dict[str, Path]:
     """One live run: proxy, follower, leader through the scenario; returns the file paths
-    (``log``: also the proxy's decision log, ``netem.jsonl``)."""
+    (``log``: also the proxy's decision log, ``netem.jsonl``; ``tag``: part of the
+    session name, for runs side by side)."""
     workdir.mkdir(parents=True, exist_ok=True)
     cfg = json.loads(json.dumps(scn.config))
     cfg["stabilizer"] = {"name": stabilizer, "options": cfg.get("stabilizer", {}).get("options", {})}
@@ -127,7 +220,7 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
     for key in ("leader", "follower"):
         files[key].unlink(missing_ok=True)
     pl, pf = free_port(), free_port()
-    session = ["--session", f"study-{os.getpid()}-{stabilizer}-{run}"]
+    session = ["--session", f"study-{os.getpid()}-{tag}{stabilizer}-{run}"]
     ep_l = ["--listen", f"tcp/127.0.0.1:{pl}"]
     ep_f = ["--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}"]
     ep_n = ["--connect", f"tcp/127.0.0.1:{pl}", "--connect", f"tcp/127.0.0.1:{pf}"]
@@ -160,125 +253,178 @@ def run_one(scn: StudyScenario, stabilizer: str, run: int, workdir: Path, log: b
     return files
 
 
+#: Series of each run kept in memory for the figures (the recordings hold everything).
+KEPT_SERIES = {"leader": ("t", "wall", "x0", "rtt"), "follower": ("wall", "x3")}
+
+
+def run_job(scn: StudyScenario, stabilizer: str, run: int, workdir: str, tag: str) -> dict[str, Any]:
+    """One run of a study, where a worker runs it (this machine's pool or a Dask worker):
+    the trio through ``scn`` into ``workdir`` (on the worker's disk), then its metrics,
+    its per-event metrics (:mod:`teleop.events`) and a few series for the figures.
+
+    Raises:
+        StudyError: a process failed, or the recordings are empty.
+    """
+    from teleop.events import event_metrics
+
+    files = run_one(scn, stabilizer, run, Path(workdir), log=True, tag=tag)
+    lrec, frec = load_recording(files["leader"]), load_recording(files["follower"])
+    if len(lrec["t"]) < 2 or len(frec["t"]) < 2:
+        raise StudyError(f"{stabilizer} run {run}: recordings are empty (leader {len(lrec['t'])}, "
+                         f"follower {len(frec['t'])})")  # fmt: skip
+    recs = {"leader": lrec, "follower": frec}
+    return {
+        "metrics": recording_metrics(lrec, frec),
+        "events": event_metrics(files, scn.events, scn.duration),
+        "series": {side: {k: recs[side][k] for k in keys} for side, keys in KEPT_SERIES.items()},
+        "dir": str(workdir),
+    }
+
+
 @dataclass
 class StudyResult:
-    """Metrics and series of a study: ``runs[stabilizer][r]`` with ``metrics``,
-    the recordings' series and the paths of its files."""
+    """Every run of a study.
 
-    scenario: StudyScenario
+    Attributes:
+        study: What was run.
+        stabilizers: Stabilizers, in the order given.
+        repeat: Runs per condition and stabilizer.
+        runs: One per (condition, stabilizer, repeat), in :func:`plan` order: the plan's
+            keys plus the :func:`run_job` result.
+        wall_s: Wall-clock time of the runs, s.
+        workers: Runs at once (local), or ``dask`` with a scheduler.
+    """
+
+    study: Study
     stabilizers: tuple[str, ...]
     repeat: int
-    runs: dict[str, list[dict[str, Any]]]
+    runs: list[dict[str, Any]]
     wall_s: float
+    workers: int | str
+
+    @property
+    def scenario(self) -> StudyScenario:
+        """The base scenario."""
+        return self.study.base
 
 
-def run(
-    scn: StudyScenario, stabilizers: tuple[str, ...], repeat: int, out: Path, progress: bool | None = None
-) -> StudyResult:
-    """Every run of the study, one after the other (live processes need the cores)."""
-    from tqdm import tqdm
-
-    t0 = time.perf_counter()
-    runs: dict[str, list[dict[str, Any]]] = {s: [] for s in stabilizers}
-    order = [(r, s) for r in range(repeat) for s in stabilizers]  # interleaved: drift in the machine is shared
-    for r, s in tqdm(order, desc="study", unit="run", disable=None if progress is None else not progress):
-        files = run_one(scn, s, r, out / "runs" / f"{s}-{r}")
-        lrec, frec = load_recording(files["leader"]), load_recording(files["follower"])
-        if len(lrec["t"]) < 2 or len(frec["t"]) < 2:
-            raise StudyError(f"{s} run {r}: recordings are empty (leader {len(lrec['t'])}, follower {len(frec['t'])})")
-        runs[s].append(
-            {
-                "metrics": recording_metrics(lrec, frec),
-                "leader": lrec,
-                "follower": frec,
-                "files": {k: str(v) for k, v in files.items()},
-            }
-        )
-    return StudyResult(scn, stabilizers, repeat, runs, time.perf_counter() - t0)
+def plan(study: Study, stabilizers: tuple[str, ...], repeat: int) -> list[dict[str, Any]]:
+    """The runs of a study: repeat → condition → stabilizer (interleaved, so that a slow
+    drift of the machine is shared), each with its condition, values, run and seed
+    (run ``r`` uses proxy seed ``seed + r`` in every condition: paired by seed)."""
+    out = []
+    for r in range(repeat):
+        for c, (values, scn) in enumerate(study.conditions):
+            for s in stabilizers:
+                name = f"{s}-{r}" if len(study.conditions) == 1 else f"c{c}-{s}-{r}"
+                out.append({"condition": c, "values": values, "stabilizer": s, "run": r, "seed": scn.seed + r,
+                            "name": name})  # fmt: skip
+    return out
 
 
-def table(result: StudyResult) -> Any:
-    """The :class:`teleop.report.Table` of a study (one row, one column per run)."""
-    from teleop.report import Table
-
-    scn = result.scenario
-    env = scn.name
-    values = {
-        env: {
-            s: {
-                m: np.array([[np.nan if r["metrics"][m] is None else r["metrics"][m] for r in result.runs[s]]])
-                for m in METRICS
-            }
-            for s in result.stabilizers
-        }
-    }
-    show = {}
-    for s in result.stabilizers:
-        r0 = result.runs[s][0]
-        show[s] = {
-            "leader.t": r0["leader"]["t"],
-            "follower.t": r0["follower"]["t"],
-            "leader.x0": r0["leader"]["x0"],
-            "follower.x3": r0["follower"]["x3"],
-            "leader.rtt": r0["leader"]["rtt"],
-            "metrics": r0["metrics"],
-        }
-    net = scn.netem
-    notes = [
-        f"`teleop study` of scenario `{scn.name}`: the real leader, follower and netem proxy over Zenoh on "
-        f"this machine, {scn.duration:g} s per run, {result.repeat} run(s) per stabilizer (proxy seeds "
-        f"{scn.seed}..{scn.seed + result.repeat - 1}), {len(scn.events)} timeline event(s). Initial delay "
-        f"l2f {net['l2f']['delay']['kind']} {net['l2f']['delay']['base']:g} s, f2l {net['f2l']['delay']['kind']} "
-        f"{net['f2l']['delay']['base']:g} s. Metrics from the recordings (`runs/<stabilizer>-<run>/`), as "
-        "`teleop sim --json`.",
-        "",
-        "The paper's claims concern its Sec. IV grids (`teleop grid`); they are not evaluated for a live scenario.",
-    ]
-    return Table(
-        delays=np.array([net["l2f"]["delay"]["base"]]),
-        bes={env: np.arange(result.repeat, dtype=float)},
-        values=values,
-        showcases={"live": show},
-        title=f"Live study: {scn.name}",
-        notes=notes,
-        axes={env: f"{result.repeat} run(s) per stabilizer of the scenario"},
-        evaluate_claims=False,
-    )
-
-
-def results_json(result: StudyResult) -> dict[str, Any]:
-    """``results.json`` of a study: arguments and one row per run, as ``teleop grid``'s."""
-    trials = []
-    for s in result.stabilizers:
-        for r, run_ in enumerate(result.runs[s]):
-            trials.append({"env": result.scenario.name, "stabilizer": s, "run": r,
-                           "seed": result.scenario.seed + r, **run_["metrics"]})  # fmt: skip
-    scn = result.scenario
-    args = {
+def args_of(study: Study, stabilizers: tuple[str, ...], repeat: int) -> dict[str, Any]:
+    """A study's arguments, as written to ``results.json`` (and checked on ``--resume``)."""
+    scn = study.base
+    return {
         "scenario": scn.name,
         "duration_s": scn.duration,
         "config": scn.config,
         "netem": scn.netem,
         "events": scn.events,
         "seed": scn.seed,
-        "stabilizers": list(result.stabilizers),
-        "repeat": result.repeat,
+        "sweep": study.axes,
+        "stabilizers": list(stabilizers),
+        "repeat": repeat,
     }
-    return {"format": "tbps-teleop study results", "version": 1, "args": args, "trials": trials}
+
+
+def run(
+    study: Study,
+    stabilizers: tuple[str, ...],
+    repeat: int,
+    out: Path,
+    progress: bool | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    resume: bool = False,
+) -> StudyResult:
+    """Every run of the study, ``workers`` at once on this machine (each trio with its own
+    ports and session) or on a Dask cluster (``scheduler``); each finished run is kept in
+    ``out/partial/`` and ``resume`` runs only those not kept yet."""
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    from teleop.batches import Checkpoint, dask_map
+
+    runs = plan(study, stabilizers, repeat)
+    store = Checkpoint(out)
+    kind_args = args_of(study, stabilizers, repeat)
+    if resume:
+        store.check("study", kind_args, len(runs))
+        kept = store.done()
+    else:
+        store.start("study", kind_args, len(runs))
+        kept = set()
+    results: dict[int, dict[str, Any]] = {i: store.load(i) for i in kept}
+    todo = [i for i in range(len(runs)) if i not in kept]
+
+    def call(i: int) -> tuple[Any, ...]:
+        r = runs[i]
+        scn = study.conditions[r["condition"]][1]
+        return (scn, r["stabilizer"], r["run"], str(out / "runs" / r["name"]), f"c{r['condition']}-")
+
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(runs), initial=len(kept), desc="study", unit="run",
+               disable=None if progress is None else not progress)  # fmt: skip
+    try:
+        if scheduler is not None:
+            finished = dask_map(scheduler, run_job, [(i, call(i)) for i in todo], retries=1)
+            for i, res in finished:
+                store.save(i, res)
+                results[i] = res
+                bar.update()
+        else:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(run_job, *call(i)): i for i in todo}
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    results[i] = fut.result()
+                    store.save(i, results[i])
+                    bar.update()
+    finally:
+        bar.close()
+    done = [{**runs[i], **results[i]} for i in range(len(runs))]
+    return StudyResult(study, stabilizers, repeat, done, time.perf_counter() - t0,
+                       "dask" if scheduler is not None else workers)  # fmt: skip
+
+
+def results_json(result: StudyResult) -> dict[str, Any]:
+    """``results.json`` of a study: its arguments and one row per run (condition, values,
+    stabilizer, run, seed, the metrics of ``teleop sim --json``, ``events``)."""
+    trials = []
+    for r in result.runs:
+        trials.append({"env": result.scenario.name, "condition": r["condition"], "values": r["values"],
+                       "stabilizer": r["stabilizer"], "run": r["run"], "seed": r["seed"], **r["metrics"],
+                       "events": r["events"]})  # fmt: skip
+    return {"format": "tbps-teleop study results", "version": 2,
+            "args": args_of(result.study, result.stabilizers, result.repeat), "trials": trials}  # fmt: skip
 
 
 def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
-    """Leader/follower positions and the leader's round trip per stabilizer (run 0)."""
+    """Leader/follower positions and the leader's round trip per stabilizer (the first
+    run of the first condition)."""
     from teleop.figures import color, panels, save
 
     paths: list[Path] = []
     names = list(result.stabilizers)
+    first = {r["stabilizer"]: r["series"] for r in reversed(result.runs) if r["condition"] == 0 and r["run"] == 0}
     fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
-        r0 = result.runs[s][0]
-        t0 = r0["leader"]["wall"][0]  # both sides on the wall clock, from the leader's first tick
-        ax.plot(r0["leader"]["wall"] - t0, r0["leader"]["x0"][:, 0], color="k", lw=1, label="leader x0")
-        ax.plot(r0["follower"]["wall"] - t0, r0["follower"]["x3"][:, 0], color=color(s), lw=1, label="follower x3")
+        lead, fol = first[s]["leader"], first[s]["follower"]
+        t0 = lead["wall"][0]  # both sides on the wall clock, from the leader's first tick
+        ax.plot(lead["wall"] - t0, lead["x0"][:, 0], color="k", lw=1, label="leader x0")
+        ax.plot(fol["wall"] - t0, fol["x3"][:, 0], color=color(s), lw=1, label="follower x3")
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s] from the leader's start (wall clock)")
         ax.set_ylabel("position [m]")
@@ -288,8 +434,8 @@ def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
     paths += save(fig, out, "tracking")
     fig, axes = panels(len(names))
     for ax, s in zip(axes, names, strict=False):
-        lrec = result.runs[s][0]["leader"]
-        ax.plot(lrec["t"] - lrec["t"][0], lrec["rtt"] * 1e3, color=color(s), lw=0.8)
+        lead = first[s]["leader"]
+        ax.plot(lead["t"] - lead["t"][0], lead["rtt"] * 1e3, color=color(s), lw=0.8)
         ax.set_title(s, fontsize=10)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("round trip [ms]")

@@ -24,7 +24,8 @@ RUNTIME = {"teleop.wire", "teleop.auth", "teleop.link", "teleop.process", "teleo
            "teleop.signals", "teleop.launch", "teleop.args", "teleop.timesync",
            "teleop.device_link"}  # fmt: skip
 STUDIES = {"teleop.grid", "teleop.experiment", "teleop.report", "teleop.figures", "teleop.study",
-           "teleop.reliability", "teleop.demo", "teleop.status", "teleop.export"}  # fmt: skip
+           "teleop.reliability", "teleop.demo", "teleop.status", "teleop.export",
+           "teleop.batches", "teleop.events", "teleop.study_report"}  # fmt: skip
 CLI = {"teleop.cli", "teleop.__main__"}
 
 

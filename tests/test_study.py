@@ -6,7 +6,6 @@ import json
 import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from teleop.launch import command
@@ -52,13 +51,18 @@ def test_study_runs_live_processes_and_writes_the_grid_style_report(tmp_path: Pa
         assert (lrec["fresh"] == 0).any()  # the blackout put the leader in its safe state ...
         assert lrec["fresh"][-200:].all()  # ... and it resumed by itself
     assert by["tbps2"]["drift_mean_m"] < by["tdpa-cf"]["drift_mean_m"]
+    # Per-event metrics: the blackout sent both sides to their safe state and they resumed.
+    blackout = by["tbps2"]["events"][0]
+    assert blackout["kind"] == "blackout" and blackout["end_s"] == pytest.approx(1.3)
+    assert 0 <= blackout["leader"]["safe_s"] < 0.3 and blackout["follower"]["resume_s"] is not None
     md = (out / "report.md").read_text()
-    assert "# Live study: faults" in md and "| `tbps2` |" in md and "| `tdpa-cf` |" in md
-    arr = np.load(out / "arrays.npz")
-    assert arr["faults/tbps2/drift_mean_m"].shape == (1, 1)
-    for stem in ("box_faults", "tracking", "rtt"):
+    assert "# Live study: faults" in md and "| all | `tbps2` |" in md and "### Event 0: blackout at 1 s" in md
+    assert "not tested (1 < 6 pairs)" in md  # one run each: no test, and the report says why
+    assert "Kolmogorov" not in md and "grid point" not in md
+    for stem in ("tracking", "rtt"):
         assert (out / "figures" / f"{stem}.png").stat().st_size > 10_000
         assert (out / "figures" / f"{stem}.svg").exists()
+    assert not (out / "partial").exists()
 
 
 @pytest.mark.parametrize(
@@ -69,6 +73,11 @@ def test_study_runs_live_processes_and_writes_the_grid_style_report(tmp_path: Pa
         ("config: {follower: {period: -0.001}}\n", "config.follower.period"),
         ("netem: {l2f: {loss: {p: 2}}}\n", "netem.l2f.loss.p"),
         ("events: [{at: 1.0, jump: {}}]\n", "events[0]"),
+        ("sweep: {netem.l2f.nope: [1]}\n", "netem.l2f.nope"),
+        ("sweep: {config.follower.period: []}\n", "sweep config.follower.period: expected a non-empty list"),
+        ("sweep: {config.follower.period: [0.001, fast]}\n", "config.follower.period = 'fast'"),
+        ("sweep: {events.0.blackout.duration: [1]}\n", "events.0.blackout.duration"),
+        ("sweep: {speed: [1]}\n", "sweep key 'speed'"),
     ],
 )
 def test_bad_scenarios_exit_2_naming_the_key_and_start_nothing(tmp_path: Path, text: str, message: str) -> None:
@@ -78,6 +87,7 @@ def test_bad_scenarios_exit_2_naming_the_key_and_start_nothing(tmp_path: Path, t
     r = teleop("study", "--scenario", str(scn), "--out", str(out))
     assert r.returncode == 2, r.stderr
     assert message in r.stderr
+    assert not (out / "runs").exists()  # nothing started
     assert not out.exists()
 
 
@@ -85,3 +95,75 @@ def test_shipped_study_scenario_is_valid() -> None:
     scn = load_scenario(ROOT / "configs" / "study-faults.yaml")
     assert scn.duration == 20.0 and len(scn.events) == 4
     assert scn.config["follower"]["period"] == 0.00125  # live defaults under the file
+
+
+SWEEP = """
+duration: 3.0
+netem:
+  l2f: {delay: {kind: constant, base: 0.02}}
+  f2l: {delay: {kind: constant, base: 0.02}}
+events:
+  - {at: 1.0, blackout: {duration: 0.3, direction: both}}
+sweep:
+  events.0.blackout.duration: [0.2, 0.6]
+"""
+
+
+@pytest.mark.live
+def test_a_live_sweep_on_two_dask_workers_reports_per_event_metrics(tmp_path: Path) -> None:
+    """2 settings × 2 stabilizers × 1 repeat, one trio per Dask worker at a time."""
+    from .test_cluster import Cluster
+
+    scn = tmp_path / "sweep.yaml"
+    scn.write_text(SWEEP)
+    out = tmp_path / "out"
+    cluster = Cluster(tmp_path)
+    try:
+        r = teleop("study", "--scenario", str(scn), "--stabilizers", "tbps2,tdpa-cf", "--scheduler", cluster.address,
+                   "--out", str(out), timeout=600)  # fmt: skip
+    finally:
+        cluster.close()
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "results.json").read_text())
+    runs = data["trials"]
+    assert len(runs) == 4 and data["args"]["sweep"] == {"events.0.blackout.duration": [0.2, 0.6]}
+    assert sorted((t["values"]["events.0.blackout.duration"], t["stabilizer"]) for t in runs) == [
+        (0.2, "tbps2"), (0.2, "tdpa-cf"), (0.6, "tbps2"), (0.6, "tdpa-cf")]  # fmt: skip
+    for t in runs:
+        ev = t["events"][0]
+        assert ev["end_s"] - ev["start_s"] == pytest.approx(t["values"]["events.0.blackout.duration"])
+        assert ev["follower"]["safe_s"] is not None and ev["follower"]["resume_s"] is not None
+        assert ev["leader"]["peak_abs_f0_n"] > 0 and ev["follower"]["error_after_m"] is not None
+        assert t["min_leader_margin_j"] >= -1e-9 and t["min_follower_margin_j"] >= -1e-9
+    md = (out / "report.md").read_text()
+    assert "## By `events.0.blackout.duration`" in md and "| 0.6 | `tdpa-cf` |" in md
+    assert "### Event 0: blackout at 1 s" in md and "not tested (2 < 6 pairs)" in md
+    assert (out / "figures" / "sweep_0.png").stat().st_size > 10_000
+
+
+@pytest.mark.live
+def test_a_killed_study_resumes_and_runs_only_the_rest(tmp_path: Path) -> None:
+    import os
+    import signal
+
+    from .live import poll
+
+    scn = tmp_path / "faults.yaml"
+    scn.write_text(SCENARIO)
+    out = tmp_path / "out"
+    run = subprocess.Popen([*command(), "study", "--scenario", str(scn), "--stabilizers", "tbps2,tdpa-cf,tdpa-ps",
+                            "--out", str(out), "--no-figures"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    poll(lambda: list((out / "partial").glob("job-*.pkl")), 120, "a first run kept")
+    os.killpg(run.pid, signal.SIGKILL)  # the study and its trio, at once
+    run.wait()
+    kept = {p.name for p in (out / "partial").glob("job-*.pkl")}
+    assert 1 <= len(kept) < 3 and not (out / "results.json").exists()
+    first = (out / "runs" / "tbps2-0" / "leader.rec").stat().st_mtime_ns
+    r = teleop("study", "--resume", str(out), "--no-figures")
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "results.json").read_text())
+    assert [t["stabilizer"] for t in data["trials"]] == ["tbps2", "tdpa-cf", "tdpa-ps"]
+    assert all(t["min_leader_margin_j"] >= -1e-9 for t in data["trials"])
+    assert len(r.stdout.strip().splitlines()) == 4 and not (out / "partial").exists()
+    assert (out / "runs" / "tbps2-0" / "leader.rec").stat().st_mtime_ns == first  # kept, not run again

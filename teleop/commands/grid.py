@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
+from typing import Any
 
 from teleop import config as cfgmod
 from teleop.commands.paths import out_dir, parse_list
@@ -44,18 +46,34 @@ def add(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-showcases", action="store_true", help="skip the case and impulse trials")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the batches on a Dask cluster, e.g. tcp://10.0.0.5:8786 (pip install "
+                   "'tbps-teleop[dask]'; default: a local process pool)")  # fmt: skip
+    p.add_argument("--out", metavar="DIR", help="output directory (created if missing); each batch is kept in "
+                   "DIR/partial/ as it finishes")  # fmt: skip
+    p.add_argument("--resume", metavar="DIR",
+                   help="finish the partial run in DIR (its arguments; only the batches not yet kept run)")  # fmt: skip
     p.set_defaults(func=cmd_grid)
 
 
 def cmd_grid(args: argparse.Namespace) -> int:
     """``teleop grid``: see the subcommand's ``--help``."""
-    import os
-    import platform
-    import time
+    from teleop import grid
+    from teleop.batches import Checkpoint
 
-    from teleop import grid, report
-
+    if (args.out is None) == (args.resume is None):
+        raise ConfigError("give --out DIR for a new run or --resume DIR to finish a partial one")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    if args.resume is not None:
+        store = Checkpoint(args.resume)
+        stored = dict(store.plan()["args"])
+        stored.pop("planned_workers", None)
+        try:
+            spec = grid.GridSpec.from_args(stored)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"--resume {args.resume}: bad stored arguments ({e})") from None
+        return _run(args, spec, out_dir(args.resume), resume=True)
     envs = parse_list("--env", args.env)
     stabs = parse_list("--stabilizers", args.stabilizers)
     if (args.be_min is not None or args.be_max is not None) and len(envs) != 1:
@@ -64,8 +82,6 @@ def cmd_grid(args: argparse.Namespace) -> int:
     for e in envs:
         lo, hi = grid.ENV_RANGES.get(e, (0.0, 0.0))
         ranges.append((args.be_min if args.be_min is not None else lo, args.be_max if args.be_max is not None else hi))
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     base = cfgmod.to_dict(cfgmod.load(args.config, args.set))  # validates the base now
     spec = grid.GridSpec(
         envs=envs,
@@ -78,9 +94,21 @@ def cmd_grid(args: argparse.Namespace) -> int:
         showcases=not args.no_showcases,
         base=base,
     )
-    out = out_dir(args.out)
+    return _run(args, spec, out_dir(args.out), resume=False)
+
+
+def _run(args: argparse.Namespace, spec: Any, out: Path, resume: bool) -> int:
+    """Run (or finish) the grid ``spec`` into ``out`` and write every output."""
+    import os
+    import platform
+    import time
+
+    from teleop import grid, report
+    from teleop.batches import Checkpoint
+
     t0 = time.perf_counter()
-    result = grid.run(spec, workers=args.workers, progress=False if args.no_progress else None)
+    result = grid.run(spec, workers=args.workers, progress=False if args.no_progress else None,
+                      scheduler=args.scheduler, checkpoint=out, resume=resume)  # fmt: skip
     paths = grid.write(result, out)
     table = grid.table(result)
     t_fig = time.perf_counter()
@@ -105,4 +133,5 @@ def cmd_grid(args: argparse.Namespace) -> int:
     )
     files = ", ".join(str(p) for p in paths.values())
     print(f"wrote {files}, {out / 'report.md'}, {len(figs)} figures in {out / 'figures'}")
+    Checkpoint(out).finish()
     return 0

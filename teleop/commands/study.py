@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+from typing import Any
 
-import numpy as np
-
+from teleop import config as cfgmod
 from teleop.commands.paths import out_dir, parse_list
-from teleop.commands.report import write_report
 from teleop.config import ConfigError
 
 
@@ -17,49 +17,90 @@ def add(sub: argparse._SubParsersAction) -> None:
     """Register ``teleop study`` on the subcommand parsers ``sub``."""
     p = sub.add_parser(
         "study",
-        help="live fault/jitter study: real leader, follower and proxy through a scenario, per stabilizer",
-        description="Run the real leader, follower and netem proxy headless through a study scenario "
-        "(see teleop/study.py) once per stabilizer and repeat, then write results.json, arrays.npz, "
-        "report.md and figures like teleop grid. Runs are sequential (live processes need the cores).",
+        help="live fault/jitter study: real leader, follower and proxy through a scenario and its sweep",
+        description="Run the real leader, follower and netem proxy headless through a study scenario and every "
+        "condition of its sweep (see teleop/study.py), per stabilizer and repeat, then write results.json "
+        "(with per-event metrics), report.md (per sweep axis, per event, TBPS² against each paired by condition "
+        "and seed) and figures. Each finished run is kept in DIR/partial/; --resume DIR runs the rest.",
     )
-    p.add_argument("--scenario", required=True, metavar="FILE", help="study scenario YAML")
+    p.add_argument("--scenario", metavar="FILE", help="study scenario YAML")
     p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
-    p.add_argument("--repeat", type=int, default=1, metavar="N", help="runs per stabilizer (proxy seeds differ)")
+    p.add_argument("--repeat", type=int, default=1, metavar="N", help="runs per condition and stabilizer "
+                   "(proxy seeds differ)")  # fmt: skip
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="runs at once on this machine (each trio on its own ports and session; more than one "
+                   "on two cores costs loop timing: docs/benchmarks.md)")  # fmt: skip
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786 "
+                   "(each worker runs one trio at a time: start workers with --nthreads 1)")  # fmt: skip
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--out", metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--resume", metavar="DIR", help="finish the partial study in DIR (its arguments)")
     p.set_defaults(func=cmd_study)
+
+
+def _from_partial(directory: str) -> tuple[Any, tuple[str, ...], int]:
+    """The study, stabilizers and repeat of the partial run in ``directory``."""
+    import tempfile
+
+    from teleop import study
+    from teleop.batches import Checkpoint
+
+    a = Checkpoint(directory).plan()["args"]
+    try:
+        data = {"duration": a["duration_s"], "config": a["config"], "netem": a["netem"], "events": a["events"],
+                "seed": a["seed"], "sweep": a["sweep"]}  # fmt: skip
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / f"{a['scenario']}.yaml"
+            cfgmod.write_yaml(path, data)
+            return study.load_study(path), tuple(a["stabilizers"]), int(a["repeat"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(f"--resume {directory}: bad stored arguments ({e})") from None
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     """``teleop study``: see the subcommand's ``--help``."""
-    from teleop import figures, study
+    from teleop import study, study_report
+    from teleop.batches import Checkpoint
     from teleop.experiment import check_stabilizers
 
-    stabs = parse_list("--stabilizers", args.stabilizers)
-    check_stabilizers(stabs)
-    if args.repeat < 1:
-        raise ConfigError(f"--repeat must be >= 1, got {args.repeat}")
-    scn = study.load_scenario(args.scenario)
-    out = out_dir(args.out)
+    if (args.out is None) == (args.resume is None):
+        raise ConfigError("give --out DIR (and --scenario FILE) for a new study or --resume DIR")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    if args.resume is not None:
+        st, stabs, repeat = _from_partial(args.resume)
+        out = out_dir(args.resume)
+    else:
+        if args.scenario is None:
+            raise ConfigError("--scenario FILE: needed for a new study")
+        stabs = parse_list("--stabilizers", args.stabilizers)
+        check_stabilizers(stabs)
+        if args.repeat < 1:
+            raise ConfigError(f"--repeat must be >= 1, got {args.repeat}")
+        repeat = args.repeat
+        st = study.load_study(args.scenario)  # every condition validated before anything starts
+        out = out_dir(args.out)
     try:
-        result = study.run(scn, stabs, args.repeat, out, progress=False if args.no_progress else None)
+        result = study.run(st, stabs, repeat, out, progress=False if args.no_progress else None,
+                           workers=args.workers, scheduler=args.scheduler, resume=args.resume is not None)  # fmt: skip
     except study.StudyError as e:
         print(f"teleop study: error: {e}", file=sys.stderr)
         return 1
     tmp = out / "results.json.part"
     tmp.write_text(json.dumps(study.results_json(result), indent=1, sort_keys=True) + "\n")
     tmp.replace(out / "results.json")
-    table = study.table(result)
-    arrays = {f"{env}/{s}/{m}": v for env, by in table.values.items() for s, ms in by.items() for m, v in ms.items()}
-    np.savez_compressed(out / "arrays.part.npz", **arrays)
-    (out / "arrays.part.npz").replace(out / "arrays.npz")
-    figs = write_report(table, out, figures_too=False)
+    tmp = out / "report.md.part"
+    tmp.write_text(study_report.markdown(result) + "\n")
+    tmp.replace(out / "report.md")
+    figs = []
     if not args.no_figures:
-        figs = figures.box_plots(table, out / "figures") + study.tracking_figures(result, out / "figures")
-    for s in stabs:
-        m = result.runs[s][0]["metrics"]
-        print(f"{s}: drift {m['drift_mean_m']:.3g} m, Spearman v {m['spearman_v']:.3f}, f {m['spearman_f']:.3f}")
-    print(f"{len(stabs) * args.repeat} live runs in {result.wall_s:.1f} s; wrote {out / 'report.md'}, "
+        figs = study.tracking_figures(result, out / "figures") + study_report.figures(result, out / "figures")
+    Checkpoint(out).finish()
+    for r in result.runs:
+        m = r["metrics"]
+        print(f"{r['name']}: drift {m['drift_mean_m']:.3g} m, true error {m['tracking_error_mean_m']:.3g} m, "
+              f"Spearman v {m['spearman_v']:.3f}, f {m['spearman_f']:.3f}")  # fmt: skip
+    print(f"{len(result.runs)} live runs in {result.wall_s:.1f} s; wrote {out / 'report.md'}, "
           f"{out / 'results.json'}, {len(figs)} figures")  # fmt: skip
     return 0

@@ -1,0 +1,129 @@
+"""Grids on a real Dask cluster (a scheduler and two workers on loopback), kept batch by
+batch and resumed: the same ``results.json`` as one uninterrupted local run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from teleop.launch import command, free_port
+
+from .conftest import ROOT
+from .live import poll
+
+SMALL = ["--env", "resistive", "--stabilizers", "tbps2,tdpa-cf,tdpa-ps,none", "--n", "6", "--duration", "3",
+         "--no-figures", "--no-showcases", "--no-progress"]  # fmt: skip
+
+
+def grid(out: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*command(), "grid", *SMALL, "--out", str(out), *extra], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def local_results(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    out = tmp_path_factory.mktemp("local")
+    r = grid(out, "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "partial").exists()  # a finished run leaves no partial state
+    return (out / "results.json").read_bytes()
+
+
+class Cluster:
+    """A ``dask scheduler`` and two ``dask worker`` processes on loopback."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.port = free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        py = [sys.executable, "-m"]
+        self.logs = [open(tmp / f"{n}.log", "w") for n in ("scheduler", "worker0", "worker1")]  # noqa: SIM115
+        self.scheduler = subprocess.Popen([*py, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                                           str(self.port), "--no-dashboard"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                          stderr=self.logs[0])  # fmt: skip
+        self.workers = [
+            subprocess.Popen([*py, "distributed.cli.dask_worker", self.address, "--nworkers", "1", "--nthreads", "1",
+                              "--no-dashboard", "--name", f"w{i}", "--no-nanny"], cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=self.logs[1 + i])
+            for i in range(2)
+        ]  # fmt: skip
+        from distributed import Client
+
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                with Client(self.address, timeout="5s") as c:
+                    c.wait_for_workers(2, timeout=60)
+                break
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    def close(self) -> None:
+        for p in [*self.workers, self.scheduler]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in [*self.workers, self.scheduler]:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        for f in self.logs:
+            f.close()
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    c = Cluster(tmp_path)
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+@pytest.mark.live
+def test_a_grid_on_two_dask_workers_writes_the_local_results(cluster: Cluster, tmp_path: Path,
+                                                             local_results: bytes) -> None:  # fmt: skip
+    out = tmp_path / "dask"
+    r = grid(out, "--scheduler", cluster.address)
+    assert r.returncode == 0, r.stderr
+    assert (out / "results.json").read_bytes() == local_results
+
+
+@pytest.mark.live
+def test_a_worker_killed_mid_run_changes_nothing(cluster: Cluster, tmp_path: Path, local_results: bytes) -> None:
+    out = tmp_path / "dask"
+    run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--scheduler", cluster.address],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    poll(lambda: list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
+    n_jobs = len(list((out / "partial").glob("job-*.pkl")))
+    cluster.workers[0].kill()  # its batch in flight is run again on the other worker
+    _, err = run.communicate(timeout=600)
+    assert run.returncode == 0, err
+    assert n_jobs < 4  # the kill came while batches were still running
+    assert (out / "results.json").read_bytes() == local_results
+
+
+def test_a_killed_grid_resumes_where_it_stopped(tmp_path: Path, local_results: bytes) -> None:
+    out = tmp_path / "partial-run"
+    run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--workers", "1"], cwd=ROOT,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    poll(lambda: run.poll() is None and list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
+    os.kill(run.pid, signal.SIGKILL)
+    run.wait()
+    kept = sorted(p.name for p in (out / "partial").glob("job-*.pkl"))
+    assert kept and not (out / "results.json").exists()
+    r = subprocess.run([*command(), "grid", "--resume", str(out), "--no-figures", "--no-progress", "--workers", "1"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert (out / "results.json").read_bytes() == local_results
+    bad = subprocess.run([*command(), "grid", "--resume", str(tmp_path / "nothing")], capture_output=True, text=True,
+                         cwd=ROOT, timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "--resume" in bad.stderr and "Traceback" not in bad.stderr
