@@ -14,16 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from teleop.launch import command, free_port
+from teleop.batches import LoopbackCluster
+from teleop.launch import command
 from teleop.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,35 +36,6 @@ events:
 sweep:
   events.0.blackout.duration: [0.2, 0.6]
 """
-
-
-def cluster(n: int) -> tuple[str, list[subprocess.Popen[bytes]]]:
-    from distributed import Client
-
-    port = free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    py = [sys.executable, "-m"]
-    procs = [subprocess.Popen([*py, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], stderr=subprocess.DEVNULL)]  # fmt: skip
-    procs += [subprocess.Popen([*py, "distributed.cli.dask_worker", addr, "--nthreads", "1", "--no-dashboard",
-                                "--no-nanny"], stderr=subprocess.DEVNULL) for _ in range(n)]  # fmt: skip
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            with Client(addr, timeout="5s") as c:
-                c.wait_for_workers(n, timeout=60)
-            return addr, procs
-        except Exception:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.5)
-
-
-def stop(procs: list[subprocess.Popen[bytes]]) -> None:
-    for p in procs:
-        p.send_signal(signal.SIGTERM)
-    for p in procs:
-        p.wait(timeout=30)
 
 
 def grid(out: Path, n: int, duration: float, extra: list[str]) -> float:
@@ -99,17 +69,14 @@ def main() -> None:
     print("|---|---:|---:|---:|---|")
     for where in ("local", "dask"):
         for w in (1, 2):
-            procs: list[subprocess.Popen[bytes]] = []
-            if where == "dask":
-                addr, procs = cluster(w)
-                extra_g, extra_s = ["--scheduler", addr], ["--scheduler", addr]
-            else:
-                extra_g, extra_s = ["--workers", str(w)], ["--workers", str(w)]
+            c = LoopbackCluster(w) if where == "dask" else None
+            extra = ["--scheduler", c.address] if c is not None else ["--workers", str(w)]
             try:
-                g = grid(tmp / f"g-{where}-{w}", a.n, a.duration, extra_g)
-                s, p99, mx = study(tmp / f"s-{where}-{w}", scn, extra_s)
+                g = grid(tmp / f"g-{where}-{w}", a.n, a.duration, extra)
+                s, p99, mx = study(tmp / f"s-{where}-{w}", scn, extra)
             finally:
-                stop(procs)
+                if c is not None:
+                    c.close()
             print(f"| {where} | {w} | {g:.1f} | {s:.1f} | {p99 * 1e3:.2f} / {mx * 1e3:.1f} |", flush=True)
 
 

@@ -133,3 +133,70 @@ def dask_map(
             yield futures[fut], fut.result()
     finally:
         client.close()
+
+
+class LoopbackCluster:
+    """A ``dask scheduler`` and ``workers`` ``dask worker`` processes (one thread each, no
+    nanny) on 127.0.0.1, for trying ``--scheduler`` on one machine and for tests;
+    ``address`` is the scheduler's. Use as a context manager, or :meth:`close`.
+
+    Raises:
+        ConfigError: dask is not installed, or the workers did not join in ``timeout`` s.
+    """
+
+    def __init__(self, workers: int = 2, timeout: float = 120.0, log_dir: Path | None = None) -> None:
+        import subprocess
+        import sys
+        import time
+
+        from teleop.launch import free_port
+
+        try:
+            from distributed import Client
+        except ImportError:  # an optional extra
+            raise ConfigError("a Dask cluster needs dask: pip install 'tbps-teleop[dask]'") from None
+        port = free_port()
+        self.address = f"tcp://127.0.0.1:{port}"
+        self._logs = [open(log_dir / f"dask-{i}.log", "w") if log_dir else subprocess.DEVNULL  # noqa: SIM115
+                      for i in range(workers + 1)]  # fmt: skip
+        py = [sys.executable, "-m"]
+        self.scheduler = subprocess.Popen([*py, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                                           str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                          stderr=self._logs[0])  # fmt: skip
+        self.workers = [subprocess.Popen([*py, "distributed.cli.dask_worker", self.address, "--nthreads", "1",
+                                          "--no-dashboard", "--no-nanny", "--name", f"w{i}"],
+                                         stdout=subprocess.DEVNULL, stderr=self._logs[1 + i])
+                        for i in range(workers)]  # fmt: skip
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                with Client(self.address, timeout="5s") as c:
+                    c.wait_for_workers(workers, timeout=max(1.0, deadline - time.monotonic()))
+                return
+            except Exception as e:  # the scheduler may still be starting
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise ConfigError(f"loopback Dask cluster: {workers} workers did not join in {timeout} s") from e
+                time.sleep(0.5)
+
+    def close(self) -> None:
+        """Stop the workers, then the scheduler (a worker without one keeps retrying)."""
+        import subprocess
+
+        for p in [*self.workers, self.scheduler]:
+            if p.poll() is None:
+                p.terminate()
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for f in self._logs:
+            if f is not subprocess.DEVNULL:
+                f.close()
+
+    def __enter__(self) -> LoopbackCluster:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

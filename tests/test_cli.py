@@ -117,9 +117,9 @@ def test_shipped_sim_config_is_the_defaults() -> None:
 @pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_config_loads(path: Path) -> None:
     if path.name.startswith("study-"):  # a `teleop study` scenario, not a trial configuration
-        from teleop.study import load_scenario
+        from teleop.study import load_study
 
-        load_scenario(path)
+        assert load_study(path).conditions  # every condition of its sweep validates
     else:
         config.load(path)
 

@@ -6,14 +6,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from teleop.launch import command, free_port
+from teleop.batches import LoopbackCluster
+from teleop.launch import command
 
 from .conftest import ROOT
 from .live import poll
@@ -36,60 +35,15 @@ def local_results(tmp_path_factory: pytest.TempPathFactory) -> bytes:
     return (out / "results.json").read_bytes()
 
 
-class Cluster:
-    """A ``dask scheduler`` and two ``dask worker`` processes on loopback."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.port = free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
-        py = [sys.executable, "-m"]
-        self.logs = [open(tmp / f"{n}.log", "w") for n in ("scheduler", "worker0", "worker1")]  # noqa: SIM115
-        self.scheduler = subprocess.Popen([*py, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
-                                           str(self.port), "--no-dashboard"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                          stderr=self.logs[0])  # fmt: skip
-        self.workers = [
-            subprocess.Popen([*py, "distributed.cli.dask_worker", self.address, "--nworkers", "1", "--nthreads", "1",
-                              "--no-dashboard", "--name", f"w{i}", "--no-nanny"], cwd=ROOT,
-                             stdout=subprocess.DEVNULL, stderr=self.logs[1 + i])
-            for i in range(2)
-        ]  # fmt: skip
-        from distributed import Client
-
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                with Client(self.address, timeout="5s") as c:
-                    c.wait_for_workers(2, timeout=60)
-                break
-            except Exception:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-
-    def close(self) -> None:
-        for p in [*self.workers, self.scheduler]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in [*self.workers, self.scheduler]:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        for f in self.logs:
-            f.close()
-
-
 @pytest.fixture
-def cluster(tmp_path: Path) -> Iterator[Cluster]:
-    c = Cluster(tmp_path)
-    try:
+def cluster(tmp_path: Path) -> Iterator[LoopbackCluster]:
+    """A real ``dask scheduler`` and two ``dask worker`` processes on loopback."""
+    with LoopbackCluster(2, log_dir=tmp_path) as c:
         yield c
-    finally:
-        c.close()
 
 
 @pytest.mark.live
-def test_a_grid_on_two_dask_workers_writes_the_local_results(cluster: Cluster, tmp_path: Path,
+def test_a_grid_on_two_dask_workers_writes_the_local_results(cluster: LoopbackCluster, tmp_path: Path,
                                                              local_results: bytes) -> None:  # fmt: skip
     out = tmp_path / "dask"
     r = grid(out, "--scheduler", cluster.address)
@@ -98,7 +52,9 @@ def test_a_grid_on_two_dask_workers_writes_the_local_results(cluster: Cluster, t
 
 
 @pytest.mark.live
-def test_a_worker_killed_mid_run_changes_nothing(cluster: Cluster, tmp_path: Path, local_results: bytes) -> None:
+def test_a_worker_killed_mid_run_changes_nothing(
+    cluster: LoopbackCluster, tmp_path: Path, local_results: bytes
+) -> None:
     out = tmp_path / "dask"
     run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--scheduler", cluster.address],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip

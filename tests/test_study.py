@@ -112,17 +112,14 @@ sweep:
 @pytest.mark.live
 def test_a_live_sweep_on_two_dask_workers_reports_per_event_metrics(tmp_path: Path) -> None:
     """2 settings × 2 stabilizers × 1 repeat, one trio per Dask worker at a time."""
-    from .test_cluster import Cluster
+    from teleop.batches import LoopbackCluster
 
     scn = tmp_path / "sweep.yaml"
     scn.write_text(SWEEP)
     out = tmp_path / "out"
-    cluster = Cluster(tmp_path)
-    try:
+    with LoopbackCluster(2, log_dir=tmp_path) as cluster:
         r = teleop("study", "--scenario", str(scn), "--stabilizers", "tbps2,tdpa-cf", "--scheduler", cluster.address,
                    "--out", str(out), timeout=600)  # fmt: skip
-    finally:
-        cluster.close()
     assert r.returncode == 0, r.stderr
     data = json.loads((out / "results.json").read_text())
     runs = data["trials"]
