@@ -171,7 +171,7 @@ def demo(args: argparse.Namespace) -> None:
                     "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
                 page = browser.new_page(viewport={"width": 1600, "height": 1000})
                 page.goto(f"http://127.0.0.1:{port}/", timeout=120_000)
-                page.get_by_text("Leader energies").first.wait_for(timeout=120_000)
+                page.get_by_text("Margins").first.wait_for(timeout=120_000)  # the first tab's first plot
             time.sleep(10.0)  # settle: start-up transients are not the steady state measured
             loop0 = {r: dict(last[r]["loop"]) for r in ("leader", "follower")}
             cpu0 = {r: _cpu(p) for r, p in pids.items()}
