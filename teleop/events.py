@@ -7,7 +7,8 @@ proxy clock's zero on the machine's monotonic clock (the recordings' ``wall``). 
 event and side (:func:`event_metrics`):
 
 * ``safe_s``: from the window's start to the first tick in the safe state (``None``: the
-  side never went there during the window or the second after it);
+  side did not go there before :data:`AROUND` s after the window, nor before the next
+  event began: a safe state the next event caused is the next event's);
 * ``resume_s``: from the window's end to the first tick from which the side stays fresh
   (leader: its gain back at 1) for :data:`RESUME_HOLD` s (``None``: never);
 * ``peak_abs_f0_n`` (leader) / ``peak_abs_v3_mps`` (follower): the largest rendered force
@@ -50,19 +51,18 @@ def resumed_from(t: np.ndarray, ok: np.ndarray, after: float, hold: float = RESU
     return None
 
 
-def windows(events: Sequence[dict[str, Any]], duration: float) -> list[tuple[str, float, float]]:
-    """``(kind, start, end)`` of each timeline event, s of proxy time (see the module text)."""
+def windows(events: Sequence[dict[str, Any]], duration: float) -> list[tuple[str, float, float, float]]:
+    """``(kind, start, end, next)`` of each timeline event, s of proxy time (see the
+    module text); ``next`` is the next event's start (the run's end for the last)."""
     starts = sorted(float(e["at"]) for e in events)
     out = []
     for e in events:
         at = float(e["at"])
         kind = next(k for k in ("blackout", "set", "ramp") if k in e)
-        if kind == "blackout":
-            end = at + float(e["blackout"]["duration"])
-        else:
-            later = [s for s in starts if s > at]
-            end = later[0] if later else duration
-        out.append((kind, at, min(end, duration)))
+        later = [s for s in starts if s > at]
+        following = later[0] if later else duration
+        end = at + float(e["blackout"]["duration"]) if kind == "blackout" else following
+        out.append((kind, at, min(end, duration), following))
     return out
 
 
@@ -77,8 +77,9 @@ def event_metrics(files: dict[str, Path], events: Sequence[dict[str, Any]], dura
     zero = float(header["start_monotonic"])
     recs = {side: load_recording(files[side]) for side in ("leader", "follower")}
     out = []
-    for i, (kind, start, end) in enumerate(windows(events, duration)):
+    for i, (kind, start, end, following) in enumerate(windows(events, duration)):
         t_on, t_off = zero + start, zero + end
+        limit = min(t_off + AROUND, zero + following)
         entry: dict[str, Any] = {"event": i, "kind": kind, "start_s": start, "end_s": end}
         for side, r in recs.items():
             t, fresh = r["wall"], r["fresh"] > 0.5
@@ -88,7 +89,7 @@ def event_metrics(files: dict[str, Path], events: Sequence[dict[str, Any]], dura
             near = (t >= t_on - AROUND) & (t <= t_off + AROUND)
             cmd = r["f0"] if side == "leader" else r["v3"]
             m: dict[str, Any] = {
-                "safe_s": None if safe_at is None or safe_at > t_off + AROUND else safe_at - t_on,
+                "safe_s": None if safe_at is None or safe_at > limit else safe_at - t_on,
                 "resume_s": None if back is None else max(0.0, back - t_off),
             }
             peak = float(np.abs(cmd[near]).max()) if near.any() else math.nan

@@ -98,12 +98,10 @@ def markdown(result: Any) -> str:
     head = "| " + " | ".join(labels[m] for m in metrics) + " |"
     axes = study.axes or {"(no sweep)": [None]}
     for axis, values in axes.items():
-        lines += [
-            f"## By `{axis}`",
-            "",
-            "Median [Q1, Q3] (runs) over the runs at each value, the other axes pooled.",
-            "",
-        ]
+        if study.axes:
+            lines += [f"## By `{axis}`", "", "Median [Q1, Q3] (runs) at each value, the other axes pooled.", ""]
+        else:
+            lines += ["## Per stabilizer", "", "Median [Q1, Q3] (runs) over its runs (no sweep).", ""]
         lines += ["| value | stabilizer " + head, "|---|---|" + "---|" * len(metrics)]
         for v in values:
             for s in stabs:

@@ -56,7 +56,8 @@ def test_study_runs_live_processes_and_writes_the_grid_style_report(tmp_path: Pa
     assert blackout["kind"] == "blackout" and blackout["end_s"] == pytest.approx(1.3)
     assert 0 <= blackout["leader"]["safe_s"] < 0.3 and blackout["follower"]["resume_s"] is not None
     md = (out / "report.md").read_text()
-    assert "# Live study: faults" in md and "| all | `tbps2` |" in md and "### Event 0: blackout at 1 s" in md
+    assert "# Live study: faults" in md and "## Per stabilizer" in md and "| all | `tbps2` |" in md
+    assert "### Event 0: blackout at 1 s" in md
     assert "not tested (1 < 6 pairs)" in md  # one run each: no test, and the report says why
     assert "Kolmogorov" not in md and "grid point" not in md
     for stem in ("tracking", "rtt"):
