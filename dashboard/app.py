@@ -23,6 +23,7 @@ import secrets
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,8 @@ from teleop.stabilizers import COLORS as STABILIZER_COLORS
 #: Environment variable holding the control token (alternative to ``--token-file``).
 ENV_TOKEN = "TELEOP_TOKEN"
 WINDOWS = ("5", "10", "30", "60")
+#: Seconds of telemetry kept undecoded while no page is open (the longest window).
+BACKLOG_S = 60.0
 MAX_POINTS = 200  # per series per frame
 SCENE_EVERY = 3  # frames per 3D-scene update (software WebGL renders each change)
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
@@ -162,6 +165,9 @@ class Dashboard:
         self.drift_alert = 0.05
         self.running = True
         self._frame: dict[str, object] = {}  # per-frame cache of the role windows
+        # Telemetry bytes kept undecoded while no page is open: (arrival s, suffix, bytes).
+        self._backlog: deque[tuple[float, str, bytes]] = deque()
+        self._backlog_lock = threading.Lock()
         self.player = Replay(self.store, replay, COMPARE) if replay is not None else None
         self.compare = compare
         self.compared = compare is not None or (replay is not None and len(replay) == 2)
@@ -187,14 +193,33 @@ class Dashboard:
 
     # ----------------------------------------------------------------- inputs
     def _on_telemetry(self, sample: zenoh.Sample, suffix: str = "") -> None:
+        """A telemetry batch: decoded into the buffers while a page is open; kept as bytes
+        (the last :data:`BACKLOG_S` s) while none is, and decoded when one opens."""
+        data, now = sample.payload.to_bytes(), time.monotonic()
+        with self._backlog_lock:
+            if not self.clients:
+                self._backlog.append((now, suffix, data))
+                while self._backlog and self._backlog[0][0] < now - BACKLOG_S:
+                    self._backlog.popleft()
+                return
+        self._decode(data, suffix, now)
+
+    def _decode(self, data: bytes, suffix: str, arrival: float) -> None:
         try:
-            msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            msg = msgpack.unpackb(data, raw=False)
             if msg.get("role") == "netem":
-                self.store.add_netem(msg, time.monotonic(), role="netem" + suffix)
+                self.store.add_netem(msg, arrival, role="netem" + suffix)
             else:
-                self.store.add_batch({**msg, "role": f"{msg['role']}{suffix}"}, time.monotonic())
+                self.store.add_batch({**msg, "role": f"{msg['role']}{suffix}"}, arrival)
         except Exception:  # foreign or malformed telemetry never stops the dashboard
             return
+
+    def _drain_backlog_locked(self) -> None:
+        """Decode what arrived while no page was open, in order, at its arrival times
+        (the caller holds ``_backlog_lock``)."""
+        for arrival, suffix, data in self._backlog:
+            self._decode(data, suffix, arrival)
+        self._backlog.clear()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         role = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -276,7 +301,9 @@ class Dashboard:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         public = self.token is not None
         state = ClientState(unlocked=not public)
-        self.clients[client.client_id] = state
+        with self._backlog_lock:  # the first page: decode what arrived unwatched, then decode live
+            self._drain_backlog_locked()
+            self.clients[client.client_id] = state
         g = client.gui
         with g.add_folder("Controls"):
             if public:

@@ -195,8 +195,12 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
     for tab, plots in TABS.items():
         show_tab(page, tab)
         for title in plots:
-            box = poll(lambda t=title: visible_box(page, t), 60, f"{tab} / {title} drawn")
-            assert box["w"] >= 400 and box["h"] >= 120, (title, box)
+
+            def laid_out(t: str = title) -> dict[str, float] | None:  # a freshly mounted plot may be narrow for a frame
+                b = visible_box(page, t)
+                return b if b is not None and b["w"] >= 400 and b["h"] >= 120 else None
+
+            box = poll(laid_out, 60, f"{tab} / {title} drawn at 400 × 120 px or more")
             assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["w"] <= w and box["y"] + box["h"] <= h, (
                 title,
                 box,
