@@ -7,7 +7,11 @@ the machine's monotonic clock, the clock the recordings' ``wall`` column uses) a
 reports, per side:
 
 * ``safe_s``: from the fault start to the first tick in the safe state (no fresh packet
-  for ``live.timeout``), ``None`` if the side never went there;
+  for ``live.timeout``), ``None`` if the side never went there; it includes how late the
+  proxy and the side ran on a loaded machine;
+* ``held_before_safe_s``: at the last fresh tick before that, how long the packet held
+  had been held (from the tick that first held it), s: below ``live.timeout`` whatever
+  the load, as the freshness rule demands;
 * ``resume_s``: from the fault end to the first tick from which the side stays fresh
   (leader: and its feedback gain back at 1) for :data:`RESUME_HOLD` s, ``None`` if it
   never resumed; ``stale_after_resume`` counts the stale ticks after that hold (a host
@@ -123,6 +127,15 @@ def _up_at_end(t: np.ndarray, fresh: np.ndarray, span: float = 1.0) -> bool:
     return bool(fresh[last].mean() >= 0.9)
 
 
+def _held_before(t: np.ndarray, seq: np.ndarray, at: float) -> float | None:
+    """At the tick before the one at ``at``, time since the packet held was first held, s."""
+    i = int(np.searchsorted(t, at))
+    if i < 1:
+        return None
+    first = np.flatnonzero(np.diff(seq[:i], prepend=math.nan) != 0)  # ticks holding a new packet
+    return float(t[i - 1] - t[first[-1]]) if first.size and seq[first[-1]] >= 0 else None
+
+
 def analyse(files: dict[str, Path], fault: Fault) -> dict[str, Any]:
     """Times to safe state and to resume, margins and bounds of one fault run."""
     header = json.loads(Path(files["log"]).read_text().splitlines()[0])
@@ -142,6 +155,7 @@ def analyse(files: dict[str, Path], fault: Fault) -> dict[str, Any]:
         cmd = r["f0"] if side == "leader" else r["v3"]
         out[side] = {
             "safe_s": None if safe_at is None or safe_at > t_off + 1.0 else safe_at - t_on,
+            "held_before_safe_s": None if safe_at is None else _held_before(t, r["rx_seq"], safe_at),
             "resume_s": None if back is None else max(0.0, back - t_back),
             "min_margin_j": float(np.nanmin(r["margin"])) if np.isfinite(r["margin"]).any() else math.nan,
             "max_abs_command": float(np.abs(cmd).max()),

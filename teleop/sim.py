@@ -31,7 +31,7 @@ from teleop.models import Environment
 from teleop.node import FOLLOWER_SERIES, LEADER_SERIES, FollowerNode, LeaderNode, is_fresh
 from teleop.stabilizers import F2L, L2F
 
-__all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "SimResult", "simulate"]
+__all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "Schedule", "SimResult", "replay", "simulate"]
 
 #: What :meth:`SimResult.metrics` needs recorded (the Spearman coefficients rank whole series).
 METRIC_RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3")
@@ -217,9 +217,7 @@ def simulate(
         raise ValueError("simulate needs at least one configuration")
     _check_batch(configs)
     c0 = configs[0]
-    batch, dof = len(configs), c0.dof
-    dtl, dtf = c0.leader.period, c0.follower.period
-    dtl_ns, dtf_ns = round(dtl * 1e9), round(dtf * 1e9)
+    dtl_ns, dtf_ns = round(c0.leader.period * 1e9), round(c0.follower.period * 1e9)
     dur_ns = round(c0.duration * 1e9)
     n_l, n_f = dur_ns // dtl_ns, dur_ns // dtf_ns
     tl_ns = np.arange(n_l, dtype=np.int64) * dtl_ns
@@ -229,7 +227,96 @@ def simulate(
     timeout = c0.live.timeout
     in_f = _inbox([c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns, timeout)
     in_l = _inbox([c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns, timeout)
+    times = np.concatenate([tl_ns, tf_ns])
+    kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
+    order = kinds[np.lexsort((kinds, times))].tolist()
+    return _run(configs, in_l, in_f, order, (tl_ns, tf_ns), record, dtype, progress, detail, detail_record)
 
+
+@dataclass(frozen=True)
+class Schedule:
+    """One side's ticks as they happened: when each ran and which packet it held.
+
+    Attributes:
+        wall: Clock at each tick, s, shape ``(n,)``, increasing; the peer's schedule is
+            on the same clock.
+        held: Sequence number (the sender's tick index) of the packet held at each
+            tick, ``(n,)`` int, −1: none yet.
+        fresh: Whether the held packet was fresh at each tick, ``(n,)`` bool.
+    """
+
+    wall: np.ndarray
+    held: np.ndarray
+    fresh: np.ndarray
+
+    @classmethod
+    def of_recording(cls, rec: dict[str, np.ndarray]) -> Schedule:
+        """The schedule of a live recording (:func:`teleop.recording.load`: ``wall``,
+        ``rx_seq``, ``fresh``)."""
+        return cls(np.asarray(rec["wall"], float), np.asarray(rec["rx_seq"]).astype(np.int64),
+                   np.asarray(rec["fresh"]) > 0.5)  # fmt: skip
+
+
+def replay(
+    config: Config, leader: Schedule, follower: Schedule, record: Iterable[str] | None = None,
+    dtype: type = np.float64,
+) -> SimResult:  # fmt: skip
+    """Run one trial on a given message schedule instead of a simulated channel.
+
+    Each side ticks ``len(schedule.wall)`` times, in the order of the two clocks, and at
+    its tick ``k`` holds the peer's message ``schedule.held[k]``, fresh or not as
+    ``schedule.fresh[k]`` says: what a live pair's recordings show it did. The nodes are
+    the ones :func:`simulate` runs, so a live run replayed from its own recordings is
+    reproduced to rounding (the remaining difference between a live run and
+    :func:`simulate` is the schedule: the loops' lateness and phase, the transport).
+    ``rx_age`` is the time since the held message's sender tick on the shared clock.
+
+    Raises:
+        ValueError: a schedule is not increasing, holds a message its peer had not sent
+            by then (the schedules are not on one clock), or the lengths differ.
+    """
+    n_l, n_f = len(leader.wall), len(follower.wall)
+    for name, s in (("leader", leader), ("follower", follower)):
+        if not (len(s.held) == len(s.fresh) == len(s.wall)):
+            raise ValueError(f"{name} schedule: wall, held and fresh differ in length")
+        if len(s.wall) and not (np.diff(s.wall) > 0).all():
+            raise ValueError(f"{name} schedule: wall is not increasing")
+    wl_ns = np.round(leader.wall * 1e9).astype(np.int64)
+    wf_ns = np.round(follower.wall * 1e9).astype(np.int64)
+    times = np.concatenate([wl_ns, wf_ns])
+    kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
+    order = kinds[np.lexsort((kinds, times))].tolist()
+    inboxes = []
+    for name, s, peer_ns, own_ns in (("leader", leader, wf_ns, wl_ns), ("follower", follower, wl_ns, wf_ns)):
+        sent = np.searchsorted(peer_ns, own_ns, side="left")  # peer ticks run before each of ours
+        if (s.held >= sent).any():
+            k = int(np.argmax(s.held >= sent))
+            raise ValueError(f"{name} schedule: tick {k} holds message {int(s.held[k])}, "
+                             f"but its peer had sent only {int(sent[k])} by then (not one clock)")  # fmt: skip
+        lag = int((sent - s.held).max(initial=0))
+        inboxes.append(_Inbox(s.held.astype(np.int32)[:, None], s.fresh[:, None], lag + 3))
+    return _run([config], inboxes[0], inboxes[1], order, (wl_ns, wf_ns), record, dtype, None, (), (),
+                n=(n_l, n_f))  # fmt: skip
+
+
+def _run(
+    configs: list[Config], in_l: _Inbox, in_f: _Inbox, order: list[int], clocks: tuple[np.ndarray, np.ndarray],
+    record: Iterable[str] | None, dtype: type, progress: Callable[[int], None] | None, detail: Sequence[int],
+    detail_record: Iterable[str], n: tuple[int, int] | None = None,
+) -> SimResult:  # fmt: skip
+    """The event loop: ``order`` lists the ticks in time order (0: leader, 1: follower);
+    ``clocks`` are each side's tick times, ns (for ``rx_age``); ``n`` the tick counts
+    (default: duration / period)."""
+    c0 = configs[0]
+    batch, dof = len(configs), c0.dof
+    dtl_ns, dtf_ns = round(c0.leader.period * 1e9), round(c0.follower.period * 1e9)
+    if n is None:
+        dur_ns = round(c0.duration * 1e9)
+        n = (dur_ns // dtl_ns, dur_ns // dtf_ns)
+    n_l, n_f = n
+    tl_ns = np.arange(n_l, dtype=np.int64) * dtl_ns
+    tf_ns = np.arange(n_f, dtype=np.int64) * dtf_ns
+    clock_l, clock_f = clocks
     leader = LeaderNode(c0, batch)
     follower = FollowerNode(c0, Environment.stack([c.follower.environment for c in configs]))
     forces = list(dict.fromkeys(c.leader.force for c in configs))
@@ -263,9 +350,7 @@ def simulate(
     age_f = "rx_age" in names_f or any(n == "rx_age" for n, _ in det_f)
     acc = Accumulator(batch, dof, n_f, leader.half.has_pc, follower.half.has_pc)
 
-    times = np.concatenate([tl_ns, tf_ns])
-    kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
-    is_f = kinds[np.lexsort((kinds, times))].tolist()
+    is_f = order
     k_l = k_f = 0
     every = max(1, len(is_f) // 100)
     chl, chf = rec_l.items, rec_f.items
@@ -277,7 +362,7 @@ def simulate(
                 rx_l_arr = got if in_l.all_new[k] else np.where(in_l.new[k][:, None, None], got, rx_l_arr)
                 leader.receive(rx_l_arr, run0, in_l.have[k])
             fk = f_star[k] if f_star is not None else f_unique[k][which_f]
-            age = _age(in_l.held[k], tl_ns[k], dtf_ns) if age_l else None
+            age = _age(in_l.held[k], clock_l[k], clock_f) if age_l else None
             msg, vals = leader.tick(in_l.fresh[k], in_l.all_fresh[k], fk, age)
             base = (k % in_f.ring) * batch
             row = buf_l[base : base + batch]
@@ -297,7 +382,7 @@ def simulate(
                 got = buf_l.take(in_f.take[k], axis=0)
                 rx_f_arr = got if in_f.all_new[k] else np.where(in_f.new[k][:, None, None], got, rx_f_arr)
                 follower.receive(rx_f_arr, run0, in_f.have[k])
-            age = _age(in_f.held[k], tf_ns[k], dtl_ns) if age_f else None
+            age = _age(in_f.held[k], clock_f[k], clock_l) if age_f else None
             msg, vals = follower.tick(in_f.fresh[k], in_f.all_fresh[k], age)
             base = (k % in_l.ring) * batch
             row = buf_f[base : base + batch]
@@ -326,6 +411,7 @@ def simulate(
     )
 
 
-def _age(held: np.ndarray, t_ns: int, send_period_ns: int) -> np.ndarray:
-    """Per trial, time from sending the held message to ``t_ns``, s, ``(batch, 1)`` (NaN: none)."""
-    return np.where(held >= 0, (t_ns - held.astype(np.int64) * send_period_ns) * 1e-9, np.nan)[:, None]
+def _age(held: np.ndarray, t_ns: int, sent_ns: np.ndarray) -> np.ndarray:
+    """Per trial, time from the held message's sender tick (``sent_ns``, ns, per sender
+    tick) to ``t_ns``, s, ``(batch, 1)`` (NaN: none)."""
+    return np.where(held >= 0, (t_ns - sent_ns[np.maximum(held, 0)]) * 1e-9, np.nan)[:, None]

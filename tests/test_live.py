@@ -15,7 +15,7 @@ from scipy.stats import spearmanr
 
 from teleop import config
 from teleop.launch import command
-from teleop.sim import simulate
+from teleop.sim import Schedule, replay
 
 from .live import finish, free_port, last_before, poll, rows, start, stop
 
@@ -98,37 +98,31 @@ def window_metrics(
     }  # fmt: skip
 
 
-def test_live_run_agrees_with_the_offline_simulator(tmp_path: Path) -> None:
+def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
     """A fixed 100 ms in-process delay each way, classic TDPA (so the PCs act and drift
-    builds up): over the same window of leader time, live drift within 15 % (or 2 cm)
-    and Spearman coefficients within 0.04 of the offline simulator's.
+    builds up). Replayed offline on the message schedule the recordings show (which
+    packet each tick held, fresh or not, ticks in the order of the one clock), the
+    simulator reproduces every recorded series of both processes to rounding.
 
-    Both run the same nodes (teleop.node), start-up gain ramp and link-up reset
-    included; what is left is the clock (tick lateness, the phase between the two
-    loops), which the simulator does not model: on this machine drift differed by
-    1–7 % and the coefficients by ≤ 0.02 over repeated runs."""
-    seconds = 7.0
+    So the live processes run the simulator's nodes and nothing else: start-up gain
+    ramp, link-up reset, budgets and safe state included. What separates a live run
+    from :func:`teleop.sim.simulate` with the same delay is only the schedule (tick
+    lateness, the phase between the two loops, transport), which depends on the load
+    of the machine and is measured by ``bench/live_timing.py``, not asserted here."""
+    seconds = 5.0
     sets = ["--stabilizer", "tdpa", "--set", "live.rx_delay=0.1", "--set", "follower.environment.damping=30"]
     L, F = pair(tmp_path, seconds, *sets)
-    assert (F["fresh"][(F["wall"] - L["wall"][0] > WINDOW[0])][:4000] > 0).all()
-    tf = F["wall"] - L["wall"][0]  # follower rows on the leader's time axis
-    live = window_metrics(L["t"], L["f1"][:, 0], L["f0"][:, 0], tf, F["v2"][:, 0], F["v3"][:, 0],
-                          F["x2"][:, 0], F["x3"][:, 0])  # fmt: skip
-    cfg = config.from_dict(
-        {
-            "duration": seconds, "stabilizer": {"name": "tdpa"},
-            "follower": {"period": 0.00125, "environment": {"damping": 30.0}},
-            "channel": {d: {"delay": {"kind": "constant", "base": 0.1003}} for d in ("l2f", "f2l")},
-        }
-    )  # fmt: skip
-    r = simulate([cfg])
-    Ls, Fs = r.leader, r.follower
-    sim = window_metrics(r.leader_t, Ls["f1"][:, 0, 0], Ls["f0"][:, 0, 0], r.follower_t, Fs["v2"][:, 0, 0],
-                         Fs["v3"][:, 0, 0], Fs["x2"][:, 0, 0], Fs["x3"][:, 0, 0])  # fmt: skip
-    assert sim["drift_mean_m"] > 0.05 and sim["spearman_v"] < 0.95  # the PCs act
-    assert live["drift_mean_m"] == pytest.approx(sim["drift_mean_m"], rel=0.15, abs=0.02), (live, sim)
-    assert live["spearman_v"] == pytest.approx(sim["spearman_v"], abs=0.04), (live, sim)
-    assert live["spearman_f"] == pytest.approx(sim["spearman_f"], abs=0.04), (live, sim)
+    cfg = config.from_dict(L["meta"]["config"])
+    assert config.to_dict(config.from_dict(F["meta"]["config"])) == config.to_dict(cfg)
+    r = replay(cfg, Schedule.of_recording(L), Schedule.of_recording(F))
+    assert (F["fresh"] > 0).mean() > 0.5 and np.abs(F["x2"] - F["x3"]).max() > 0.05  # linked; the PCs act
+    for side, live, sim in (("leader", L, r.leader), ("follower", F, r.follower)):
+        for name, arr in sim.items():
+            if name == "rx_age":  # the live one is measured from the sender's send stamp
+                continue
+            got = live[name] if live[name].ndim == 2 else live[name][:, None]
+            scale = 1.0 + np.nanmax(np.abs(got))
+            np.testing.assert_allclose(got, arr[:, 0], rtol=1e-6, atol=1e-9 * scale, err_msg=f"{side}.{name}")
 
 
 def gain_zero_time(L: dict[str, Any], after: float) -> float:

@@ -66,16 +66,17 @@ def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_pat
     before = (R["wall"] < t_ask) & (R["wall"] > R["wall"][0] + 1.0)
     after = (R["wall"] > t_change + 0.5) & (R["wall"] < t_ask0)
     base = R["wall"] > t_zero + 0.5
-    rtt_before, rtt_after = np.nanmedian(R["rtt"][before]), np.nanmedian(R["rtt"][after])
-    rtt_base = np.nanmedian(R["rtt"][base])
-    # Never below the configured 200 ms (nothing released early). Above it by the
+    # Nothing released early: no round trip below the configured 200 ms. Above it by the
     # transport and processing (four zenoh-python hops and two release residuals: about
-    # 1.5 ms here when idle, more when these 2 cores are loaded), which the zero-delay
-    # round trip measures: the delay the proxy added is 200 ms ± 2 ms.
-    assert rtt_before >= 0.200, rtt_before
-    assert rtt_base < 0.010, rtt_base
-    assert abs((rtt_before - rtt_base) - 0.200) <= 0.002, (rtt_before, rtt_base)
-    assert abs((rtt_after - rtt_base) - 0.100) <= 0.002, (rtt_after, rtt_base)
+    # 1.5 ms here when idle, several ms when these 2 cores are loaded), which the
+    # zero-delay round trip measures. That overhead only ever adds, and its lower
+    # envelope (5th percentile) stays put while its median follows the load: on it, the
+    # delay the proxy added is 200 ms (then 100 ms) ± 2 ms.
+    assert np.nanmin(R["rtt"][before]) >= 0.200, np.nanmin(R["rtt"][before])
+    low = {name: np.nanpercentile(R["rtt"][w], 5) for name, w in (("before", before), ("after", after), ("base", base))}
+    assert low["base"] < 0.010, low
+    assert abs((low["before"] - low["base"]) - 0.200) <= 0.002, low
+    assert abs((low["after"] - low["base"]) - 0.100) <= 0.002, low
     assert (R["margin"] >= -1e-9).all()
 
 

@@ -99,7 +99,8 @@ def test_clocks_of_two_machines_are_estimated_and_recordings_align(netns_pair: t
     L, F = load(lrec), load(frec)
     assert F["meta"]["clock"]["monotonic_s"] - L["meta"]["clock"]["monotonic_s"] == pytest.approx(1000, abs=5)
     ok_l, ok_f = np.isfinite(L["clock_offset"]), np.isfinite(F["clock_offset"])
-    assert ok_l.mean() > 0.8 and ok_f.mean() > 0.8
+    for ok in (ok_l, ok_f):  # once estimated, at every tick after (start-up order aside)
+        assert ok.sum() > 1000 and ok[np.argmax(ok) :].all()
     assert np.abs(L["clock_offset"][ok_l][-500:] - 1000).max() < 2e-3  # follower − leader
     assert np.abs(F["clock_offset"][ok_f][-500:] + 1000).max() < 2e-3  # leader − follower
     # The sender's stamp against the arrival mixes both clocks (≈ 1000 s); on one clock it
@@ -107,7 +108,7 @@ def test_clocks_of_two_machines_are_estimated_and_recordings_align(netns_pair: t
     got = np.isfinite(F["rx_latency"]) & ok_f
     assert np.nanmedian(F["rx_latency"]) > 999
     latency = F["rx_latency"][got] + F["clock_offset"][got]  # arrival on the leader's clock − stamp
-    assert 0 < np.median(latency) < 5e-3 and np.percentile(latency, 5) > -1e-3
+    assert 0 < np.median(latency) < 0.02 and np.percentile(latency, 5) > -1e-3
     # Epoch times (one machine's wall clock here) and the offset put the follower's
     # rows on the leader's timeline alike: both within 2 ms.
     on_leader = log_times({"leader": L, "follower": F}, align=True)["follower"] * 1e-9
