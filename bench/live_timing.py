@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleop.auth import Authenticator, open_telemetry
 from teleop.launch import command
 from teleop.link import DEFAULT_PORTS, zenoh_config
 from teleop.recording import load
@@ -143,8 +144,13 @@ def demo(args: argparse.Namespace) -> None:
     lock = threading.Lock()
     recording = threading.Event()
 
+    auth = Authenticator(session)  # the demo runs keyless on loopback
+
     def on_tel(sample: zenoh.Sample) -> None:
-        msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+        data = sample.payload.to_bytes()
+        msg = open_telemetry(auth, data)
+        if msg is None:  # a --tree from before telemetry was tagged
+            msg = msgpack.unpackb(data, raw=False)
         role = msg.get("role")
         with lock:
             last[role] = msg

@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ import zenoh
 from dashboard.buffers import Store
 from dashboard.replay import Replay, recordings, stabilizer_of
 from teleop.args import entry_parser
-from teleop.auth import Authenticator, add_key_args, seal_request, session_auth
+from teleop.auth import Authenticator, add_key_args, open_telemetry, seal_request, session_auth
 from teleop.config import ConfigError
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
@@ -122,11 +122,66 @@ MIN_SPAN = {"Tracking (m)": 0.002, "Margins (J)": 0.01, "Follower PC velocity v_
             "Leader PC force f_Lc = α·v0 (N)": 0.5, "Loss (%)": 1.0}  # fmt: skip
 
 
+#: The netem sliders of each direction: key → (label, min, max, step), in ms, Hz or %.
+NETEM_SLIDERS: dict[str, tuple[str, float, float, float]] = {
+    "delay": ("delay (ms)", 0, 500, 1),
+    "jitter": ("jitter σ (ms)", 0, 50, 0.5),
+    "amp": ("sine amplitude (ms)", 0, 200, 1),
+    "freq": ("sine frequency (Hz)", 0.01, 5.0, 0.01),
+    "loss": ("loss (%)", 0, 50, 0.5),
+}
+
+
+def netem_controls(settings: dict[str, Any] | None, d: str) -> dict[str, float]:
+    """Slider values (:data:`NETEM_SLIDERS` units) showing direction ``d`` of the proxy's
+    settings (``teleop netem`` layout); zeros where there is nothing to show."""
+    link = (settings or {}).get(d) or {}
+    delay, loss = link.get("delay") or {}, link.get("loss") or {}
+    jitter = delay.get("jitter") or {}
+    sine = delay.get("kind") == "sine"
+    return {
+        "delay": 1e3 * float(delay.get("base", 0.0)),
+        "jitter": 1e3 * float(jitter.get("scale", 0.0)) if jitter.get("dist", "none") != "none" else 0.0,
+        "amp": 1e3 * float(delay.get("amplitude", 0.0)) if sine else 0.0,
+        "freq": float(delay.get("frequency", 0.16)),
+        "loss": 100 * float(loss.get("p", 0.0)) if loss.get("kind") == "bernoulli" else 0.0,
+    }
+
+
+def netem_update(key: str, value: float, settings: dict[str, Any] | None, d: str) -> dict[str, Any]:
+    """The partial netem update of direction ``d`` for slider ``key`` set to ``value``
+    (:data:`NETEM_SLIDERS` units); what the slider does not show is left as it runs
+    (``settings``: the proxy's, to keep a jitter's distribution)."""
+    if key == "delay":
+        return {"delay": {"base": value / 1e3}}
+    if key == "jitter":
+        dist = (((settings or {}).get(d) or {}).get("delay") or {}).get("jitter", {}).get("dist", "none")
+        return {"delay": {"jitter": {"dist": (dist if dist != "none" else "normal") if value > 0 else "none",
+                                     "scale": value / 1e3}}}  # fmt: skip
+    if key == "amp":
+        return {"delay": {"kind": "sine" if value > 0 else "constant", "amplitude": value / 1e3}}
+    if key == "freq":
+        return {"delay": {"frequency": value}}
+    if key == "loss":
+        return {"loss": {"kind": "bernoulli" if value > 0 else "none", "p": value / 100}}
+    raise ValueError(f"unknown netem control {key!r}")
+
+
 @dataclass
 class ClientState:
-    """Per-browser state: whether it typed the token."""
+    """Per-browser state: whether it typed the token; its netem sliders (direction →
+    key → handle), the proxy settings they last showed, and when this browser last
+    moved one (monotonic s)."""
 
     unlocked: bool
+    netem: dict[str, dict[str, Any]] = field(default_factory=dict)
+    shown: dict[str, Any] | None = None
+    touched: float = -math.inf
+
+
+#: After a browser moves a netem slider, s during which its sliders are not reset from
+#: the proxy's statistics (which lag the change by up to one statistics period).
+NETEM_HOLD_S = 2.0
 
 
 class Dashboard:
@@ -174,6 +229,7 @@ class Dashboard:
         self.names = names
         self.sessions = [(keys, self.auth)] + ([(compare, Authenticator(compare.session, self.auth.key))]
                                                if compare is not None else [])  # fmt: skip
+        self.telemetry_refused = 0  # telemetry messages whose tag failed (dropped)
         self.specs = {t: compare_specs(ss, names) if self.compared else ss for t, ss in PLOTS.items()}
         self._build_gui()
         self._build_scene()
@@ -205,8 +261,11 @@ class Dashboard:
         self._decode(data, suffix, now)
 
     def _decode(self, data: bytes, suffix: str, arrival: float) -> None:
+        msg = open_telemetry(self.sessions[1 if suffix else 0][1], data)
+        if msg is None:  # forged, another session's or key's, malformed: counted, never shown
+            self.telemetry_refused += 1
+            return
         try:
-            msg = msgpack.unpackb(data, raw=False)
             if msg.get("role") == "netem":
                 self.store.add_netem(msg, arrival, role="netem" + suffix)
             else:
@@ -313,17 +372,17 @@ class Dashboard:
             csv.on_click(lambda e: self._send_csv(e.client))
             with g.add_folder("Network (netem)"):
                 ctl: dict[str, Any] = {}
+                running = self.netem_settings()
                 for d, name in (("l2f", "leader → follower"), ("f2l", "follower → leader")):
                     g.add_markdown(f"**{name}**")
+                    now = netem_controls(running, d)  # the proxy's running settings, as slider values
                     ctl[d] = {
-                        "delay": g.add_slider(f"{d} delay (ms)", 0, 500, 1, 0, disabled=public),
-                        "jitter": g.add_slider(f"{d} jitter σ (ms)", 0, 50, 0.5, 0, disabled=public),
-                        "amp": g.add_slider(f"{d} sine amplitude (ms)", 0, 200, 1, 0, disabled=public),
-                        "freq": g.add_slider(f"{d} sine frequency (Hz)", 0.01, 5.0, 0.01, 0.16, disabled=public),
-                        "loss": g.add_slider(f"{d} loss (%)", 0, 50, 0.5, 0, disabled=public),
+                        key: g.add_slider(f"{d} {label}", lo, hi, step, min(max(now[key], lo), hi), disabled=public)
+                        for key, (label, lo, hi, step) in NETEM_SLIDERS.items()
                     }
-                    for h in ctl[d].values():
-                        h.on_update(lambda e, d=d: self._send_netem(e.client, d, ctl[d]))
+                    for key, h in ctl[d].items():
+                        h.on_update(lambda e, d=d, key=key, h=h: self._send_netem(e.client, d, key, h.value))
+                state.netem, state.shown = ctl, running
                 blackout = g.add_button("Blackout 0.5 s", color="red", disabled=public)
                 blackout.on_click(lambda e: self._query(e.client, {"blackout": {"duration": 0.5}}))
             with g.add_folder("Drive the leader"):
@@ -360,14 +419,37 @@ class Dashboard:
                                     auto_close_seconds=3.0)  # fmt: skip
         return ok
 
-    def _send_netem(self, client: viser.ClientHandle | None, d: str, ctl: dict[str, Any]) -> None:
-        amp = ctl["amp"].value / 1e3
-        delay: dict[str, Any] = {"base": ctl["delay"].value / 1e3, "amplitude": amp, "frequency": ctl["freq"].value,
-                                 "kind": "sine" if amp > 0 else "constant",
-                                 "jitter": {"dist": "normal" if ctl["jitter"].value > 0 else "none",
-                                            "scale": ctl["jitter"].value / 1e3}}  # fmt: skip
-        loss = {"kind": "bernoulli" if ctl["loss"].value > 0 else "none", "p": ctl["loss"].value / 100}
-        self._query(client, {d: {"delay": delay, "loss": loss}})
+    def netem_settings(self) -> dict[str, Any] | None:
+        """The proxy's running settings, from its latest statistics message (None: none yet)."""
+        with self.store.lock:
+            meta = self.store.meta.get("netem")
+        return meta.get("settings") if isinstance(meta, dict) else None
+
+    def _send_netem(self, client: viser.ClientHandle | None, d: str, key: str, value: float) -> None:
+        """One slider moved: change only what it shows (the rest of the proxy's settings stay)."""
+        if client is None:  # set by the server (following the proxy), not by a user
+            return
+        st = self.clients.get(client.client_id)
+        if st is not None:
+            st.touched = time.monotonic()
+        self._query(client, {d: netem_update(key, value, self.netem_settings(), d)})
+
+    def _follow_netem(self) -> None:
+        """Set every page's netem sliders to the proxy's running settings when they change
+        (a CLI ``teleop netem set``, a scenario event, another page), except on a page
+        whose user moved one in the last :data:`NETEM_HOLD_S` s."""
+        running = self.netem_settings()
+        if running is None:
+            return
+        now = time.monotonic()
+        for st in list(self.clients.values()):
+            if not st.netem or st.shown == running or now - st.touched < NETEM_HOLD_S:
+                continue
+            for d, handles in st.netem.items():
+                for key, value in netem_controls(running, d).items():
+                    lo, hi = NETEM_SLIDERS[key][1:3]
+                    handles[key].value = min(max(value, lo), hi)
+            st.shown = running
 
     def _query(self, client: viser.ClientHandle | None, update: dict[str, Any]) -> None:
         if not self.allowed(client):
@@ -480,6 +562,7 @@ class Dashboard:
                 continue
             try:
                 self.update()
+                self._follow_netem()
             except Exception as e:  # keep drawing whatever one frame did
                 print(f"teleop dashboard: update error: {e!r}", file=sys.stderr)
             n_rate += 1
@@ -623,7 +706,8 @@ class Dashboard:
             lines.append(f"| {role} | {'yes' if self.alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
                          f"| {m.get('ticks', '')} | {p99} | {lk} |")  # fmt: skip
         lines.append(f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
-                     f"session `{self.keys.session}`")  # fmt: skip
+                     f"session `{self.keys.session}`, telemetry refused (bad tag): "
+                     f"{self.telemetry_refused}")  # fmt: skip
         if self.player is not None:
             p = self.player
             state = "playing" if p.playing and p.cursor < p.duration else "paused"

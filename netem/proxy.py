@@ -263,7 +263,7 @@ class Proxy:
     def publish_telemetry(self) -> None:
         snap = self.snapshot()
         msg = {"v": 1, "role": "netem", "session": self.keys.session, "netem": snap}
-        self.tel.put(msgpack.packb(msg))
+        self.tel.put(self.auth.seal("telemetry", msgpack.packb(msg)))
 
     def close(self) -> None:
         with self.cond:

@@ -1,13 +1,13 @@
 """Session keys and message authentication shared by every process.
 
-Every control packet, gizmo target and netem request carries a 16-byte tag in front
-of its body::
+Every control packet, gizmo target, netem request and telemetry message carries a
+16-byte tag in front of its body::
 
     tag = BLAKE2b-128(key = session key, person = "tbps-teleop-v2",
                       data = domain ‖ 0x00 ‖ body)
 
 ``domain`` names the session and the purpose (``"<session>/l2f"``, ``"<session>/f2l"``,
-``"<session>/target"``, ``"<session>/netem"``), so a tag is valid for one session, one
+``"<session>/target"``, ``"<session>/netem"``, ``"<session>/telemetry"``), so a tag is valid for one session, one
 direction and one kind of message only. A receiver checks the tag before it decodes a
 single byte of the body; a packet that fails is dropped and counted (``auth``).
 
@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 from teleop.config import ConfigError
 from teleop.link import config_endpoints, zenoh_config
 
@@ -46,6 +48,36 @@ PUBLIC_KEY = bytes(KEY_BYTES)
 _PERSON = b"tbps-teleop-v2"
 #: Environment variables a key is read from (hex key, or a key file's path).
 ENV_KEY, ENV_KEY_FILE = "TELEOP_KEY", "TELEOP_KEY_FILE"
+#: Environment variable naming this user's session key directory (:func:`key_dir`).
+ENV_KEY_DIR = "TELEOP_KEY_DIR"
+
+
+def key_dir(environ: Mapping[str, str] | None = None) -> Path:
+    """This user's session key directory: ``$TELEOP_KEY_DIR``, else
+    ``~/.config/teleop/keys``. A key file ``<session>.key`` there is the session's key
+    when none is given otherwise (``teleop demo`` puts its per-run key there, so that
+    ``teleop status`` and ``teleop netem`` reach the demo with nothing to pass)."""
+    env = os.environ if environ is None else environ
+    return Path(env[ENV_KEY_DIR]) if env.get(ENV_KEY_DIR) else Path.home() / ".config" / "teleop" / "keys"
+
+
+def session_key_path(session: str, environ: Mapping[str, str] | None = None) -> Path:
+    """Where the key of ``session`` is looked up in :func:`key_dir` (``<session>.key``)."""
+    if not session or "/" in session or session.startswith("."):
+        raise ConfigError(f"session {session!r}: cannot name a key file")
+    return key_dir(environ) / f"{session}.key"
+
+
+def store_session_key(session: str, key: bytes, environ: Mapping[str, str] | None = None) -> Path:
+    """Write ``key`` as the key of ``session`` in :func:`key_dir` (directory mode 0700,
+    file 0600, replacing an older one atomically); returns its path."""
+    p = session_key_path(session, environ)
+    p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}")
+    tmp.unlink(missing_ok=True)
+    write_key_file(tmp, key)
+    os.replace(tmp, p)
+    return p
 
 
 def generate_key() -> bytes:
@@ -86,9 +118,12 @@ def parse_key(text: str, source: str) -> bytes:
     return key
 
 
-def load_key(key_file: str | Path | None = None, environ: Mapping[str, str] | None = None) -> bytes | None:
-    """The session key: from ``key_file``, else ``TELEOP_KEY``, else ``TELEOP_KEY_FILE``;
-    None if none is set.
+def load_key(
+    key_file: str | Path | None = None, environ: Mapping[str, str] | None = None, session: str | None = None
+) -> bytes | None:
+    """The session key: from ``key_file``, else ``TELEOP_KEY``, else ``TELEOP_KEY_FILE``,
+    else (given ``session``) ``<session>.key`` in :func:`key_dir` if it exists; None if
+    none is set.
 
     Raises:
         ConfigError: unreadable file or malformed key (names the file or variable).
@@ -99,6 +134,9 @@ def load_key(key_file: str | Path | None = None, environ: Mapping[str, str] | No
         return parse_key(env[ENV_KEY], ENV_KEY)
     if path is None and env.get(ENV_KEY_FILE):
         path = env[ENV_KEY_FILE]
+    if path is None and session and "/" not in session and not session.startswith("."):
+        stored = session_key_path(session, env)
+        path = stored if stored.is_file() else None
     if path is None:
         return None
     p = Path(path)
@@ -263,6 +301,24 @@ def open_request(
     return req
 
 
+#: Telemetry messages larger than this are dropped unchecked, bytes.
+MAX_TELEMETRY = 4 << 20
+
+
+def open_telemetry(auth: Authenticator, data: bytes) -> dict[str, Any] | None:
+    """A telemetry message (``tag ‖ msgpack mapping``, purpose ``telemetry``) if its tag
+    is right and its body a mapping with a ``role``, else None (forged, another
+    session's or key's, or malformed: the caller counts and drops it)."""
+    body = auth.open("telemetry", data) if len(data) <= MAX_TELEMETRY else None
+    if body is None:
+        return None
+    try:
+        msg = msgpack.unpackb(body, raw=False)
+    except Exception:  # the sender's bytes, whatever they are
+        return None
+    return msg if isinstance(msg, dict) and isinstance(msg.get("role"), str) else None
+
+
 def add_key_args(p: argparse.ArgumentParser) -> None:
     """``--key-file`` and ``--insecure``, shared by every process that sends or checks tags."""
     p.add_argument(
@@ -278,7 +334,8 @@ def add_key_args(p: argparse.ArgumentParser) -> None:
 
 
 def session_auth(args: argparse.Namespace, session: str, endpoints: Sequence[str]) -> Authenticator:
-    """The session's :class:`Authenticator` from ``--key-file`` or the environment.
+    """The session's :class:`Authenticator` from ``--key-file``, the environment or the
+    user's key directory (:func:`load_key`).
 
     ``endpoints`` are the process's explicit ones; those of a ``--zenoh-config`` file
     count too. Raises :class:`ConfigError` to run keyless beyond loopback without
@@ -287,6 +344,6 @@ def session_auth(args: argparse.Namespace, session: str, endpoints: Sequence[str
     eps = list(endpoints)
     if getattr(args, "zenoh_config", None) is not None:
         eps += config_endpoints(zenoh_config((), (), args.zenoh_config))
-    key = load_key(getattr(args, "key_file", None))
+    key = load_key(getattr(args, "key_file", None), session=session)
     require_key(key, eps, bool(getattr(args, "insecure", False)))
     return Authenticator(session) if key is None else Authenticator(session, key)

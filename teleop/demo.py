@@ -10,6 +10,7 @@ stops all of them cleanly. Children also get SIGTERM if the demo itself dies
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import socket
 import subprocess
@@ -18,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key
+from teleop.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key, store_session_key
 from teleop.config import ConfigError
 from teleop.launch import spawn, terminate
 from teleop.link import BASE_PORT, one_machine_ports
@@ -117,12 +118,24 @@ def cmd_demo(args: argparse.Namespace) -> int:
     specs.append(("dashboard", ["dashboard", *s, *dash]))
     # One session key per run (unless the user gave one): every packet, gizmo target and
     # netem request of the demo is authenticated, with nothing to set up.
+    # The key is also stored as the sessions' key in the user's key directory while the
+    # demo runs, so `teleop status` / `teleop netem` from another terminal reach it.
     env = dict(os.environ)
-    if load_key(getattr(args, "key_file", None)) is None:
-        env[ENV_KEY] = generate_key().hex()
-    elif args.key_file is not None:
+    stored: list[tuple[Path, bytes]] = []
+    if args.key_file is not None:
         env[ENV_KEY_FILE] = args.key_file
         env.pop(ENV_KEY, None)
+    elif load_key() is None:
+        key = load_key(session=args.session)  # the user's own stored key of this session, kept as is
+        if key is None:
+            key = generate_key()
+            names = [args.session] + ([f"{args.session}-b"] if len(stabs) == 2 else [])
+            try:
+                stored = [(store_session_key(n, key), key) for n in names]
+            except (OSError, ConfigError) as e:
+                print(f"teleop demo: session key not stored ({e}): `teleop status` will not read it",
+                      file=sys.stderr)  # fmt: skip
+        env[ENV_KEY] = key.hex()
     stop, restore_signals = stop_on_signals()
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
@@ -145,5 +158,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return 0
     finally:
         terminate(procs.values())
+        for path, key in stored:  # ours, unless another demo of the same session replaced it
+            with contextlib.suppress(OSError, ConfigError):
+                if load_key(path) == key:
+                    path.unlink()
         restore_signals()
         print("teleop demo: stopped", flush=True)

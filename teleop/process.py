@@ -233,7 +233,8 @@ def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], l
 
 
 class Telemetry:
-    """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack).
+    """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack, tagged for
+    purpose ``telemetry``: :func:`teleop.auth.open_telemetry` reads them).
 
     Message: ``{"v": 1, "role", "run", "session", "stabilizer", "dt", "dof", "clock",
     "ticks", "samples": {field: [[per-DoF values] or value, ...]}, "loop": {...},
@@ -241,8 +242,9 @@ class Telemetry:
     ``clock_offset_s``: the peer's monotonic clock − this one's, s, or None).
     """
 
-    def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config) -> None:
+    def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config, auth: Authenticator) -> None:
         self.pub = pub
+        self.auth = auth
         self.role = role
         self.every = max(1, round(1.0 / (cfg.live.telemetry_rate * node.dt)))
         self.batch = cfg.live.telemetry_batch
@@ -260,7 +262,7 @@ class Telemetry:
         if len(self.rows) >= self.batch:
             samples = {name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]}
             msg = {**self.head, "ticks": k + 1, "samples": samples, **extra()}
-            self.pub.put(msgpack.packb(msg, default=_nan_safe))
+            self.pub.put(self.auth.seal("telemetry", msgpack.packb(msg, default=_nan_safe)))
             self.rows = []
             self.published += 1
 
@@ -321,7 +323,7 @@ def run_process(
                 keys.telemetry(role), congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.DATA_LOW,
             ),
-            role, node, cfg,
+            role, node, cfg, auth,
         )  # fmt: skip
         for key, handler in node.inputs.items():
             session.declare_subscriber(key, lambda s, h=handler: h(s.payload.to_bytes()))

@@ -16,8 +16,7 @@ import threading
 import time
 from typing import Any
 
-import msgpack
-
+from teleop.auth import Authenticator, add_key_args, open_telemetry, session_auth
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.signals import stop_on_signals
 
@@ -28,6 +27,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--session", help="session name (none: list the sessions seen and their processes)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     add_zenoh_args(p, listen=False)
+    add_key_args(p)
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="seconds between reports")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N reports (0: until Ctrl-C)")
     p.set_defaults(func=cmd_status)
@@ -49,9 +49,12 @@ def _num(x: Any) -> float | None:
 
 
 class Collector:
-    """Latest telemetry and liveliness per role (thread-safe)."""
+    """Latest telemetry and liveliness per role (thread-safe); telemetry whose tag fails
+    for ``auth`` is dropped and counted (``telemetry_refused``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, auth: Authenticator) -> None:
+        self.auth = auth
+        self.refused = 0
         self.lock = threading.Lock()
         self.alive: dict[str, bool] = {}
         self.tel: dict[str, dict[str, Any]] = {}
@@ -63,11 +66,12 @@ class Collector:
             self.alive[role] = str(sample.kind).endswith("PUT")
 
     def on_telemetry(self, sample: Any) -> None:
-        try:
-            msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
-            role = str(msg["role"])
-        except Exception:  # foreign or malformed telemetry is ignored
+        msg = open_telemetry(self.auth, sample.payload.to_bytes())
+        if msg is None:  # forged, another session's or key's, or malformed
+            with self.lock:
+                self.refused += 1
             return
+        role = msg["role"]
         with self.lock:
             self.tel[role] = msg
             self.when[role] = time.monotonic()
@@ -75,7 +79,7 @@ class Collector:
     def report(self) -> dict[str, Any]:
         """One status object for the whole session."""
         with self.lock:
-            out: dict[str, Any] = {"t": time.time(), "processes": {}}
+            out: dict[str, Any] = {"t": time.time(), "telemetry_refused": self.refused, "processes": {}}
             for role in sorted(set(self.alive) | set(self.tel)):
                 msg = self.tel.get(role, {})
                 samples = msg.get("samples", {})
@@ -170,6 +174,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     _, connect = endpoints("status", args)  # an observer: connects, never listens
     conf = zenoh_config((), connect, args.zenoh_config)
     shown = connect or ["(from --zenoh-config)"]
+    auth = session_auth(args, args.session, connect) if args.session is not None else None  # checks telemetry tags
     stop, restore_signals = stop_on_signals()
     session = open_session(conf)
     try:
@@ -179,7 +184,8 @@ def cmd_status(args: argparse.Namespace) -> int:
             session.liveliness().declare_subscriber("teleop/*/alive/*", col.on_alive, history=True)
         else:
             keys = Keys(args.session)
-            col = Collector()
+            assert auth is not None
+            col = Collector(auth)
             session.liveliness().declare_subscriber(keys.alive("*"), col.on_alive, history=True)
             session.declare_subscriber(keys.telemetry("*"), col.on_telemetry)
         n = 0

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
 
+from teleop.auth import ENV_KEY_DIR
 from teleop.launch import command
 
 ROOT = Path(__file__).resolve().parents[1]
+# Session keys the tests' processes store or look up stay out of the user's own key
+# directory (every child process inherits this).
+os.environ[ENV_KEY_DIR] = tempfile.mkdtemp(prefix="teleop-keys-")
 
 
 def run_teleop(*args: str, cwd: Path | None = None, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:

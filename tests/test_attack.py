@@ -5,6 +5,7 @@ whose clock runs an hour ahead. Real leader, follower and proxy processes on loo
 from __future__ import annotations
 
 import json
+import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -16,11 +17,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from teleop.auth import Authenticator, load_key, seal_request, write_key_file
+from teleop.auth import Authenticator, load_key, open_telemetry, seal_request, write_key_file
+from teleop.launch import spawn
 from teleop.link import Keys, zenoh_config
 from teleop.wire import encode, new_run
 
-from .live import finish, free_port, poll, rows, start
+from .live import finish, free_port, poll, rows, start, stop
 
 pytestmark = pytest.mark.live
 
@@ -29,15 +31,17 @@ V_FORGED = 5.0  # m/s: what it wants the robot to do
 
 
 class Telemetry:
-    """The latest telemetry message of each role (read-only subscriber)."""
+    """The latest authentic telemetry message of each role (read-only subscriber)."""
 
-    def __init__(self, z: zenoh.Session, keys: Keys) -> None:
+    def __init__(self, z: zenoh.Session, keys: Keys, auth: Authenticator) -> None:
         self.last: dict[str, dict[str, Any]] = {}
+        self.auth = auth
         z.declare_subscriber(keys.telemetry("*"), self._on)
 
     def _on(self, s: zenoh.Sample) -> None:
-        msg = msgpack.unpackb(s.payload.to_bytes(), raw=False)
-        self.last[str(msg.get("role"))] = msg
+        msg = open_telemetry(self.auth, s.payload.to_bytes())
+        if msg is not None:
+            self.last[msg["role"]] = msg
 
     def link(self, role: str) -> dict[str, Any]:
         return dict(self.last.get(role, {}).get("link") or {})
@@ -79,7 +83,7 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
     net = start("netem", *common, "--listen", f"tcp/127.0.0.1:{pn}", "--connect", f"tcp/127.0.0.1:{pl}")
     conf = zenoh_config((), [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)])
     with zenoh.open(conf) as z:
-        tel = Telemetry(z, keys)
+        tel = Telemetry(z, keys, real)
         poll(lambda: (r := rows(lrec)) is not None and len(r["t"]) > 1000 and r["gain"][-500:].min() == 1.0,
              30, "teleoperation to run")  # fmt: skip
         poll(lambda: tel.link("leader") and tel.link("follower"), 10, "telemetry")
@@ -103,9 +107,29 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
             body = msgpack.packb({"v": 2, "x": [2.0, 0.0, 0.0], "k": 5000.0, "enabled": True, "ts": time.time()})
             target.put(forger.seal("target", body))
 
+        fake_tel = z.declare_publisher(keys.telemetry("leader"))
+
+        def forge_telemetry() -> None:  # a leader that claims another stabilizer and rate
+            body = msgpack.packb({"v": 1, "role": "leader", "stabilizer": "none", "dt": 0.5, "samples": {}})
+            fake_tel.put(forger.seal("telemetry", body))
+
+        status = spawn(["status", "--session", "inj", "--key-file", str(key_file), "--connect",
+                        f"tcp/127.0.0.1:{pl}", "--json", "--interval", "0.5"], stdout=subprocess.PIPE,
+                       text=True)  # fmt: skip
+        reports: list[dict[str, Any]] = []
+
+        def read_reports() -> None:
+            assert status.stdout is not None
+            for line in status.stdout:
+                reports.append(json.loads(line))
+
+        threading.Thread(target=read_reports, daemon=True).start()
+        poll(lambda: reports and "leader" in reports[-1]["processes"], 60, "teleop status reporting")
         t_forged = time.monotonic()
         send = attack_packets(z, keys, forger, new_run())
-        flood(2.0, lambda i: (send(i), forge_target(i) if i % 10 == 0 else None))
+        flood(2.0, lambda i: (send(i), forge_target(i) if i % 10 == 0 else None,
+                              forge_telemetry() if i % 10 == 0 else None))  # fmt: skip
+        t_tel = time.time()
         # A captured genuine request, replayed, is refused too.
         req = seal_request(real, "netem", {})
         replies = [list(z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=2.0)) for _ in range(2)]
@@ -120,6 +144,12 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
         assert ok, snap
         state = json.loads(snap)
         link_l, link_f = tel.link("leader"), tel.link("follower")
+        poll(lambda: reports[-1]["t"] > t_tel + 0.1, 30, "a report after the forged telemetry")
+    code, err = stop(status)
+    assert code == 0, err
+    seen = reports[-1]  # `teleop status` with the key: each forged telemetry message dropped, counted
+    assert seen["telemetry_refused"] >= 150, seen
+    assert seen["processes"]["leader"]["stabilizer"] == "tbps2" and seen["processes"]["leader"]["period_s"] == 1e-3
     for p in (lead, fol, net):
         code, err = finish(p, 60)
         assert code == 0, err

@@ -54,12 +54,12 @@ class Session:
         self.procs.append(start("dashboard", "--session", self.name, "--port", str(port), *conn, *extra))
         return f"http://127.0.0.1:{port}/"
 
-    def netem(self) -> dict[str, Any]:
-        """The proxy's settings and statistics, from its queryable."""
+    def netem(self, update: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The proxy's settings and statistics, from its queryable (after ``update``)."""
         if self.z is None:
             self.z = zenoh.open(zenoh_config((), self.eps))
         for _ in range(50):
-            req = seal_request(Authenticator(self.name), "netem", {})
+            req = seal_request(Authenticator(self.name), "netem", {"update": update} if update else {})
             for reply in self.z.get(f"teleop/{self.name}/netem/config", payload=req, timeout=2.0):
                 if reply.ok is not None:
                     return json.loads(reply.ok.payload.to_bytes())
@@ -236,12 +236,22 @@ def visible_box(page: Any, title: str) -> dict[str, float] | None:
 
 
 def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:
+    jitter = {"dist": "uniform", "scale": 0.002}
+    session.netem({"l2f": {"delay": {"base": 0.07, "jitter": jitter}}})
     page = open_page(browser, session.dashboard())
     poll(lambda: page.get_by_text("l2f delay (ms)").count() > 0, 60, "netem controls")
+    # The sliders show what the proxy runs, and follow it when it is changed elsewhere.
+    poll(lambda: float(field(page, "l2f delay (ms)").input_value()) == 70, 60, "slider at the running delay")
+    assert float(field(page, "l2f jitter σ (ms)").input_value()) == 2
+    session.netem({"l2f": {"delay": {"base": 0.09}}})
+    poll(lambda: float(field(page, "l2f delay (ms)").input_value()) == 90, 60, "slider following the proxy")
+    # A slider changes only what it shows: the jitter's distribution stays.
     set_number(page, "l2f delay (ms)", 150)
     set_number(page, "f2l delay (ms)", 150)
     poll(lambda: session.netem()["settings"]["f2l"]["delay"]["base"] == 0.15, 60, "proxy delay changed")
     assert session.netem()["settings"]["l2f"]["delay"]["base"] == 0.15
+    assert session.netem()["settings"]["l2f"]["delay"]["jitter"] == {**jitter, "corr": 0.0, "path": None}
+    session.netem({"l2f": {"delay": {"jitter": {"dist": "none", "scale": 0.0}}}})
     t_change = time.monotonic()
 
     def rtt_after() -> float | None:
@@ -252,7 +262,7 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
         return float(np.nanmedian(r["rtt"][late])) if late.sum() > 300 else None
 
     rtt = poll(rtt_after, 60, "round trip after the change")
-    assert abs(rtt - 0.300) < 0.005
+    assert 0.300 <= rtt < 0.300 + 0.010  # transport and processing on top: ~2 ms idle, more when loaded
     show_tab(page, "Network")
     net = poll(lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p, 60,
                "the page's round-trip plot (ms)")  # fmt: skip

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from teleop.auth import TAG, Authenticator
+from teleop.auth import MAX_TELEMETRY, TAG, Authenticator, open_telemetry
 from teleop.launch import command
 from teleop.link import zenoh_config
 from teleop.recording import load
@@ -186,3 +186,40 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     # window late (live.max_catchup = 20 ticks, ~20 ms) and keeps going; measured numbers
     # are in docs/reliability.md.
     assert p99 < 0.05, p99
+
+
+def test_telemetry_is_read_only_with_the_sessions_tag() -> None:
+    key = bytes(range(32))
+    real = Authenticator("s", key)
+    body = msgpack.packb({"role": "leader", "samples": {"t": [0.0]}})
+    assert open_telemetry(real, real.seal("telemetry", body)) == {"role": "leader", "samples": {"t": [0.0]}}
+    refused = [
+        Authenticator("s").seal("telemetry", body),  # keyless forger
+        Authenticator("other", key).seal("telemetry", body),  # another session
+        real.seal("netem", body),  # another purpose
+        real.seal("telemetry", body)[:-1],  # truncated
+        real.seal("telemetry", b"\xc1"),  # not msgpack
+        real.seal("telemetry", msgpack.packb([1, 2])),  # not a mapping
+        real.seal("telemetry", msgpack.packb({"samples": {}})),  # no role
+        real.seal("telemetry", msgpack.packb({"role": "x", "pad": bytes(MAX_TELEMETRY)})),  # too large
+        b"",
+    ]
+    assert [open_telemetry(real, data) for data in refused] == [None] * len(refused)
+
+
+def test_a_stored_session_key_is_used_when_none_is_given(tmp_path: Path) -> None:
+    from teleop.auth import ENV_KEY, ENV_KEY_DIR, generate_key, load_key, session_key_path, store_session_key
+
+    env = {ENV_KEY_DIR: str(tmp_path / "keys")}
+    assert load_key(environ=env, session="lab") is None
+    key = generate_key()
+    path = store_session_key("lab", key, env)
+    assert path == session_key_path("lab", env) == tmp_path / "keys" / "lab.key"
+    assert path.stat().st_mode & 0o777 == 0o600 and path.parent.stat().st_mode & 0o777 == 0o700
+    assert load_key(environ=env, session="lab") == key
+    assert load_key(environ=env, session="other") is None and load_key(environ=env) is None
+    other = generate_key()
+    assert load_key(environ={**env, ENV_KEY: other.hex()}, session="lab") == other  # explicit keys come first
+    store_session_key("lab", other, env)  # replaced atomically
+    assert load_key(environ=env, session="lab") == other
+    assert load_key(environ=env, session="../lab") is None  # never a path outside the directory

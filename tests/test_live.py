@@ -14,6 +14,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from teleop import config
+from teleop.auth import session_key_path
 from teleop.launch import command
 from teleop.sim import Schedule, replay
 
@@ -239,8 +240,14 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         assert set(pids) == {"leader", "follower", "netem", "dashboard"}
         out = run_status("--session", session, "--json", "--count", "6", "--interval", "0.5",
                          "--zenoh-port", str(base))  # fmt: skip
-        seen = json.loads(out.splitlines()[-1])["processes"]
+        report = json.loads(out.splitlines()[-1])
+        seen = report["processes"]
         assert all(seen.get(r, {}).get("alive") for r in ("leader", "follower", "netem", "dashboard")), seen
+        # The demo's per-run key is the session's stored key while it runs: `teleop status`
+        # from another terminal reads its (tagged) telemetry with nothing to pass.
+        assert session_key_path(session).is_file()
+        assert seen["leader"]["period_s"] == 1e-3 and seen["leader"]["stabilizer"] == "tbps2", seen
+        assert report["telemetry_refused"] == 0
         # Without --session: the sessions seen on the mesh, and the endpoints tried.
         listing = json.loads(run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port",
                                         str(base)).splitlines()[-1])  # fmt: skip
@@ -252,5 +259,6 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=30)
     assert p.returncode == 0, err
+    assert not session_key_path(session).exists()  # removed when the demo stops
     for name, pid in pids.items():
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text(), name
