@@ -14,9 +14,28 @@ from collections.abc import Sequence
 from teleop.args import Parser, add_version
 from teleop.config import ConfigError
 
+#: The live processes and tools with parsers of their own: name → (summary, module,
+#: the module's function that adds its options to a subparser).
+PROCESSES: dict[str, tuple[str, str, str]] = {
+    "leader": ("run the leader process (operator + leader half)", "leader.main", "build_parser"),
+    "follower": ("run the follower process (robot + follower half)", "follower.main", "build_parser"),
+    "netem": ("run the impairment proxy (or: netem set / netem get)", "netem.main", "build_parser"),
+    "dashboard": ("run the live web dashboard (viser)", "dashboard.app", "build_parser"),
+    "demo": ("leader + follower + netem + dashboard on this machine", "teleop.demo", "add_args"),
+    "status": ("who is alive in a session, live (like ros2 topic echo)", "teleop.status", "add_args"),
+}
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``teleop`` argument parser with all subcommands."""
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``teleop`` argument parser with all subcommands.
+
+    A live process's module (Zenoh, the dashboard's web stack) is imported only when
+    its subcommand is ``only`` or ``only`` is None (the full parser, as ``teleop
+    --help`` shows it); otherwise it is listed by name and summary. So ``teleop grid``
+    starts without importing the live processes, and a live process without the others.
+    """
+    import importlib
+
     parser = Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
@@ -24,34 +43,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     for command in (sim, grid, experiment, report, study, export, device):
         command.add(sub)
-    import dashboard.app
-    import follower.main
-    import leader.main
-    import netem.main
-    import teleop.demo
-    import teleop.status
-
-    processes = (
-        ("leader", "run the leader process (operator + leader half)", leader.main),
-        ("follower", "run the follower process (robot + follower half)", follower.main),
-        ("netem", "run the impairment proxy (or: netem set / netem get)", netem.main),
-        ("dashboard", "run the live web dashboard (viser)", dashboard.app),
-    )
-    for name, summary, module in processes:
-        module.build_parser(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
-    for name, summary, module in (
-        ("demo", "leader + follower + netem + dashboard on this machine", teleop.demo),
-        ("status", "who is alive in a session, live (like ros2 topic echo)", teleop.status),
-    ):
-        module.add_args(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
+    for name, (summary, module_name, adder) in PROCESSES.items():
+        if only is not None and name != only:
+            sub.add_parser(name, help=summary, add_help=False)
+            continue
+        module = importlib.import_module(module_name)
+        getattr(module, adder)(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
     keygen.add(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``teleop``; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    first = next((w for w in words if not w.startswith("-")), None)  # the subcommand, if given
+    parser = build_parser(first if first in PROCESSES else None if first is None else "")
+    args = parser.parse_args(words)
     try:
         return int(args.func(args))
     except ConfigError as e:
