@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.auth import Authenticator, open_telemetry
+from teleop.auth import Authenticator, load_key, open_telemetry
 from teleop.launch import command
 from teleop.link import DEFAULT_PORTS, zenoh_config
 from teleop.recording import load
@@ -144,13 +144,17 @@ def demo(args: argparse.Namespace) -> None:
     lock = threading.Lock()
     recording = threading.Event()
 
-    auth = Authenticator(session)  # the demo runs keyless on loopback
+    key = load_key(session=session)  # the demo's per-run key, stored while it runs (keyless: the others)
+    auth = Authenticator(session) if key is None else Authenticator(session, key)
 
     def on_tel(sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
         msg = open_telemetry(auth, data)
         if msg is None:  # a --tree from before telemetry was tagged
-            msg = msgpack.unpackb(data, raw=False)
+            try:
+                msg = msgpack.unpackb(data, raw=False)
+            except Exception:
+                return
         role = msg.get("role")
         with lock:
             last[role] = msg

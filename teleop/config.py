@@ -126,7 +126,9 @@ class LiveConfig:
         realtime: Scheduling of the control loop thread: ``auto`` asks the OS for
             ``SCHED_FIFO`` (priority ``rt_priority``) and runs normally if refused
             (needs root, ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` limit ≥ the
-            priority); ``on`` refuses to start without it; ``off`` never asks.
+            priority); ``on`` refuses to start without it; ``off`` never asks. Once
+            granted, the threads that share the GIL with the loop (Zenoh's receive
+            callbacks, the recorder's writer) run at ``rt_priority − 1``.
         rt_priority: ``SCHED_FIFO`` priority of the control loop, 1–98.
     """
 

@@ -31,7 +31,7 @@ from teleop.config import Config, ConfigError
 from teleop.device_link import ZenohDevice
 from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
 from teleop.node import SCALAR_SERIES, is_fresh
-from teleop.realtime import Rate, request_realtime
+from teleop.realtime import Rate, ThreadRaiser, request_realtime
 from teleop.recording import Recorder
 from teleop.signals import stop_on_signals
 from teleop.timesync import OffsetEstimator
@@ -300,6 +300,7 @@ def run_process(
             raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
     receiver = DelayedReceiver(rx_kind, dof, auth, cfg.live.timeout, cfg.live.rx_delay)
     stop, restore_signals = stop_on_signals()
+    raiser = ThreadRaiser()  # the other threads share the GIL with the loop: raised with it
     session = None
     try:
         session = open_session(conf)
@@ -307,12 +308,19 @@ def run_process(
             try:
                 meta = {"role": role, "session": cfg.live.session, "run": node.run, "clock": clock_stamp(),
                         "config": cfgmod.to_dict(cfg)}  # fmt: skip
-                recorder = Recorder(args.record, fields_w, meta, flush_interval=cfg.live.flush_interval)
+                recorder = Recorder(
+                    args.record, fields_w, meta, flush_interval=cfg.live.flush_interval, before_write=raiser
+                )
             except OSError as e:
                 raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
         # The callback stamps the arrival and hands the bytes to the receiver, whose flood
         # guard drops what exceeds a sane packet rate before decoding (teleop.wire.Receiver).
-        session.declare_subscriber(keys.rx(rx_kind), lambda s: receiver.offer(s.payload.to_bytes(), time.monotonic()))
+
+        def on_packet(sample: zenoh.Sample) -> None:
+            raiser()
+            receiver.offer(sample.payload.to_bytes(), time.monotonic())
+
+        session.declare_subscriber(keys.rx(rx_kind), on_packet)
         out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
         pub = session.declare_publisher(
             out_key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME,
@@ -326,7 +334,7 @@ def run_process(
             role, node, cfg, auth,
         )  # fmt: skip
         for key, handler in node.inputs.items():
-            session.declare_subscriber(key, lambda s, h=handler: h(s.payload.to_bytes()))
+            session.declare_subscriber(key, lambda s, h=handler: (raiser(), h(s.payload.to_bytes())))
         outputs = [(session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                               priority=zenoh.Priority.REAL_TIME, express=True), get)
                    for key, get in node.outputs.items()]  # fmt: skip
@@ -344,6 +352,8 @@ def run_process(
             if why is not None and cfg.live.realtime == "on":
                 raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
             rt = f"SCHED_FIFO {cfg.live.rt_priority}" if why is None else f"normal ({why})"
+            if why is None:
+                raiser.enable(max(1, cfg.live.rt_priority - 1))
         if not args.quiet:
             print(f"teleop {role}: control loop scheduling {rt}", file=sys.stderr, flush=True)
         # Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of

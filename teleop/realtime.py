@@ -10,6 +10,7 @@ them (counted in ``skipped``) and re-anchors the schedule.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -153,3 +154,35 @@ def request_realtime(priority: int) -> str | None:
     except OSError as e:
         return str(e)
     return None
+
+
+class ThreadRaiser:
+    """Raises every thread that calls it to ``SCHED_FIFO`` at ``priority``, once per thread.
+
+    The control loop is a real-time thread, but it needs the GIL, and other threads of
+    the process take it too (Zenoh's callback threads, the recorder's writer). One of
+    them preempted by an ordinary process while it holds the GIL stalls the loop until
+    the OS runs it again, milliseconds on a busy machine (priority inversion through
+    the GIL). Callers put ``raiser()`` at the top of every callback; it does nothing
+    until :meth:`enable` (called once the loop itself was granted ``SCHED_FIFO``).
+    """
+
+    def __init__(self) -> None:
+        self.priority = 0
+        self._raised: set[int] = set()
+        self.refused: str | None = None
+
+    def enable(self, priority: int) -> None:
+        """From now on, raise each calling thread to ``priority`` (1–98)."""
+        self.priority = priority
+
+    def __call__(self) -> None:
+        if not self.priority:
+            return
+        tid = threading.get_native_id()
+        if tid in self._raised:
+            return
+        self._raised.add(tid)
+        why = request_realtime(self.priority)
+        if why is not None:
+            self.refused = why

@@ -27,7 +27,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,8 @@ class Recorder:
         meta: Free-form JSON-serialisable metadata for the header.
         flush_interval: Seconds between writes to disk.
         block: Rows per block.
+        before_write: Called on the writer thread before each write (e.g. a
+            :class:`teleop.realtime.ThreadRaiser`).
     """
 
     def __init__(
@@ -60,8 +62,10 @@ class Recorder:
         meta: Mapping[str, Any] | None = None,
         flush_interval: float = 0.5,
         block: int = 1024,
+        before_write: Callable[[], None] | None = None,
     ) -> None:
         self.path = Path(path)
+        self._before_write = before_write
         self.fields = [(str(n), int(w)) for n, w in fields]
         self.width = sum(max(w, 1) for _, w in self.fields)
         self._slots: list[tuple[str, int, int]] = []  # (name, first column, width or 0)
@@ -117,6 +121,8 @@ class Recorder:
             try:
                 if rows is None:
                     return
+                if self._before_write is not None:
+                    self._before_write()
                 self._f.write(rows.astype("<f8").tobytes())
                 self._f.flush()
                 os.fsync(self._f.fileno())

@@ -235,3 +235,35 @@ def test_rate_sleeps_to_deadlines_catches_up_and_drops() -> None:
     assert r.stats.overruns == 1
     s = r.stats.summary()
     assert s["ticks"] == 15 and s["lateness_max_s"] == pytest.approx(0.005) and s["skipped"] == 44
+
+
+def test_thread_raiser_raises_each_calling_thread_once_enabled() -> None:
+    """Threads that take the GIL beside a real-time loop get SCHED_FIFO once enabled (or
+    the refusal is kept); before that, and on other threads, nothing changes."""
+    import os
+    import threading
+
+    from teleop.realtime import ThreadRaiser, request_realtime
+
+    raiser = ThreadRaiser()
+    seen: dict[str, int] = {}
+
+    def run(name: str) -> None:
+        raiser()
+        seen[name] = os.sched_getscheduler(0)
+
+    def in_thread(name: str) -> None:
+        t = threading.Thread(target=run, args=(name,))
+        t.start()
+        t.join()
+
+    in_thread("before")
+    raiser.enable(10)
+    in_thread("after")
+    assert seen["before"] == os.SCHED_OTHER
+    if request_realtime(10) is None:  # permitted here (root, CAP_SYS_NICE or rlimit): it took
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # this thread back to normal
+        assert seen["after"] == os.SCHED_FIFO and raiser.refused is None
+    else:
+        assert seen["after"] == os.SCHED_OTHER and raiser.refused
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's own thread untouched
