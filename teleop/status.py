@@ -136,7 +136,9 @@ def _line(rep: dict[str, Any]) -> str:
             if e.get("margin_j") is not None:
                 s += f" margin={e['margin_j']:.3g}J"
         parts.append(s)
-    return " | ".join(parts) if parts else "no process seen yet"
+    line = " | ".join(parts) if parts else "no process seen yet"
+    refused = rep.get("telemetry_refused")
+    return f"{line} | telemetry refused (bad tag): {refused}" if refused else line
 
 
 class Sessions:
