@@ -438,6 +438,9 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
             page.screenshot(path=str(ROOT / "docs" / "dashboard-compare.png"))
             show_tab(page, "Stabilizer")
         box = field(page, "l2f delay (ms)")
+        # The page builds its controls after the plots; drawing two pairs on two loaded
+        # cores, that has taken over 90 s (once, beside a CPU hog): wait for it as such.
+        poll(lambda: box.count() > 0, 240, "the page's netem controls")
         box.focus()  # typed as a user would (no actionability wait: the page is busy drawing two pairs)
         page.keyboard.press("Control+A")
         page.keyboard.type("150")
