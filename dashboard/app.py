@@ -133,19 +133,21 @@ NETEM_SLIDERS: dict[str, tuple[str, float, float, float]] = {
 
 
 def netem_controls(settings: dict[str, Any] | None, d: str) -> dict[str, float]:
-    """Slider values (:data:`NETEM_SLIDERS` units) showing direction ``d`` of the proxy's
-    settings (``teleop netem`` layout); zeros where there is nothing to show."""
+    """Slider values (:data:`NETEM_SLIDERS` units, within each slider's range) showing
+    direction ``d`` of the proxy's settings (``teleop netem`` layout); zeros where there
+    is nothing to show."""
     link = (settings or {}).get(d) or {}
     delay, loss = link.get("delay") or {}, link.get("loss") or {}
     jitter = delay.get("jitter") or {}
     sine = delay.get("kind") == "sine"
-    return {
+    values = {
         "delay": 1e3 * float(delay.get("base", 0.0)),
         "jitter": 1e3 * float(jitter.get("scale", 0.0)) if jitter.get("dist", "none") != "none" else 0.0,
         "amp": 1e3 * float(delay.get("amplitude", 0.0)) if sine else 0.0,
         "freq": float(delay.get("frequency", 0.16)),
         "loss": 100 * float(loss.get("p", 0.0)) if loss.get("kind") == "bernoulli" else 0.0,
     }
+    return {key: min(max(v, NETEM_SLIDERS[key][1]), NETEM_SLIDERS[key][2]) for key, v in values.items()}
 
 
 def netem_update(key: str, value: float, settings: dict[str, Any] | None, d: str) -> dict[str, Any]:
@@ -377,7 +379,7 @@ class Dashboard:
                     g.add_markdown(f"**{name}**")
                     now = netem_controls(running, d)  # the proxy's running settings, as slider values
                     ctl[d] = {
-                        key: g.add_slider(f"{d} {label}", lo, hi, step, min(max(now[key], lo), hi), disabled=public)
+                        key: g.add_slider(f"{d} {label}", lo, hi, step, now[key], disabled=public)
                         for key, (label, lo, hi, step) in NETEM_SLIDERS.items()
                     }
                     for key, h in ctl[d].items():
@@ -447,8 +449,7 @@ class Dashboard:
                 continue
             for d, handles in st.netem.items():
                 for key, value in netem_controls(running, d).items():
-                    lo, hi = NETEM_SLIDERS[key][1:3]
-                    handles[key].value = min(max(value, lo), hi)
+                    handles[key].value = value
             st.shown = running
 
     def _query(self, client: viser.ClientHandle | None, update: dict[str, Any]) -> None:

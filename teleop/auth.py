@@ -7,8 +7,8 @@ Every control packet, gizmo target, netem request and telemetry message carries 
                       data = domain ‖ 0x00 ‖ body)
 
 ``domain`` names the session and the purpose (``"<session>/l2f"``, ``"<session>/f2l"``,
-``"<session>/target"``, ``"<session>/netem"``, ``"<session>/telemetry"``), so a tag is valid for one session, one
-direction and one kind of message only. A receiver checks the tag before it decodes a
+``"<session>/target"``, ``"<session>/netem"``, ``"<session>/telemetry"``), so a tag is
+valid for one session, one direction and one kind of message only. A receiver checks the tag before it decodes a
 single byte of the body; a packet that fails is dropped and counted (``auth``).
 
 The key is 32 random bytes, written as 64 hex digits. It comes from ``TELEOP_KEY``
@@ -61,9 +61,14 @@ def key_dir(environ: Mapping[str, str] | None = None) -> Path:
     return Path(env[ENV_KEY_DIR]) if env.get(ENV_KEY_DIR) else Path.home() / ".config" / "teleop" / "keys"
 
 
+def _names_a_key_file(session: str) -> bool:
+    """Whether ``<session>.key`` is a file name inside the key directory."""
+    return bool(session) and "/" not in session and not session.startswith(".")
+
+
 def session_key_path(session: str, environ: Mapping[str, str] | None = None) -> Path:
     """Where the key of ``session`` is looked up in :func:`key_dir` (``<session>.key``)."""
-    if not session or "/" in session or session.startswith("."):
+    if not _names_a_key_file(session):
         raise ConfigError(f"session {session!r}: cannot name a key file")
     return key_dir(environ) / f"{session}.key"
 
@@ -134,7 +139,7 @@ def load_key(
         return parse_key(env[ENV_KEY], ENV_KEY)
     if path is None and env.get(ENV_KEY_FILE):
         path = env[ENV_KEY_FILE]
-    if path is None and session and "/" not in session and not session.startswith("."):
+    if path is None and session is not None and _names_a_key_file(session):
         stored = session_key_path(session, env)
         path = stored if stored.is_file() else None
     if path is None:

@@ -57,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``teleop``; returns the exit code."""
     words = list(sys.argv[1:] if argv is None else argv)
     first = next((w for w in words if not w.startswith("-")), None)  # the subcommand, if given
-    parser = build_parser(first if first in PROCESSES else None if first is None else "")
+    parser = build_parser(first)
     args = parser.parse_args(words)
     try:
         return int(args.func(args))

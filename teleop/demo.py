@@ -98,8 +98,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     bases = [args.zenoh_port, args.zenoh_port + COMPARE_PORT_OFFSET][: len(stabs)]
     for base in bases:
         one_machine_ports(base)  # checked before anything starts
+    sessions = [args.session, f"{args.session}-b"][: len(stabs)]  # one per pair
     for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
-        sess = args.session if i == 0 else f"{args.session}-b"
+        sess = sessions[i]
         s_i = ["--session", sess]
         zp = ["--zenoh-port", str(bases[i])]
         side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
@@ -112,7 +113,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if len(stabs) == 2:
         every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
         dash += [a for e in every for a in ("--connect", e)]
-        dash += ["--compare", f"{args.session}-b", "--names", ",".join(stabs)]
+        dash += ["--compare", sessions[1], "--names", ",".join(stabs)]
     else:
         dash += ["--zenoh-port", str(bases[0])]
     specs.append(("dashboard", ["dashboard", *s, *dash]))
@@ -129,9 +130,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         key = load_key(session=args.session)  # the user's own stored key of this session, kept as is
         if key is None:
             key = generate_key()
-            names = [args.session] + ([f"{args.session}-b"] if len(stabs) == 2 else [])
             try:
-                stored = [(store_session_key(n, key), key) for n in names]
+                stored = [(store_session_key(n, key), key) for n in sessions]
             except (OSError, ConfigError) as e:
                 print(f"teleop demo: session key not stored ({e}): `teleop status` will not read it",
                       file=sys.stderr)  # fmt: skip

@@ -227,10 +227,16 @@ def simulate(
     timeout = c0.live.timeout
     in_f = _inbox([c.channel.l2f for c in configs], seeds, 0, tl_ns, dtf_ns, n_f, True, dtl_ns, timeout)
     in_l = _inbox([c.channel.f2l for c in configs], seeds, 1, tf_ns, dtl_ns, n_l, False, dtf_ns, timeout)
+    return _run(configs, in_l, in_f, _event_order(tl_ns, tf_ns), (tl_ns, tf_ns), (n_l, n_f), record, dtype,
+                progress, detail, detail_record)  # fmt: skip
+
+
+def _event_order(tl_ns: np.ndarray, tf_ns: np.ndarray) -> list[int]:
+    """Which side ticks at each event (0: leader, 1: follower), in time order of the tick
+    times ``tl_ns`` / ``tf_ns`` (ns); at equal times the leader goes first."""
     times = np.concatenate([tl_ns, tf_ns])
-    kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
-    order = kinds[np.lexsort((kinds, times))].tolist()
-    return _run(configs, in_l, in_f, order, (tl_ns, tf_ns), record, dtype, progress, detail, detail_record)
+    kinds = np.concatenate([np.zeros(len(tl_ns), np.int8), np.ones(len(tf_ns), np.int8)])
+    return kinds[np.lexsort((kinds, times))].tolist()
 
 
 @dataclass(frozen=True)
@@ -283,9 +289,6 @@ def replay(
             raise ValueError(f"{name} schedule: wall is not increasing")
     wl_ns = np.round(leader.wall * 1e9).astype(np.int64)
     wf_ns = np.round(follower.wall * 1e9).astype(np.int64)
-    times = np.concatenate([wl_ns, wf_ns])
-    kinds = np.concatenate([np.zeros(n_l, np.int8), np.ones(n_f, np.int8)])
-    order = kinds[np.lexsort((kinds, times))].tolist()
     inboxes = []
     for name, s, peer_ns, own_ns in (("leader", leader, wf_ns, wl_ns), ("follower", follower, wl_ns, wf_ns)):
         sent = np.searchsorted(peer_ns, own_ns, side="left")  # peer ticks run before each of ours
@@ -295,24 +298,20 @@ def replay(
                              f"but its peer had sent only {int(sent[k])} by then (not one clock)")  # fmt: skip
         lag = int((sent - s.held).max(initial=0))
         inboxes.append(_Inbox(s.held.astype(np.int32)[:, None], s.fresh[:, None], lag + 3))
-    return _run([config], inboxes[0], inboxes[1], order, (wl_ns, wf_ns), record, dtype, None, (), (),
-                n=(n_l, n_f))  # fmt: skip
+    return _run([config], inboxes[0], inboxes[1], _event_order(wl_ns, wf_ns), (wl_ns, wf_ns), (n_l, n_f), record,
+                dtype, None, (), ())  # fmt: skip
 
 
 def _run(
-    configs: list[Config], in_l: _Inbox, in_f: _Inbox, order: list[int], clocks: tuple[np.ndarray, np.ndarray],
-    record: Iterable[str] | None, dtype: type, progress: Callable[[int], None] | None, detail: Sequence[int],
-    detail_record: Iterable[str], n: tuple[int, int] | None = None,
+    configs: list[Config], in_l: _Inbox, in_f: _Inbox, is_f: list[int], clocks: tuple[np.ndarray, np.ndarray],
+    n: tuple[int, int], record: Iterable[str] | None, dtype: type, progress: Callable[[int], None] | None,
+    detail: Sequence[int], detail_record: Iterable[str],
 ) -> SimResult:  # fmt: skip
-    """The event loop: ``order`` lists the ticks in time order (0: leader, 1: follower);
-    ``clocks`` are each side's tick times, ns (for ``rx_age``); ``n`` the tick counts
-    (default: duration / period)."""
+    """The event loop: ``is_f`` lists the ticks in time order (0: leader, 1: follower);
+    ``clocks`` are each side's tick times, ns (for ``rx_age``); ``n`` the tick counts."""
     c0 = configs[0]
     batch, dof = len(configs), c0.dof
     dtl_ns, dtf_ns = round(c0.leader.period * 1e9), round(c0.follower.period * 1e9)
-    if n is None:
-        dur_ns = round(c0.duration * 1e9)
-        n = (dur_ns // dtl_ns, dur_ns // dtf_ns)
     n_l, n_f = n
     tl_ns = np.arange(n_l, dtype=np.int64) * dtl_ns
     tf_ns = np.arange(n_f, dtype=np.int64) * dtf_ns
@@ -350,7 +349,6 @@ def _run(
     age_f = "rx_age" in names_f or any(n == "rx_age" for n, _ in det_f)
     acc = Accumulator(batch, dof, n_f, leader.half.has_pc, follower.half.has_pc)
 
-    is_f = order
     k_l = k_f = 0
     every = max(1, len(is_f) // 100)
     chl, chf = rec_l.items, rec_f.items
