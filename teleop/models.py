@@ -17,7 +17,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from teleop.stabilizers.base import Array
+from teleop.stabilizers.base import Array, kernel, maximum, minimum
 
 # --------------------------------------------------------------------------- operator
 
@@ -49,6 +49,22 @@ def operator_init(shape: tuple[int, ...]) -> OperatorState:
     return OperatorState(np.zeros(shape), np.zeros(shape))
 
 
+@kernel
+def hand_element(mass: float, damping: float, stiffness: float, x: float, v: float, f_star: float, f0: float,
+                 dt: float) -> tuple[float, float]:  # fmt: skip
+    """One period ``dt`` (s) of the hand ``m·a0 + b·v0 + k·x0 = f* − f0`` for one element:
+    position (m) and velocity (m/s) after it (:func:`operator_step`)."""
+    v = (v + dt * (f_star - f0 - stiffness * x) / mass) / (1.0 + dt * damping / mass)
+    return x + dt * v, v
+
+
+@kernel
+def _hand_batch(mass: float, damping: float, stiffness: float, x: Array, v: Array, f_star: Array, f0: Array,
+                dt: float, out: Array) -> None:  # fmt: skip
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i] = hand_element(mass, damping, stiffness, x[i], v[i], f_star[i], f0[i], dt)
+
+
 def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array, dt: float) -> OperatorState:
     """Integrate ``m·a0 + b·v0 + k·x0 = f* − f0`` over one period ``dt`` (s).
 
@@ -61,8 +77,11 @@ def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array,
         f_star: Exogenous (muscle) force ``f*``, N.
         f0: Force rendered by the device, N (positive opposes positive motion).
     """
-    v = (s.v + dt * (f_star - f0 - p.stiffness * s.x) / p.mass) / (1.0 + dt * p.damping / p.mass)
-    return OperatorState(s.x + dt * v, v)
+    b = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s.x, s.v, f_star, f0)))
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in b]
+    out = np.empty((2, flat[0].size))
+    _hand_batch(p.mass, p.damping, p.stiffness, *flat, float(dt), out)
+    return OperatorState(out[0].reshape(b[0].shape), out[1].reshape(b[0].shape))
 
 
 # --------------------------------------------------------------------------- forces
@@ -239,6 +258,49 @@ def robot_init(shape: tuple[int, ...]) -> RobotState:
     return RobotState(*(np.zeros(shape) for _ in RobotState._fields))
 
 
+#: Environment kinds by code, as the compiled kernels take them.
+ENV_KINDS: tuple[str, ...] = ("spring_damper", "wall", "free", "operator")
+
+
+@kernel
+def env_force(kind: int, stiffness: float, damping: float, mass: float, position: float, x: float, v: float,
+              v_prev: float, anchor: float, dt: float) -> float:  # fmt: skip
+    """Measured environment force ``f3`` (N) of one element at the start of a follower
+    tick (kinds by :data:`ENV_KINDS` code; equations in :class:`EnvironmentParams`)."""
+    if kind == 0:
+        f = stiffness * x + damping * v
+        return f if mass == 0.0 else f + mass * ((v - v_prev) / dt)
+    if kind == 1:
+        depth = x - position
+        return maximum(stiffness * depth + damping * v, 0.0) if depth > 0 else 0.0
+    if kind == 3:
+        return stiffness * (x - anchor) + damping * v
+    return 0.0
+
+
+@kernel
+def env_step(kind: int, yield_tau: float, x: float, v: float, anchor: float, v3: float,
+             dt: float) -> tuple[float, float, float, float]:  # fmt: skip
+    """Apply the commanded velocity ``v3`` (m/s) to one element for one period (ideal
+    tracking): ``(x3, v3, v_prev, anchor)`` after it (m, m/s, m/s, m)."""
+    x = x + dt * v3
+    if kind == 3:
+        anchor = anchor + (x - anchor) * minimum(1.0, dt / yield_tau)
+    return x, v3, v, anchor
+
+
+@kernel
+def _env_force_batch(kind: int, p: Array, s: Array, dt: float, out: Array) -> None:
+    for i in range(out.shape[0]):
+        out[i] = env_force(kind, p[0, i], p[1, i], p[2, i], p[3, i], s[0, i], s[1, i], s[2, i], s[3, i], dt)
+
+
+@kernel
+def _env_step_batch(kind: int, yield_tau: float, s: Array, v3: Array, dt: float, out: Array) -> None:
+    for i in range(v3.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i] = env_step(kind, yield_tau, s[0, i], s[1, i], s[3, i], v3[i], dt)
+
+
 @dataclass(frozen=True)
 class Environment:
     """Batched environment: like :class:`EnvironmentParams`, with array parameters.
@@ -253,11 +315,6 @@ class Environment:
     mass: Array | float
     position: Array | float
     yield_tau: float = 2.0
-
-    @functools.cached_property
-    def massless(self) -> bool:
-        """True when every trial's ``mass`` is 0 (the acceleration term is skipped)."""
-        return not np.any(self.mass)
 
     @classmethod
     def stack(cls, params: list[EnvironmentParams]) -> Environment:
@@ -281,26 +338,31 @@ class Environment:
             yield_tau=params[0].yield_tau,
         )
 
+    @functools.cached_property
+    def code(self) -> int:
+        """The kind's code (:data:`ENV_KINDS`)."""
+        if self.kind not in ENV_KINDS:
+            raise ValueError(f"unknown environment kind {self.kind!r}")
+        return ENV_KINDS.index(self.kind)
+
+    def params(self, shape: tuple[int, ...]) -> Array:
+        """``stiffness, damping, mass, position`` broadcast to ``shape``, ``(4, *shape)``."""
+        return np.stack([np.broadcast_to(np.asarray(a, dtype=np.float64), shape)
+                         for a in (self.stiffness, self.damping, self.mass, self.position)])  # fmt: skip
+
     def force(self, s: RobotState, dt: float) -> Array:
         """Measured environment force ``f3`` (N) at the start of a follower tick."""
-        if self.kind == "spring_damper":
-            f = self.stiffness * s.x + self.damping * s.v
-            if self.massless:
-                return f
-            return f + self.mass * ((s.v - s.v_prev) / dt)
-        if self.kind == "wall":
-            depth = s.x - self.position
-            return np.where(depth > 0, np.maximum(self.stiffness * depth + self.damping * s.v, 0.0), 0.0)
-        if self.kind == "free":
-            return np.zeros_like(s.x)
-        if self.kind == "operator":
-            return self.stiffness * (s.x - s.anchor) + self.damping * s.v
-        raise ValueError(f"unknown environment kind {self.kind!r}")
+        shape = np.shape(s.x)
+        st = np.stack([np.broadcast_to(a, shape) for a in s]).reshape(4, -1)
+        out = np.empty(st.shape[1])
+        _env_force_batch(self.code, self.params(shape).reshape(4, -1), np.ascontiguousarray(st), float(dt), out)
+        return out.reshape(shape)
 
     def step(self, s: RobotState, v3: Array, dt: float) -> RobotState:
         """Apply the commanded velocity ``v3`` (m/s) for one period (ideal tracking)."""
-        x = s.x + dt * v3
-        anchor = s.anchor
-        if self.kind == "operator":
-            anchor = anchor + (x - anchor) * min(1.0, dt / self.yield_tau)
-        return RobotState(x=x, v=v3, v_prev=s.v, anchor=anchor)
+        shape = np.shape(s.x)
+        st = np.ascontiguousarray(np.stack([np.broadcast_to(a, shape) for a in s]).reshape(4, -1))
+        out = np.empty_like(st)
+        v = np.ascontiguousarray(np.broadcast_to(np.asarray(v3, dtype=np.float64), shape)).reshape(-1)
+        _env_step_batch(self.code, self.yield_tau, st, v, float(dt), out)
+        return RobotState(*(r.reshape(shape) for r in out))

@@ -17,10 +17,18 @@ A node owns the safe state, the leader's feedback gain ramp, the follower's link
 reset, the device limits (through the half's options) and the recorded row, whose
 names are :data:`LEADER_SERIES` / :data:`FOLLOWER_SERIES`. Arrays are ``(batch, dof)``;
 per-trial scalars in a row are ``(batch, 1)``.
+
+The per-trial work is compiled (:func:`leader_receive`, :func:`leader_tick`,
+:func:`follower_receive`, :func:`follower_tick`): the node classes call it for each
+trial of their batch, and the simulator's compiled event loop calls the very same
+functions for every trial and tick. A node's state is a few float64 matrices,
+``(batch, field, dof)`` with the fields named below, plus per-trial integers; a row
+is ``(series, dof)`` in series order (a per-trial scalar repeated over the DoF).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -29,7 +37,8 @@ from teleop.config import Config
 from teleop.devices import FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
 from teleop.models import Environment
 from teleop.stabilizers import F2L, L2F, get
-from teleop.stabilizers.base import Array, zeros_f2l, zeros_l2f
+from teleop.stabilizers.base import Array, kernel, maximum, minimum
+from teleop.stabilizers.kernels import follower_element, follower_margin, leader_element
 
 #: Leader series of a node's row, in recording order.
 LEADER_SERIES = (
@@ -47,6 +56,26 @@ SCALAR_SERIES = frozenset({"fresh", "gain", "rx_age"})
 #: Energy fields of each message: cumulative, non-decreasing, turned into budgets.
 ENERGY_FIELDS = {L2F: ("e_in", "e_hand", "e_lc"), F2L: ("e_ret",)}
 
+#: Per-DoF leader state fields: the half's energies, the held message (force, effective
+#: ``E_ret``) and its budget (offset, last effective value), J / N.
+LEADER_STATE = ("e1_in", "e1_out", "e_hand", "e_lc", "rx_f", "rx_e_ret", "off_e_ret", "last_e_ret")
+#: Per-DoF follower state fields: the half's energies and positions, the held message
+#: (raw velocity and position, effective energies) and the budgets of its three energies.
+FOLLOWER_STATE = ("e2_out", "e_fc", "e_ret", "x2", "x3", "rx_v", "rx_e_in", "rx_e_hand", "rx_e_lc", "rx_x",
+                  "off_e_in", "off_e_hand", "off_e_lc", "last_e_in", "last_e_hand", "last_e_lc")  # fmt: skip
+#: Per-trial follower integers: the budget's peer run (−1: none yet), whether a message
+#: is held, the held message's run, the run followed at the last tick (−1: stale).
+FOLLOWER_INTS = ("run", "have", "held_run", "linked")
+
+(E1IN, E1OUT, EHAND, ELC, RXF, RXE, OFFE, LASTE) = range(len(LEADER_STATE))
+(E2OUT, EFC, ERET, X2, X3, RXV, RXEIN, RXEHAND, RXELC, RXX, OFF0, OFF1, OFF2, LAST0, LAST1,
+ LAST2) = range(len(FOLLOWER_STATE))  # fmt: skip
+I_RUN, I_HAVE, I_HELD, I_LINKED = range(len(FOLLOWER_INTS))
+(R_FRESH, R_GAIN, R_RXAGE_L, R_X0, R_V0, R_FSTAR, R_F1, R_F0, R_ALPHA, R_E1IN, R_E1OUT, R_EHAND, R_ELC, R_ERETRX,
+ R_MARGIN_L) = range(len(LEADER_SERIES))  # fmt: skip
+(R_FRESH_F, R_RXAGE_F, R_V2, R_V3, R_X2, R_X3, R_X0RX, R_TERR, R_XR, R_F3, R_BETA, R_VFC, R_E2OUT, R_EFC, R_ERET,
+ R_EINRX, R_EHANDRX, R_ELCRX, R_MARGIN_F) = range(len(FOLLOWER_SERIES))  # fmt: skip
+
 
 def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.ndarray:
     """The receive rule's freshness: the held message arrived at most ``timeout`` s ago
@@ -54,66 +83,170 @@ def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.nda
     return since_arrival <= timeout
 
 
-class Budgets:
-    """The peer's cumulative energies as effective budgets, per trial.
+@kernel
+def leader_receive(ls: Array, run_of: Array, b: int, msgs: Array, slot: int, run: int) -> None:
+    """Hold a newer follower message in trial ``b``: ``msgs[b, slot]`` (``(F2L fields,
+    dof)``: raw force, N, and cumulative ``e_ret``, J), from peer run ``run`` (≥ 0).
 
-    * First message of a trial: what the peer had already sent (to someone else, or
-      before this side started) is not ours, ``effective = received − received_first``.
-    * The peer restarted (new run id, energies back near zero): what was received before
-      stays valid, ``effective = last_effective + received``.
-    * Effective energies never decrease.
-
-    So a restart of either side lets teleoperation resume without resetting the other
-    side's stabilizer, and every invariant keeps holding with the effective values.
-
-    Messages are stacked arrays ``(batch, fields, dof)`` in the field order of ``kind``;
-    its energy fields (:data:`ENERGY_FIELDS`) are contiguous, ``fields[lo:hi]``.
+    The cumulative energy becomes an effective budget: at the first message of a run
+    what the peer had already sent is not ours (``effective = received − received_first``);
+    after a peer restart what was received stays valid (``effective = last + received``);
+    an effective energy never decreases. So a restart of either side lets teleoperation
+    resume without resetting the other side's stabilizer, and every invariant keeps
+    holding with the effective values.
     """
+    dof = ls.shape[2]
+    if run != run_of[b]:
+        first = run_of[b] < 0
+        for d in range(dof):
+            ls[b, OFFE, d] = -msgs[b, slot, 1, d] if first else ls[b, LASTE, d]
+        run_of[b] = run
+    for d in range(dof):
+        eff = maximum(msgs[b, slot, 1, d] + ls[b, OFFE, d], ls[b, LASTE, d])
+        ls[b, LASTE, d] = eff
+        ls[b, RXE, d] = eff
+        ls[b, RXF, d] = msgs[b, slot, 0, d]
 
-    def __init__(self, kind: type[L2F] | type[F2L], shape: tuple[int, int]) -> None:
-        idx = [kind._fields.index(n) for n in ENERGY_FIELDS[kind]]
-        self.lo, self.hi = idx[0], idx[-1] + 1
-        assert idx == list(range(self.lo, self.hi)), "energy fields must be contiguous"
-        batch, dof = shape
-        self.run = np.full(batch, -1, np.int64)  # −1: nothing received yet
-        self.offset = np.zeros((batch, self.hi - self.lo, dof))
-        self.last = np.zeros_like(self.offset)
-        self._zero_offset = True
-        self._settled: np.ndarray | None = None  # a run array already applied to every trial
 
-    def apply(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
-        """The effective energies of the held messages, ``(batch, hi − lo, dof)``, and
-        whether any trial's peer run changed.
+@kernel
+def leader_tick(lp: Array, step_gain: float, ls: Array, gain: Array, b: int, fresh: bool, hand: Array,
+                rows: Array) -> None:  # fmt: skip
+    """One leader tick of trial ``b``: the gain ramp, then the leader half per DoF.
 
-        Args:
-            msg: The held messages, ``(batch, fields, dof)``, raw cumulative energies.
-            run: Run id of each held message, ``(batch,)`` int64 (≥ 0).
-            have: Which trials hold a message at all (``None``: all).
-        """
-        raw = msg[:, self.lo : self.hi]
-        new_run = False
-        if not (have is None and run is self._settled):
-            changed = run != self.run
-            if have is not None:
-                changed &= have
-            new_run = bool(changed.any())
-            if new_run:
-                first = changed & (self.run < 0)
-                restart = changed & ~first
-                self.offset[first] = -raw[first]
-                self.offset[restart] = self.last[restart]
-                self.run = np.where(changed, run, self.run)
-                self._zero_offset = not self.offset.any()
-            self._settled = run if have is None else None
-        eff = np.maximum(raw, self.last) if self._zero_offset else np.add(raw, self.offset)
-        if not self._zero_offset:
-            np.maximum(eff, self.last, out=eff)
-        if have is not None:
-            eff = np.where(have[:, None, None], eff, raw)
-            self.last = np.where(have[:, None, None], eff, self.last)
-        else:
-            self.last = eff
-        return eff, new_run
+    Args:
+        lp: The half's constants (:func:`teleop.stabilizers.kernels.leader_params`).
+        step_gain: Gain change per tick, ``ΔT_L / live.ramp``.
+        ls: Leader state ``(batch, LEADER_STATE, dof)``, updated.
+        gain: Feedback gain per trial, updated: up by ``step_gain`` to 1 while the held
+            message is fresh, down to 0 while not.
+        fresh: Whether the held message is fresh.
+        hand: ``(batch, 2, dof)``: hand position (m) and velocity (m/s) read at this tick.
+        rows: ``(batch, LEADER_SERIES, dof)``; ``rows[b]`` is filled but for ``x0``,
+            ``f_star`` and ``rx_age``.
+
+    Every array is indexed, never sliced, so that the loop makes no array objects.
+    """
+    g = minimum(gain[b] + step_gain, 1.0) if fresh else maximum(gain[b] - step_gain, 0.0)
+    gain[b] = g
+    for d in range(ls.shape[2]):
+        f1 = ls[b, RXF, d] * g
+        v0 = hand[b, 1, d]
+        e1_in, e1_out, e_hand, e_lc, f0, _, alpha, margin = leader_element(
+            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RXE, d])
+        ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d] = e1_in, e1_out, e_hand, e_lc
+        rows[b, R_FRESH, d] = 1.0 if fresh else 0.0
+        rows[b, R_GAIN, d] = g
+        rows[b, R_V0, d] = v0
+        rows[b, R_F1, d] = f1
+        rows[b, R_F0, d] = f0
+        rows[b, R_ALPHA, d] = alpha
+        rows[b, R_E1IN, d], rows[b, R_E1OUT, d], rows[b, R_EHAND, d], rows[b, R_ELC, d] = e1_in, e1_out, e_hand, e_lc
+        rows[b, R_ERETRX, d] = ls[b, RXE, d]
+        rows[b, R_MARGIN_L, d] = margin
+
+
+@kernel
+def follower_receive(fs: Array, fi: Array, b: int, msgs: Array, slot: int, run: int) -> None:
+    """Hold a newer leader message in trial ``b``: ``msgs[b, slot]`` (``(L2F fields,
+    dof)``, raw energies), from peer run ``run`` (≥ 0); budgets as in :func:`leader_receive`."""
+    dof = fs.shape[2]
+    new_run = run != fi[b, I_RUN]
+    if new_run:
+        first = fi[b, I_RUN] < 0
+        for j in range(3):
+            for d in range(dof):
+                fs[b, OFF0 + j, d] = -msgs[b, slot, 1 + j, d] if first else fs[b, LAST0 + j, d]
+        fi[b, I_RUN] = run
+    for j in range(3):
+        for d in range(dof):
+            eff = maximum(msgs[b, slot, 1 + j, d] + fs[b, OFF0 + j, d], fs[b, LAST0 + j, d])
+            fs[b, LAST0 + j, d] = eff
+            fs[b, RXEIN + j, d] = eff
+    for d in range(dof):
+        fs[b, RXV, d] = msgs[b, slot, 0, d]
+        fs[b, RXX, d] = msgs[b, slot, 4, d]
+    fi[b, I_HAVE] = 1
+    if new_run:
+        fi[b, I_HELD] = run
+
+
+@kernel
+def follower_tick(fp: Array, fs: Array, fi: Array, b: int, fresh: bool, f3: Array, rows: Array) -> None:
+    """One follower tick of trial ``b``: link-up, the follower half per DoF, the safe state.
+
+    Args:
+        fp: The half's constants (:func:`teleop.stabilizers.kernels.follower_params`).
+        fs: Follower state ``(batch, FOLLOWER_STATE, dof)``, updated.
+        fi: Follower integers ``(batch, FOLLOWER_INTS)``, updated.
+        fresh: Whether the held message is fresh.
+        f3: Environment force measured at this tick, N, ``(batch, dof)``.
+        rows: ``(batch, FOLLOWER_SERIES, dof)``; ``rows[b]`` is filled but for ``xr`` and
+            ``rx_age``; the velocity to command is ``rows[b, v3]``.
+    """
+    held = fi[b, I_HELD]
+    if fresh and fi[b, I_LINKED] != held:  # link up: the reference starts at the leader's position
+        for d in range(fs.shape[2]):
+            fs[b, X2, d] = fs[b, RXX, d]
+    fi[b, I_LINKED] = held if fresh else -1
+    have = fi[b, I_HAVE] != 0
+    for d in range(fs.shape[2]):
+        x3_pre = fs[b, X3, d]
+        v2 = fs[b, RXV, d]
+        if fresh:
+            e2_out, e_fc, e_ret, x2, x3, v3, v_fc, beta, margin = follower_element(
+                fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], x3_pre, f3[b, d], v2,
+                fs[b, RXEIN, d], fs[b, RXEHAND, d], fs[b, RXELC, d], fs[b, RXX, d])
+            fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], fs[b, X3, d] = e2_out, e_fc, e_ret, x2, x3
+        else:  # the safe state: zero velocity, the half not stepped (its energies stay exact)
+            v2 = v3 = v_fc = beta = 0.0
+            margin = follower_margin(fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, RXEIN, d], fs[b, RXEHAND, d],
+                                     fs[b, RXELC, d])  # fmt: skip
+        x_rx = fs[b, RXX, d] if have else math.nan
+        rows[b, R_FRESH_F, d] = 1.0 if fresh else 0.0
+        rows[b, R_V2, d], rows[b, R_V3, d] = v2, v3
+        rows[b, R_X2, d], rows[b, R_X3, d] = fs[b, X2, d], fs[b, X3, d]
+        rows[b, R_X0RX, d] = x_rx
+        rows[b, R_TERR, d] = x_rx - x3_pre
+        rows[b, R_F3, d], rows[b, R_BETA, d], rows[b, R_VFC, d] = f3[b, d], beta, v_fc
+        rows[b, R_E2OUT, d], rows[b, R_EFC, d], rows[b, R_ERET, d] = fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d]
+        rows[b, R_EINRX, d], rows[b, R_EHANDRX, d] = fs[b, RXEIN, d], fs[b, RXEHAND, d]
+        rows[b, R_ELCRX, d] = fs[b, RXELC, d]
+        rows[b, R_MARGIN_F, d] = margin
+
+
+@kernel
+def _leader_receive_all(ls: Array, run_of: Array, msg: Array, run: Array, have: Array) -> None:
+    for b in range(msg.shape[0]):
+        if have[b]:
+            leader_receive(ls, run_of, b, msg, 0, run[b])
+
+
+@kernel
+def _leader_tick_all(lp: Array, step_gain: float, ls: Array, gain: Array, fresh: Array, hand: Array,
+                     rows: Array) -> None:  # fmt: skip
+    for b in range(ls.shape[0]):
+        leader_tick(lp, step_gain, ls, gain, b, fresh[b], hand, rows)
+
+
+@kernel
+def _follower_receive_all(fs: Array, fi: Array, msg: Array, run: Array, have: Array) -> None:
+    for b in range(msg.shape[0]):
+        if have[b]:
+            follower_receive(fs, fi, b, msg, 0, run[b])
+
+
+@kernel
+def _follower_tick_all(fp: Array, fs: Array, fi: Array, fresh: Array, f3: Array, rows: Array) -> None:
+    for b in range(f3.shape[0]):
+        follower_tick(fp, fs, fi, b, fresh[b], f3, rows)
+
+
+def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
+    return np.ones(batch, bool) if have is None else np.asarray(have, bool)
+
+
+def _batch_array(a: Array, shape: tuple[int, int]) -> Array:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), shape))
 
 
 class Tick(NamedTuple):
@@ -121,6 +254,11 @@ class Tick(NamedTuple):
 
     msg: L2F | F2L
     row: dict[str, Array]
+
+
+def _row_dict(rows: Array, names: tuple[str, ...]) -> dict[str, Array]:
+    """Rows ``(batch, series, dof)`` as named ``(batch, dof)`` arrays (per-trial scalars ``(batch, 1)``)."""
+    return {n: (rows[:, j, :1] if n in SCALAR_SERIES else rows[:, j]).copy() for j, n in enumerate(names)}
 
 
 class LeaderNode:
@@ -137,6 +275,11 @@ class LeaderNode:
         batch: Number of trials.
         device: The haptic device (:mod:`teleop.devices`); default the simulated hand
             (``leader.operator``).
+
+    Attributes:
+        state: ``(batch, LEADER_STATE, dof)`` float64 (:func:`leader_tick`).
+        run: Peer run of the held message per trial, −1: none yet.
+        gain: Feedback gain per trial.
     """
 
     def __init__(self, cfg: Config, batch: int = 1, device: LeaderDevice | None = None) -> None:
@@ -144,47 +287,43 @@ class LeaderNode:
         self.dt = cfg.leader.period
         self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
         shape = (batch, self.dof)
-        self.state = self.half.init(shape)
         self.device: LeaderDevice = device if device is not None else SimulatedHand(cfg.leader.operator, shape, self.dt)
-        self.budgets = Budgets(F2L, shape)
-        self.gain = np.zeros((batch, 1))
+        self.state = np.zeros((batch, len(LEADER_STATE), self.dof))
+        self.run = np.full(batch, -1, np.int64)
+        self.gain = np.zeros(batch)
         self.step_gain = self.dt / cfg.live.ramp
-        self._gain_one = False  # every trial's gain is 1 (the fast path)
-        self.rx = zeros_f2l(shape)
+        self._rows = np.zeros((batch, len(LEADER_SERIES), self.dof))
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
-        raw energies; ``run`` and ``have`` as for :meth:`Budgets.apply`."""
-        eff, _ = self.budgets.apply(msg, run, have)
-        self.rx = F2L(f=msg[:, 0], e_ret=eff[:, 0])
+        raw energies; ``run``: the peer's run id per trial (≥ 0); ``have``: which trials
+        hold one (``None``: all)."""
+        msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
+        _leader_receive_all(self.state, self.run, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
         """Advance one leader tick.
 
         Args:
             fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
-            all_fresh: ``fresh.all()``, known to the driver (skips the gain ramp).
+            all_fresh: ``fresh.all()`` (kept for drivers; the compiled tick does not need it).
             f_star: Exogenous (operator intent) force at this tick, N, ``(batch, dof)``.
             rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
                 (recorded only).
         """
-        if not (all_fresh and self._gain_one):
-            up = np.minimum(self.gain + self.step_gain, 1.0)
-            down = np.maximum(self.gain - self.step_gain, 0.0)
-            self.gain = np.where(fresh[:, None], up, down)
-            self._gain_one = bool((self.gain >= 1.0).all())
-            rx = self.rx._replace(f=self.rx.f * self.gain)
-        else:
-            rx = self.rx
-        x_pre, v0 = self.device.read()
-        self.state, out = self.half.step(self.state, v0, rx, x_pre)
-        x0 = self.device.render(out.f0, f_star)
+        shape = (self.state.shape[0], self.dof)
+        x_pre, v0 = (_batch_array(a, shape) for a in self.device.read())
+        rows = self._rows
+        hand = np.stack([x_pre, v0], axis=1)
+        _leader_tick_all(self.half.params, self.step_gain, self.state, self.gain, np.asarray(fresh, bool), hand, rows)
+        x0 = self.device.render(rows[:, R_F0].copy(), f_star)
+        rows[:, R_X0] = x0
+        rows[:, R_FSTAR] = f_star
+        row = _row_dict(rows, LEADER_SERIES)
+        row["rx_age"] = rx_age
         s = self.state
-        row = {"fresh": fresh[:, None], "gain": self.gain, "rx_age": rx_age, "x0": x0, "v0": v0,
-               "f_star": f_star, "f1": rx.f, "f0": out.f0, "alpha": out.alpha, "e1_in": s.e1_in,
-               "e1_out": s.e1_out, "e_hand": s.e_hand, "e_lc": s.e_lc, "e_ret_rx": rx.e_ret,
-               "margin": out.margin}  # fmt: skip
-        return Tick(out.msg, row)
+        msg = L2F(v=v0, e_in=s[:, E1IN].copy(), e_hand=s[:, EHAND].copy(), e_lc=s[:, ELC].copy(), x=x_pre)
+        return Tick(msg, row)
 
 
 class FollowerNode:
@@ -208,6 +347,10 @@ class FollowerNode:
         environments: One environment per trial (default: ``cfg``'s, one trial).
         device: The robot (:mod:`teleop.devices`); default the simulated robot in
             ``environments``.
+
+    Attributes:
+        state: ``(batch, FOLLOWER_STATE, dof)`` float64 (:func:`follower_tick`).
+        ints: ``(batch, FOLLOWER_INTS)`` int64.
     """
 
     def __init__(
@@ -219,66 +362,33 @@ class FollowerNode:
         env = environments if environments is not None else Environment.stack([cfg.follower.environment])
         batch = int(np.shape(env.stiffness)[0])
         shape = (batch, self.dof)
-        self.state = self.half.init(shape)
         self.device: FollowerDevice = device if device is not None else SimulatedRobot(env, shape, self.dt)
-        self.budgets = Budgets(L2F, shape)
-        self.rx = zeros_l2f(shape)
-        self.have = np.zeros(batch, bool)
-        self._have_all = False
-        self._run = np.full(batch, -1, np.int64)  # run id of the held message
-        self._linked = np.full(batch, -1, np.int64)  # run followed at the last tick; −1: stale
-        self._all_linked = False  # every trial linked to the held run (the fast path)
-        self._zeros = np.zeros(shape)
-        self._nan = np.full(shape, np.nan)
+        self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
+        self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)
+        self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
+        self._rows = np.zeros((batch, len(FOLLOWER_SERIES), self.dof))
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,
-        raw energies; ``run`` and ``have`` as for :meth:`Budgets.apply`."""
-        eff, new_run = self.budgets.apply(msg, run, have)
-        self.rx = L2F(v=msg[:, 0], e_in=eff[:, 0], e_hand=eff[:, 1], e_lc=eff[:, 2], x=msg[:, 4])
-        if not self._have_all:
-            self.have = self.have | (True if have is None else have)
-            self._have_all = bool(self.have.all())
-        if new_run:
-            self._run = np.where(self.have, run, self._run)
-            self._all_linked = False
+        raw energies; ``run`` and ``have`` as for :meth:`LeaderNode.receive`."""
+        msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
+        _follower_receive_all(self.state, self.ints, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, rx_age: Array | None = None) -> Tick:
         """Advance one follower tick.
 
         Args:
             fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
-            all_fresh: ``fresh.all()``, known to the driver (skips the safe-state path).
+            all_fresh: ``fresh.all()`` (kept for drivers; the compiled tick does not need it).
             rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
                 (recorded only).
         """
-        rx = self.rx
-        if not (all_fresh and self._all_linked):
-            up = fresh & (self._linked != self._run)
-            if up.any():  # link up: the reference starts at the leader's position
-                self.state = self.state._replace(x2=np.where(up[:, None], rx.x, self.state.x2))
-            self._linked = np.where(fresh, self._run, -1)
-            self._all_linked = bool(all_fresh)
-        pre = self.state
+        shape = (self.state.shape[0], self.dof)
         _, f3 = self.device.read()
-        state, out = self.half.step(pre, f3, rx)
-        v3, beta, v_fc, margin, msg, v2 = out.v3, out.beta, out.v_fc, out.margin, out.msg, rx.v
-        if not all_fresh:  # the safe state: zero velocity, the half not stepped
-            hold = ~fresh[:, None]
-            state = type(state)(*(np.where(hold, a, b) for a, b in zip(pre, state, strict=True)))
-            z = self._zeros
-            v3, beta, v_fc, v2 = (np.where(hold, z, a) for a in (v3, beta, v_fc, v2))
-            idle = self.half.budget(rx) - state.e2_out + state.e_fc if self.half.has_pc else self._nan
-            margin = np.where(hold, idle, margin)
-            msg = F2L(f=f3, e_ret=state.e_ret)
-        self.state = state
-        xr = self.device.command(v3)
-        err = rx.x - pre.x3
-        if not self._have_all:
-            err = np.where(self.have[:, None], err, np.nan)
-        x0_rx = rx.x if self._have_all else np.where(self.have[:, None], rx.x, np.nan)
-        row = {"fresh": fresh[:, None], "rx_age": rx_age, "v2": v2, "v3": v3, "x2": state.x2, "x3": state.x3,
-               "x0_rx": x0_rx, "tracking_error": err, "xr": xr, "f3": f3, "beta": beta,
-               "v_fc": v_fc, "e2_out": state.e2_out, "e_fc": state.e_fc, "e_ret": state.e_ret,
-               "e_in_rx": rx.e_in, "e_hand_rx": rx.e_hand, "e_lc_rx": rx.e_lc, "margin": margin}  # fmt: skip
-        return Tick(msg, row)
+        f3 = _batch_array(f3, shape)
+        rows = self._rows
+        _follower_tick_all(self.half.params, self.state, self.ints, np.asarray(fresh, bool), f3, rows)
+        rows[:, R_XR] = self.device.command(rows[:, R_V3].copy())
+        row = _row_dict(rows, FOLLOWER_SERIES)
+        row["rx_age"] = rx_age
+        return Tick(F2L(f=f3, e_ret=self.state[:, ERET].copy()), row)

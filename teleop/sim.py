@@ -19,6 +19,7 @@ device models (:mod:`teleop.models`) that the live processes run. Per trial it:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -27,9 +28,31 @@ import numpy as np
 from teleop.channel import NEVER, LinkParams, freshest_index
 from teleop.config import Config
 from teleop.metrics import Accumulator
-from teleop.models import Environment
-from teleop.node import FOLLOWER_SERIES, LEADER_SERIES, FollowerNode, LeaderNode, is_fresh
+from teleop.models import Environment, env_force, env_step, hand_element
+from teleop.node import (
+    E1IN,
+    EHAND,
+    ELC,
+    ERET,
+    FOLLOWER_SERIES,
+    LEADER_SERIES,
+    R_F0,
+    R_FSTAR,
+    R_RXAGE_F,
+    R_RXAGE_L,
+    R_V3,
+    R_X0,
+    R_XR,
+    FollowerNode,
+    LeaderNode,
+    follower_receive,
+    follower_tick,
+    is_fresh,
+    leader_receive,
+    leader_tick,
+)
 from teleop.stabilizers import F2L, L2F
+from teleop.stabilizers.base import kernel
 
 __all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "Schedule", "SimResult", "replay", "simulate"]
 
@@ -90,40 +113,19 @@ def _max_lag(arrivals: np.ndarray, t_send_ns: np.ndarray) -> int:
     return int((first[ok] - t_send_ns[ok]).max()) if ok.any() else 0
 
 
+@dataclass(frozen=True)
 class _Inbox:
     """What one receiver gets, precomputed for every tick of a trial batch.
 
     Attributes:
-        take: Per tick, flat ring-buffer rows (``slot·batch + trial``) of the freshest
-            message held, shape ``(n_recv, batch)``.
-        new: Per tick, which trials hold a newer message than at the previous tick.
-        any_new: Per tick, whether any trial does (Python bools, for the event loop).
-        all_new: Per tick, whether every trial does.
-        held: Per tick, index of the held message (−1: none yet), shape ``(n_recv, batch)``.
+        held: Per tick, index of the held message (−1: none yet), ``(n_recv, batch)`` int32.
         fresh: Per tick, which trials' held message is fresh (:func:`teleop.node.is_fresh`).
-        all_fresh: Per tick, whether every trial's is (Python bools).
-        have: Per tick, which trials hold a message at all; ``None`` once all do.
-        ring: Ring-buffer length, in sender ticks.
+        ring: Ring-buffer length, in sender ticks (no held message is older).
     """
 
-    def __init__(self, idx: np.ndarray, fresh: np.ndarray, ring: int) -> None:
-        batch = idx.shape[1]
-        self.new = np.empty(idx.shape, bool)
-        self.new[0] = idx[0] >= 0
-        np.greater(idx[1:], idx[:-1], out=self.new[1:])
-        self.any_new = self.new.any(axis=1).tolist()
-        self.all_new = self.new.all(axis=1).tolist()
-        self.take = np.maximum(idx, 0)
-        self.take %= ring
-        self.take *= batch
-        self.take += np.arange(batch, dtype=np.int32)
-        self.held = idx
-        self.fresh = fresh
-        self.all_fresh = fresh.all(axis=1).tolist()
-        have = idx >= 0
-        all_have = have.all(axis=1).tolist()
-        self.have: list[np.ndarray | None] = [None if h else have[k] for k, h in enumerate(all_have)]
-        self.ring = ring
+    held: np.ndarray
+    fresh: np.ndarray
+    ring: int
 
 
 def _inbox(
@@ -160,30 +162,120 @@ def _inbox(
 
 
 class _Recorder:
-    """Per-tick series of one side: float64 chunks, reduced and stored every :data:`CHUNK` ticks."""
+    """Per-tick series of one side: the event loop writes :data:`CHUNK` ticks of the
+    series it is given slots for into ``chunk`` (float64, ``(batch, slots, CHUNK, dof)``);
+    they are then reduced and stored.
 
-    def __init__(self, names: Iterable[str], keep: set[str], n: int, shape: tuple[int, int], dtype: type) -> None:
-        self.chunks = {name: np.zeros((CHUNK, *shape)) for name in names}
-        self.items = list(self.chunks.items())
+    Args:
+        series: The side's series names, in row order.
+        keep: Names stored for every trial (``(batch, dof, n)`` of ``dtype``).
+        need: Further names the reductions or the detail trials need.
+    """
+
+    def __init__(self, series: Sequence[str], keep: set[str], need: set[str], n: int, shape: tuple[int, int],
+                 dtype: type) -> None:  # fmt: skip
+        names = [name for name in series if name in keep or name in need]
+        self.slot = np.array([names.index(name) if name in names else -1 for name in series], np.int64)
+        self.names = names
+        self.chunk = np.zeros((shape[0], max(1, len(names)), CHUNK, shape[1]))  # trial-major
         # Stored trial-major, (batch, dof, n), so that per-trial analysis (ranking) reads
         # contiguous memory; :meth:`series` gives the documented (n, batch, dof) views.
-        self._kept = {name: np.zeros((*shape, n), dtype) for name in self.chunks if name in keep}
+        self._kept = {name: np.zeros((*shape, n), dtype) for name in names if name in keep}
         self.done = 0
 
     def series(self) -> dict[str, np.ndarray]:
         """Recorded series as ``(n, batch, dof)`` views."""
         return {name: arr.transpose(2, 0, 1) for name, arr in self._kept.items()}
 
-    def flush(self, upto: int, reduce: Callable[[dict[str, np.ndarray]], None]) -> None:
-        """Store and reduce ticks ``done..upto`` (exclusive) held in the chunks."""
+    def flush(self, upto: int, reduce: Callable[[dict[str, np.ndarray]], None],
+              detail: list[tuple[str, np.ndarray]], sel: np.ndarray) -> None:  # fmt: skip
+        """Store and reduce ticks ``done..upto`` (exclusive) held in the chunk."""
         m = upto - self.done
         if m <= 0:
             return
-        view = {name: arr[:m] for name, arr in self.chunks.items()}
+        view = {name: self.chunk[:, j, :m].transpose(1, 0, 2) for j, name in enumerate(self.names)}
         for name, arr in self._kept.items():
             arr[:, :, self.done : upto] = view[name].transpose(1, 2, 0)
+        for name, arr in detail:
+            arr[self.done : upto] = view[name][:, sel]
         reduce(view)
         self.done = upto
+
+
+def _pow2(n: int) -> int:
+    """The least power of two ≥ ``n``."""
+    return 1 << max(0, n - 1).bit_length()
+
+
+@kernel
+def _events(
+    lp: np.ndarray, fp: np.ndarray, step_gain: float, ls: np.ndarray, gain: np.ndarray, lrun: np.ndarray,
+    fs: np.ndarray, fi: np.ndarray, hand: np.ndarray, hand_p: np.ndarray, env_kind: int, env_p: np.ndarray,
+    yield_tau: float, robot: np.ndarray, is_f: np.ndarray, k_l0: int, k_f0: int, held_l: np.ndarray,
+    fresh_l: np.ndarray, held_f: np.ndarray, fresh_f: np.ndarray, last_l: np.ndarray, last_f: np.ndarray,
+    buf_l: np.ndarray, buf_f: np.ndarray, f_star: np.ndarray, which_f: np.ndarray, clock_l: np.ndarray,
+    clock_f: np.ndarray, slot_l: np.ndarray, slot_f: np.ndarray, out_l: np.ndarray, out_f: np.ndarray,
+    row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
+) -> None:  # fmt: skip
+    """The event loop over events ``is_f`` (0: a leader tick, 1: a follower tick), for
+    every trial: the nodes' compiled ticks (:mod:`teleop.node`) with the simulated hand
+    and robot (:mod:`teleop.models`), each side's sent messages in a ring buffer
+    (``buf_l``: ``(batch, ring, L2F fields, dof)``), the held message of each tick given
+    by ``held_*`` (``(batch, n)``, index of the sender tick) and ``fresh_*``, the rows
+    written to the ``out_*`` chunks (``(batch, slots, CHUNK, dof)``) at the series'
+    slots (−1: not kept)."""
+    batch, dof = ls.shape[0], ls.shape[2]
+    mask_l, mask_f = buf_l.shape[1] - 1, buf_f.shape[1] - 1  # ring lengths are powers of two
+    for b in range(batch):  # one trial at a time: its rings and state stay in cache
+        k_l, k_f = k_l0, k_f0
+        w = which_f[b]
+        for e in range(is_f.shape[0]):
+            if is_f[e] == 0:
+                h = held_l[b, k_l]
+                if h > last_l[b]:
+                    leader_receive(ls, lrun, b, buf_f, h & mask_f, 0)
+                    last_l[b] = h
+                leader_tick(lp, step_gain, ls, gain, b, fresh_l[b, k_l], hand, row_l)
+                s = k_l & mask_l
+                for d in range(dof):  # the message carries the hand as read at this tick
+                    buf_l[b, s, 0, d], buf_l[b, s, 4, d] = hand[b, 1, d], hand[b, 0, d]
+                    buf_l[b, s, 1, d], buf_l[b, s, 2, d] = ls[b, E1IN, d], ls[b, EHAND, d]
+                    buf_l[b, s, 3, d] = ls[b, ELC, d]
+                    x, v = hand_element(hand_p[0], hand_p[1], hand_p[2], hand[b, 0, d], hand[b, 1, d],
+                                        f_star[k_l, w, d], row_l[b, R_F0, d], dtl)  # fmt: skip
+                    hand[b, 0, d], hand[b, 1, d] = x, v
+                    row_l[b, R_X0, d] = x
+                    row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
+                    row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
+                c = k_l - k_l0
+                for j in range(slot_l.shape[0]):
+                    if slot_l[j] >= 0:
+                        for d in range(dof):
+                            out_l[b, slot_l[j], c, d] = row_l[b, j, d]
+                k_l += 1
+            else:
+                h = held_f[b, k_f]
+                if h > last_f[b]:
+                    follower_receive(fs, fi, b, buf_l, h & mask_l, 0)
+                    last_f[b] = h
+                for d in range(dof):
+                    f3[b, d] = env_force(env_kind, env_p[b, 0], env_p[b, 1], env_p[b, 2], env_p[b, 3], robot[b, 0, d],
+                                         robot[b, 1, d], robot[b, 2, d], robot[b, 3, d], dtf)  # fmt: skip
+                follower_tick(fp, fs, fi, b, fresh_f[b, k_f], f3, row_f)
+                s = k_f & mask_f
+                for d in range(dof):
+                    buf_f[b, s, 0, d], buf_f[b, s, 1, d] = f3[b, d], fs[b, ERET, d]
+                    x, v, vp, anchor = env_step(env_kind, yield_tau, robot[b, 0, d], robot[b, 1, d], robot[b, 3, d],
+                                                row_f[b, R_V3, d], dtf)  # fmt: skip
+                    robot[b, 0, d], robot[b, 1, d], robot[b, 2, d], robot[b, 3, d] = x, v, vp, anchor
+                    row_f[b, R_XR, d] = x
+                    row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
+                c = k_f - k_f0
+                for j in range(slot_f.shape[0]):
+                    if slot_f[j] >= 0:
+                        for d in range(dof):
+                            out_f[b, slot_f[j], c, d] = row_f[b, j, d]
+                k_f += 1
 
 
 def simulate(
@@ -308,36 +400,34 @@ def _run(
     detail: Sequence[int], detail_record: Iterable[str],
 ) -> SimResult:  # fmt: skip
     """The event loop: ``is_f`` lists the ticks in time order (0: leader, 1: follower);
-    ``clocks`` are each side's tick times, ns (for ``rx_age``); ``n`` the tick counts."""
+    ``clocks`` are each side's tick times, ns (for ``rx_age``); ``n`` the tick counts.
+    The compiled loop (:func:`_events`) runs :data:`CHUNK` ticks of each side at a time,
+    between which the chunks are reduced and stored."""
     c0 = configs[0]
     batch, dof = len(configs), c0.dof
     dtl_ns, dtf_ns = round(c0.leader.period * 1e9), round(c0.follower.period * 1e9)
     n_l, n_f = n
     tl_ns = np.arange(n_l, dtype=np.int64) * dtl_ns
     tf_ns = np.arange(n_f, dtype=np.int64) * dtf_ns
-    clock_l, clock_f = clocks
+    clock_l, clock_f = (np.ascontiguousarray(c, np.int64) for c in clocks)
     leader = LeaderNode(c0, batch)
-    follower = FollowerNode(c0, Environment.stack([c.follower.environment for c in configs]))
+    env = Environment.stack([c.follower.environment for c in configs])
+    follower = FollowerNode(c0, env)
     forces = list(dict.fromkeys(c.leader.force for c in configs))
-    f_unique = np.stack([f(tl_ns * 1e-9, dof) for f in forces], axis=1)  # (n_l, distinct, dof)
-    which_f = np.array([forces.index(c.leader.force) for c in configs])
-    f_star = f_unique[:, 0] if len(forces) == 1 else None
+    f_unique = np.ascontiguousarray(np.stack([f(tl_ns * 1e-9, dof) for f in forces], axis=1))  # (n_l, distinct, dof)
+    which_f = np.array([forces.index(c.leader.force) for c in configs], np.int64)
+    op = c0.leader.operator
+    hand = np.zeros((batch, 2, dof))  # x0, v0
+    robot = np.zeros((batch, 4, dof))  # x3, v3, v_prev, anchor
+    env_p = np.ascontiguousarray(env.params((batch, 1))[:, :, 0].T)  # (batch, 4)
 
     shape = (batch, dof)
-    run0 = np.zeros(batch, np.int64)  # offline, each peer runs once
-    n_l2f, n_f2l = len(L2F._fields), len(F2L._fields)
-    rx_l_arr = np.zeros((batch, n_f2l, dof))
-    rx_f_arr = np.zeros((batch, n_l2f, dof))
-    buf_l = np.zeros((in_f.ring * batch, n_l2f, dof))
-    buf_f = np.zeros((in_l.ring * batch, n_f2l, dof))
+    buf_l = np.zeros((batch, _pow2(in_f.ring), len(L2F._fields), dof))
+    buf_f = np.zeros((batch, _pow2(in_l.ring), len(F2L._fields), dof))
 
     want = set(record) if record is not None else None
     keep_l = {n for n in LEADER_SERIES if want is None or f"leader.{n}" in want}
     keep_f = {n for n in FOLLOWER_SERIES if want is None or f"follower.{n}" in want}
-    names_l = [n for n in LEADER_SERIES if n in keep_l or n in Accumulator.LEADER]
-    names_f = [n for n in FOLLOWER_SERIES if n in keep_f or n in Accumulator.FOLLOWER]
-    rec_l = _Recorder(names_l, keep_l, n_l, shape, dtype)
-    rec_f = _Recorder(names_f, keep_f, n_f, shape, dtype)
     sel = np.asarray(detail, dtype=np.intp)
     det_names = set(detail_record) if len(sel) else set()
     unknown = det_names - {f"leader.{n}" for n in LEADER_SERIES} - {f"follower.{n}" for n in FOLLOWER_SERIES}
@@ -345,59 +435,36 @@ def _run(
         raise ValueError(f"unknown series {sorted(unknown)}")
     det_l = [(n, np.zeros((n_l, len(sel), dof))) for n in LEADER_SERIES if f"leader.{n}" in det_names]
     det_f = [(n, np.zeros((n_f, len(sel), dof))) for n in FOLLOWER_SERIES if f"follower.{n}" in det_names]
-    age_l = "rx_age" in names_l or any(n == "rx_age" for n, _ in det_l)
-    age_f = "rx_age" in names_f or any(n == "rx_age" for n, _ in det_f)
+    rec_l = _Recorder(LEADER_SERIES, keep_l, set(Accumulator.LEADER) | {n for n, _ in det_l}, n_l, shape, dtype)
+    rec_f = _Recorder(FOLLOWER_SERIES, keep_f, set(Accumulator.FOLLOWER) | {n for n, _ in det_f}, n_f, shape, dtype)
     acc = Accumulator(batch, dof, n_f, leader.half.has_pc, follower.half.has_pc)
 
-    k_l = k_f = 0
-    every = max(1, len(is_f) // 100)
-    chl, chf = rec_l.items, rec_f.items
-    for i, f_event in enumerate(is_f):
-        if not f_event:
-            k = k_l
-            if in_l.any_new[k]:
-                got = buf_f.take(in_l.take[k], axis=0)
-                rx_l_arr = got if in_l.all_new[k] else np.where(in_l.new[k][:, None, None], got, rx_l_arr)
-                leader.receive(rx_l_arr, run0, in_l.have[k])
-            fk = f_star[k] if f_star is not None else f_unique[k][which_f]
-            age = _age(in_l.held[k], clock_l[k], clock_f) if age_l else None
-            msg, vals = leader.tick(in_l.fresh[k], in_l.all_fresh[k], fk, age)
-            base = (k % in_f.ring) * batch
-            row = buf_l[base : base + batch]
-            for n, x in enumerate(msg):
-                row[:, n] = x
-            c = k % CHUNK
-            for n, arr in chl:
-                arr[c] = vals[n]
-            for n, arr in det_l:
-                arr[k] = vals[n][sel]
-            k_l += 1
-            if c == CHUNK - 1:
-                rec_l.flush(k_l, acc.leader)
-        else:
-            k = k_f
-            if in_f.any_new[k]:
-                got = buf_l.take(in_f.take[k], axis=0)
-                rx_f_arr = got if in_f.all_new[k] else np.where(in_f.new[k][:, None, None], got, rx_f_arr)
-                follower.receive(rx_f_arr, run0, in_f.have[k])
-            age = _age(in_f.held[k], clock_f[k], clock_l) if age_f else None
-            msg, vals = follower.tick(in_f.fresh[k], in_f.all_fresh[k], age)
-            base = (k % in_l.ring) * batch
-            row = buf_f[base : base + batch]
-            for n, x in enumerate(msg):
-                row[:, n] = x
-            c = k % CHUNK
-            for n, arr in chf:
-                arr[c] = vals[n]
-            for n, arr in det_f:
-                arr[k] = vals[n][sel]
-            k_f += 1
-            if c == CHUNK - 1:
-                rec_f.flush(k_f, acc.follower)
-        if progress is not None and i % every == 0:
-            progress(i)
-    rec_l.flush(k_l, acc.leader)
-    rec_f.flush(k_f, acc.follower)
+    events = np.asarray(is_f, np.int8)
+    cum_l = np.cumsum(events == 0)
+    cum_f = np.cumsum(events == 1)
+    last_l = np.full(batch, -1, np.int64)
+    last_f = np.full(batch, -1, np.int64)
+    row_l = np.zeros((batch, len(LEADER_SERIES), dof))
+    row_f = np.zeros((batch, len(FOLLOWER_SERIES), dof))
+    f3 = np.zeros((batch, dof))
+    held_l, held_f = (np.ascontiguousarray(i.held.T, np.int32) for i in (in_l, in_f))  # (batch, n)
+    fresh_l, fresh_f = (np.ascontiguousarray(i.fresh.T, np.bool_) for i in (in_l, in_f))
+    e0 = k_l = k_f = 0
+    while e0 < len(events):
+        # the segment ends after the CHUNK-th tick of either side
+        e1 = min(int(np.searchsorted(cum_l, k_l + CHUNK)) + 1, int(np.searchsorted(cum_f, k_f + CHUNK)) + 1,
+                 len(events))  # fmt: skip
+        _events(leader.half.params, follower.half.params, leader.step_gain, leader.state, leader.gain, leader.run,
+                follower.state, follower.ints, hand, np.array([op.mass, op.damping, op.stiffness]), env.code, env_p,
+                float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, held_f, fresh_f, last_l,
+                last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.slot, rec_f.slot, rec_l.chunk,
+                rec_f.chunk, row_l, row_f, f3, c0.leader.period, c0.follower.period)  # fmt: skip
+        k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
+        rec_l.flush(k_l, acc.leader, det_l, sel)
+        rec_f.flush(k_f, acc.follower, det_f, sel)
+        e0 = e1
+        if progress is not None:
+            progress(e0)
     return SimResult(
         leader_t=tl_ns * 1e-9,
         follower_t=tf_ns * 1e-9,
@@ -407,9 +474,3 @@ def _run(
         detail={**{f"leader.{n}": a for n, a in det_l}, **{f"follower.{n}": a for n, a in det_f}},
         configs=configs,
     )
-
-
-def _age(held: np.ndarray, t_ns: int, sent_ns: np.ndarray) -> np.ndarray:
-    """Per trial, time from the held message's sender tick (``sent_ns``, ns, per sender
-    tick) to ``t_ns``, s, ``(batch, 1)`` (NaN: none)."""
-    return np.where(held >= 0, (t_ns - sent_ns[np.maximum(held, 0)]) * 1e-9, np.nan)[:, None]

@@ -135,7 +135,7 @@ def check_invariants(name: str, res: SimResult) -> None:
     elif name in CHANNEL_FAMILY:
         inv = L["e_ret_rx"] - L["e1_out"] + L["e_lc"]
         assert (inv >= -tol(L["e_ret_rx"], L["e1_out"], L["e_lc"])).all()
-    if get(name).leader.has_pc:
+    if get(name).law.leader_pc:
         assert (L["margin"] >= -tol(L["e1_in"], L["e1_out"], L["e_lc"], L["e_hand"], L["e_ret_rx"])).all()
         assert (L["alpha"] >= 0).all()
         # The PC never pushes harder than the received force.
@@ -152,7 +152,7 @@ def check_invariants(name: str, res: SimResult) -> None:
         assert (inv >= -tol(b, F["e2_out"], F["e_fc"])).all()
         assert (F["margin"] >= -tol(b, F["e2_out"], F["e_fc"])).all()
     opts = res.configs[0].stabilizer.build_options()
-    v_max = opts.drift_v_max if isinstance(opts, DriftOptions) and get(name).follower.drift else 0.0
+    v_max = opts.drift_v_max if isinstance(opts, DriftOptions) and get(name).law.drift else 0.0
     assert (np.abs(F["v3"]) <= np.abs(F["v2"]) + v_max + 1e-9).all()
 
     # Received cumulative energies: non-decreasing, never above what the sender had sent.

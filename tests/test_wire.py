@@ -12,8 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from teleop import config
 from teleop.auth import Authenticator
-from teleop.node import Budgets
+from teleop.node import RXE, RXEIN, FollowerNode, LeaderNode
 from teleop.realtime import Rate
 from teleop.recording import Recorder, load
 from teleop.stabilizers import F2L, L2F
@@ -156,11 +157,12 @@ def test_a_forged_future_run_cannot_lock_the_real_peer_out() -> None:
 
 
 def test_budgets_first_contact_and_restart() -> None:
-    b = Budgets(L2F, (1, 2))
+    node = FollowerNode(config.from_dict({"dof": 2}))
 
     def apply(p: bytes) -> np.ndarray:
         pkt = decode(p, "l2f", 2)
-        return b.apply(np.stack(pkt.signals)[None], np.array([pkt.run]))[0][:, 0]  # e_in
+        node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
+        return node.state[:, RXEIN]  # effective E1in
 
     assert np.array_equal(apply(body(50, run=1, e=5.0)), [[0.0, 0.0]])  # energy sent before we started is not ours
     assert np.array_equal(apply(body(60, run=1, e=7.0)), [[2.0, 2.0]])
@@ -170,16 +172,16 @@ def test_budgets_first_contact_and_restart() -> None:
 
 def test_budgets_per_trial_first_contact() -> None:
     """Batched: a trial that holds no message yet keeps no baseline; its first message sets it."""
-    b = Budgets(F2L, (2, 1))
+    node = LeaderNode(config.from_dict({"dof": 1}), batch=2)
     msg = np.array([[[0.0], [3.0]], [[0.0], [9.0]]])  # (trials, fields f and e_ret, dof)
-    eff, new = b.apply(msg, np.zeros(2, np.int64), have=np.array([True, False]))
-    assert new and eff[0, 0, 0] == 0.0
+    node.receive(msg, np.zeros(2, np.int64), have=np.array([True, False]))
+    assert node.state[0, RXE, 0] == 0.0 and node.run.tolist() == [0, -1]
     msg[:, 1] += 1.0
-    eff, new = b.apply(msg, np.zeros(2, np.int64))
-    assert new and np.array_equal(eff[:, 0], [[1.0], [0.0]])
+    node.receive(msg, np.zeros(2, np.int64))
+    assert np.array_equal(node.state[:, RXE, 0], [1.0, 0.0])
     msg[:, 1] += 1.0
-    eff, new = b.apply(msg, np.zeros(2, np.int64))
-    assert not new and np.array_equal(eff[:, 0], [[2.0], [1.0]])
+    node.receive(msg, np.zeros(2, np.int64))
+    assert np.array_equal(node.state[:, RXE, 0], [2.0, 1.0])
 
 
 def test_recording_roundtrip_and_truncated_tail(tmp_path: Path) -> None:

@@ -1,4 +1,6 @@
-"""The stabilizer registry: one module per stabilizer, each with two pure halves.
+"""The stabilizer registry: one module per stabilizer, each a law of two pure halves
+(:class:`~teleop.stabilizers.base.Law`: its hooks as compiled functions), run by
+:mod:`teleop.stabilizers.halves` through :mod:`teleop.stabilizers.kernels`.
 
 >>> from teleop.stabilizers import get
 >>> leader, follower = get("tbps2").make(leader_dt=1e-3, follower_dt=1.25e-3, xi=25.0)
@@ -10,15 +12,13 @@ from teleop.stabilizers import none, tbps2, tdpa, tdpa_cf, tdpa_eng, tdpa_ps, td
 from teleop.stabilizers.base import (
     F2L,
     L2F,
-    FollowerHalf,
     FollowerOut,
     FollowerState,
-    LeaderHalf,
     LeaderOut,
     LeaderState,
     Options,
-    Stabilizer,
 )
+from teleop.stabilizers.halves import FollowerHalf, LeaderHalf, Stabilizer
 
 #: One plot colour per stabilizer, shared by the study figures and the dashboard.
 COLORS = {
@@ -31,7 +31,7 @@ COLORS = {
     "none": "#8c564b",
 }
 REGISTRY: dict[str, Stabilizer] = {
-    m.STABILIZER.name: m.STABILIZER for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
+    m.LAW.name: Stabilizer(m.LAW) for m in (none, tdpa, tdpa_cf, tdpa_ps, tdpa_eng, tdpa_rad, tbps2)
 }
 
 #: Stabilizers whose leader observer is channel passivity (they rely on E_ret).

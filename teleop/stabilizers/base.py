@@ -1,13 +1,16 @@
-"""Energy bookkeeping shared by every stabilizer half.
+"""Energy bookkeeping shared by every stabilizer: the messages, states and options of
+the two halves, a stabilizer's law (:class:`Law`), and the compiled kernel decorator.
 
-A stabilizer is two pure halves with no I/O and no clock:
+A stabilizer is two pure halves with no I/O and no clock
+(:mod:`teleop.stabilizers.halves` runs them, :mod:`teleop.stabilizers.kernels` holds
+their compiled ticks):
 
-* :class:`LeaderHalf` runs at the leader period ``ΔT_L``. Each tick it takes the
-  measured operator velocity ``v0`` and the latest follower message (:class:`F2L`)
-  and returns the force to render ``f0`` plus the message to send (:class:`L2F`).
-* :class:`FollowerHalf` runs at the follower period ``ΔT_F``. Each tick it takes the
-  measured environment force ``f3`` and the latest leader message (:class:`L2F`)
-  and returns the velocity to command ``v3`` plus the message to send (:class:`F2L`).
+* the leader half runs at the leader period ``ΔT_L``. Each tick it takes the measured
+  operator velocity ``v0`` and the latest follower message (:class:`F2L`) and returns
+  the force to render ``f0`` plus the message to send (:class:`L2F`).
+* the follower half runs at the follower period ``ΔT_F``. Each tick it takes the
+  measured environment force ``f3`` and the latest leader message (:class:`L2F`) and
+  returns the velocity to command ``v3`` plus the message to send (:class:`F2L`).
 
 Every array has the degrees of freedom on its last axis and any number of leading
 (batch) axes, so one call can advance many trials at once. All quantities are per
@@ -24,19 +27,31 @@ Sign conventions (paper Fig. 2 terminals):
 
 Every energy sent across the network is cumulative and non-decreasing, so a late,
 lost, duplicated or reordered packet can only make the receiver more conservative.
+
+A stabilizer module writes its three hooks as :data:`kernel` functions of scalars
+(the observer, the budget, the dissipation law) and declares them in a :class:`Law`.
+They are compiled once (numba, cached on disk) and called per element by the one
+tick of each half, which the live nodes call once per tick and the simulator inside
+its compiled event loop.
 """
 
 from __future__ import annotations
 
-import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+
+#: Decorator of every compiled function: no Python objects, IEEE semantics (a division
+#: by zero gives ±inf or NaN as in numpy, never an exception), no fast-math reordering
+#: (results equal numpy's to the bit), compiled once and cached next to the source.
+kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 
 class L2F(NamedTuple):
@@ -169,6 +184,11 @@ class Options:
     f_max: float = math.inf
     v_max: float = math.inf
 
+    def law_params(self, side: str) -> tuple[float, float, float]:
+        """Extra parameters of the dissipation law on ``side`` (``leader`` or
+        ``follower``), passed to it as ``(p0, p1, p2)``; none by default."""
+        return (0.0, 0.0, 0.0)
+
     def __post_init__(self) -> None:
         for name in ("eps_v", "eps_f"):
             if not getattr(self, name) >= 0:
@@ -207,247 +227,91 @@ class DriftOptions(Options):
             raise ValueError(f"drift_v_max must be > 0 m/s, got {self.drift_v_max!r}")
 
 
-class LeaderHalf:
-    """Leader half: energies at terminal T1, a passivity observer, a force PC.
+@kernel
+def maximum(a: float, b: float) -> float:
+    """``numpy.maximum`` of two scalars: NaN if either is NaN."""
+    return a if (a >= b or a != a) else b
 
-    Each tick (``ΔT_L = dt``), with ``p1 = f1·v0`` and ``f1`` the held received force::
 
-        E1in  += ΔT_L·max(p1, 0)        E1out += ΔT_L·max(−p1, 0)
-        Ê_hand += ΔT_L·ξ·v0²
-        η_L = observe(...)               # uses E_Lc(k−1); subclass-defined
-        d   = dissipation(η_L, v0)       # ≥ −η_L where |v0| > ε
-        α   = d / (ΔT_L·v0²),  f0 = f1 + α·v0,  E_Lc += d
+@kernel
+def minimum(a: float, b: float) -> float:
+    """``numpy.minimum`` of two scalars: NaN if either is NaN."""
+    return a if (a <= b or a != a) else b
 
-    so the leader invariant ``η_L + d ≥ 0`` holds after every tick. Subclasses set
-    :meth:`observe` (and may override :meth:`dissipation`).
+
+@kernel
+def exact_dissipation(eta: float, y: float, outflow: float, dt: float, eps: float,
+                      p0: float, p1: float, p2: float) -> float:  # fmt: skip
+    """Energy the PC dissipates this tick, J: exactly the deficit ``max(−η, 0)`` where
+    the flow it acts through is not rounding-sized, ``|y| > eps``; else 0 (the deficit
+    is carried to the next tick).
+
+    Args:
+        eta: Observed energy after this tick's flows, J.
+        y: Flow the PC acts through: ``v0`` (m/s) on the leader, ``f3`` (N) on the follower.
+        outflow: This tick's energy out of the channel at this port, J (unused here).
+        dt: Period of this side, s.
+        eps: Threshold on ``|y|``.
+        p0, p1, p2: Law parameters (:meth:`Options.law_params`; unused here).
     """
-
-    #: False for stabilizers with no leader PC (``f0 = f1``, margin NaN).
-    has_pc: ClassVar[bool] = True
-
-    def __init__(self, dt: float, xi: float, options: Options) -> None:
-        if not dt > 0:
-            raise ValueError(f"leader period must be > 0 s, got {dt!r}")
-        if not xi >= 0:
-            raise ValueError(f"xi must be >= 0 Ns/m, got {xi!r}")
-        self.dt = float(dt)
-        self.xi = float(xi)
-        self.options = options
-
-    def init(self, shape: tuple[int, ...]) -> LeaderState:
-        """Zero energies for arrays shaped ``shape`` (``(..., dof)``)."""
-        return LeaderState(*(np.zeros(shape) for _ in LeaderState._fields))
-
-    def observe(self, s: LeaderState, rx: F2L) -> Array:
-        """PO value η_L (J) from this tick's energies and ``E_Lc(k−1) = s.e_lc``."""
-        raise NotImplementedError
-
-    def dissipation(self, eta: Array, v0: Array, outflow: Array) -> Array:
-        """Energy the PC dissipates this tick, J: exactly ``−η_L`` where negative.
-
-        ``outflow = ΔT_L·max(−p1, 0)`` is this tick's energy out of the channel (J),
-        available to laws that dissipate earlier than required (``tdpa-cf``).
-        """
-        return np.where(np.abs(v0) > self.options.eps_v, np.maximum(-eta, 0.0), 0.0)
-
-    def step(self, s: LeaderState, v0: Array, rx: F2L, x0: Array) -> tuple[LeaderState, LeaderOut]:
-        """Advance one leader tick; see the class docstring for the equations.
-
-        Args:
-            s: State after the previous tick.
-            v0: Operator velocity measured at this tick, m/s.
-            rx: The held follower message.
-            x0: Operator position measured at this tick, m (only forwarded in the message).
-        """
-        dt = self.dt
-        f1 = rx.f
-        p1 = f1 * v0
-        p_in = np.maximum(p1, 0.0)
-        outflow = p_in - p1  # = max(−p1, 0)
-        outflow *= dt
-        vv = v0 * v0
-        s = LeaderState(
-            e1_in=s.e1_in + dt * p_in,
-            e1_out=s.e1_out + outflow,
-            e_hand=s.e_hand + (dt * self.xi) * vv,
-            e_lc=s.e_lc,
-        )
-        if self.has_pc:
-            eta = self.observe(s, rx)
-            d = self.dissipation(eta, v0, outflow)
-            alpha = np.divide(d, dt * vv, out=np.zeros_like(d), where=d > 0)
-            f_lc = alpha * v0
-            f0 = f1 + f_lc
-            f_max = self.options.f_max
-            if f_max < math.inf and (np.abs(f0) > f_max).any():  # device saturation: count what is rendered
-                f0 = np.clip(f0, -f_max, f_max)
-                d = dt * (f0 - f1) * v0
-                f_lc = f0 - f1
-            margin = eta + d
-            s = s._replace(e_lc=s.e_lc + d)
-        else:
-            alpha = f_lc = np.zeros_like(v0)
-            margin = np.full_like(v0, np.nan)
-            f0 = f1
-            if self.options.f_max < math.inf:
-                f0 = np.clip(f0, -self.options.f_max, self.options.f_max)
-        msg = L2F(v=v0, e_in=s.e1_in, e_hand=s.e_hand, e_lc=s.e_lc, x=x0)
-        return s, LeaderOut(f0=f0, f_lc=f_lc, alpha=alpha, margin=margin, msg=msg)
+    return maximum(-eta, 0.0) if abs(y) > eps else 0.0
 
 
-class FollowerHalf:
-    """Follower half: energies at terminal T2, a passivity observer, a velocity PC.
+@kernel
+def no_observer(e1_in: float, e1_out: float, e_hand: float, e_lc: float, e_ret_rx: float) -> float:
+    """The observer of a half without a PC: NaN (never called)."""
+    return math.nan
 
-    Each tick (``ΔT_F = dt``), with ``v2`` the held received velocity and the
-    tentative ``p2 = f3·v2``::
 
-        E2out += ΔT_F·max(p2, 0)
-        η_F = budget(received) − E2out + E_Fc(k−1)
-        d   = dissipation(η_F, f3)             # ≥ −η_F where |f3| > ε
-        v_Fc = d / (ΔT_F·f3),  E_Fc += d
-        if drift compensation and η_F ≥ 0:      # c: wanted position correction, m
-            c = clip(Δx·min(1, ΔT_F/τ), ±v_max·ΔT_F)
-            if f3·c > 0:  |c| ≤ η_F/|f3|        # costs energy: paid from the margin
-            v_Fc −= c/ΔT_F,  E_Fc −= f3·c      # f3·c ≤ 0 dissipates: free
-        v3 = v2 − v_Fc,  x2 += ΔT_F·v2,  x3 += ΔT_F·v3
-        E_ret += ΔT_F·max(−f3·v3, 0)
-
-    With ``drift_ref = position`` the desired position is re-anchored to the received
-    leader position every tick, ``x2 := x0,rx`` before ``x2 += ΔT_F·v2``, so
-    ``Δx = x0,rx − x3`` (the true tracking error at the tick's start).
-
-    so the follower invariant ``budget − E2out + E_Fc ≥ 0`` holds after every tick.
-    The correction is computed with ``v_Fc``, never by dividing by ``f3``: in free
-    space (``f3 = 0``) it is free. Subclasses set :meth:`budget` and ``drift``.
-    """
-
-    #: False for stabilizers with no follower PC (``v3 = v2``, margin NaN).
-    has_pc: ClassVar[bool] = True
-    #: True for stabilizers that spend their margin on drift compensation.
-    drift: ClassVar[bool] = False
-
-    def __init__(self, dt: float, options: Options) -> None:
-        if not dt > 0:
-            raise ValueError(f"follower period must be > 0 s, got {dt!r}")
-        self.dt = float(dt)
-        self.options = options
-
-    def init(self, shape: tuple[int, ...]) -> FollowerState:
-        """Zero energies and positions for arrays shaped ``shape`` (``(..., dof)``)."""
-        return FollowerState(*(np.zeros(shape) for _ in FollowerState._fields))
-
-    def budget(self, rx: L2F) -> Array:
-        """Received energy budget of the follower PO, J (subclass-defined)."""
-        raise NotImplementedError
-
-    def dissipation(self, eta: Array, f3: Array, outflow: Array) -> Array:
-        """Energy the PC dissipates this tick, J: exactly ``−η_F`` where negative.
-
-        ``outflow = ΔT_F·max(p2, 0)`` is this tick's energy out of the channel (J).
-        """
-        return np.where(np.abs(f3) > self.options.eps_f, np.maximum(-eta, 0.0), 0.0)
-
-    def correction(self, dx: Array) -> Array:
-        """Wanted drift correction ``c`` for drift ``dx`` (m), before the energy limit:
-        ``clip(Δx·min(1, ΔT_F/τ), ±v_max·ΔT_F)``."""
-        gain, cap = self._drift_law
-        return np.minimum(np.maximum(dx * gain, -cap), cap)
-
-    @functools.cached_property
-    def _drift_law(self) -> tuple[float, float]:
-        opts = self.options
-        assert isinstance(opts, DriftOptions)
-        gain = 1.0 if opts.drift_tau <= self.dt else self.dt / opts.drift_tau
-        return gain, opts.drift_v_max * self.dt
-
-    @functools.cached_property
-    def position_ref(self) -> bool:
-        """True if drift is measured against the received leader position."""
-        return self.drift and getattr(self.options, "drift_ref", "velocity") == "position"
-
-    def step(self, s: FollowerState, f3: Array, rx: L2F) -> tuple[FollowerState, FollowerOut]:
-        """Advance one follower tick; see the class docstring for the equations."""
-        dt = self.dt
-        v2 = rx.v
-        outflow = f3 * v2
-        np.maximum(outflow, 0.0, out=outflow)
-        outflow *= dt
-        e2_out = s.e2_out + outflow
-        e_fc = s.e_fc
-        if self.has_pc:
-            budget = self.budget(rx)
-            eta = budget - e2_out
-            eta += e_fc
-            d = self.dissipation(eta, f3, outflow)
-            v_fc = np.divide(d, dt * f3, out=np.zeros_like(d), where=d > 0)
-            e_fc = e_fc + d
-            if self.drift:
-                c = self.correction((rx.x if self.position_ref else s.x2) - s.x3)
-                # |c| ≤ (η_F + d)/|f3| where the correction costs energy (f3·c > 0);
-                # (η_F + d) ≥ 0 wherever the PC could act. Applied only where η_F ≥ 0.
-                cost = f3 * c
-                headroom = np.maximum(eta + d, 0.0)
-                keep = eta >= 0
-                over = (cost > headroom) & keep
-                if over.any():  # shrink the costly correction to what the margin pays
-                    c = np.where(over, c * (headroom / np.where(over, cost, 1.0)), c)
-                    cost = f3 * c
-                if not keep.all():
-                    c = np.where(keep, c, 0.0)
-                    cost = np.where(keep, cost, 0.0)
-                v_fc = v_fc - c / dt
-                e_fc = e_fc - cost
-            v_max = self.options.v_max
-            if v_max < math.inf and (np.abs(v2 - v_fc) > v_max).any():  # robot saturation
-                v3_sat = np.clip(v2 - v_fc, -v_max, v_max)
-                e_fc = e_fc + dt * f3 * (v2 - v_fc - v3_sat)  # E_Fc counts the velocity removed
-                v_fc = v2 - v3_sat
-            margin = budget - e2_out
-            margin += e_fc
-        else:
-            v_fc = np.zeros_like(v2)
-            margin = np.full_like(v2, np.nan)
-            if self.options.v_max < math.inf:
-                v_fc = v2 - np.clip(v2, -self.options.v_max, self.options.v_max)
-        v3 = v2 - v_fc
-        p_ret = f3 * v3
-        np.minimum(p_ret, 0.0, out=p_ret)
-        s = FollowerState(
-            e2_out=e2_out,
-            e_fc=e_fc,
-            e_ret=s.e_ret - dt * p_ret,
-            x2=(rx.x if self.position_ref else s.x2) + dt * v2,
-            x3=s.x3 + dt * v3,
-        )
-        af3 = np.abs(f3)
-        beta = np.divide(v_fc, f3, out=np.zeros_like(v_fc), where=af3 > self.options.eps_f)
-        msg = F2L(f=f3, e_ret=s.e_ret)
-        return s, FollowerOut(v3=v3, v_fc=v_fc, beta=beta, margin=margin, msg=msg)
+@kernel
+def no_budget(e_in: float, e_hand: float, e_lc: float) -> float:
+    """The budget of a half without a PC: NaN (never called)."""
+    return math.nan
 
 
 @dataclass(frozen=True)
-class Stabilizer:
-    """A registered stabilizer: its two halves and its options type.
+class Law:
+    """A stabilizer: its name, options and the three hooks its halves call.
 
     Attributes:
         name: Registry name (``tbps2``, ``tdpa-cf``, ...).
-        leader: Leader half class.
-        follower: Follower half class.
         options: Options dataclass accepted by both halves.
         summary: One line for ``--help`` and reports.
+        observe: Leader passivity observer ``η_L(E1in, E1out, Ê_hand, E_Lc(k−1),
+            E_ret(k−K2))``, J, of this tick's energies (a :data:`kernel` of scalars).
+        budget: Follower energy budget ``(E1in, Ê_hand, E_Lc)(k−K1) ↦ J`` from the
+            received cumulative energies.
+        dissipation: ``(η, y, outflow, ΔT, ε, p0, p1, p2) ↦ d``, J, the energy the PC
+            dissipates this tick, ``d ≥ −η`` where ``|y| > ε``; the same law on both
+            sides (:func:`exact_dissipation` by default).
+        leader_pc: False for stabilizers with no leader PC (``f0 = f1``, margin NaN).
+        follower_pc: False for stabilizers with no follower PC (``v3 = v2``, margin NaN).
+        drift: True for stabilizers that spend their follower margin on drift
+            compensation.
     """
 
     name: str
-    leader: type[LeaderHalf]
-    follower: type[FollowerHalf]
     options: type[Options]
     summary: str
+    observe: Callable[..., float] = no_observer
+    budget: Callable[..., float] = no_budget
+    dissipation: Callable[..., float] = exact_dissipation
+    leader_pc: bool = True
+    follower_pc: bool = True
+    drift: bool = False
 
-    def make(
-        self, leader_dt: float, follower_dt: float, xi: float, options: Options | None = None
-    ) -> tuple[LeaderHalf, FollowerHalf]:
-        """Instantiate both halves with the given periods (s) and hand EoP ``xi`` (Ns/m)."""
-        opts = options if options is not None else self.options()
-        if not isinstance(opts, self.options):
-            raise TypeError(f"{self.name} takes {self.options.__name__}, got {type(opts).__name__}")
-        return self.leader(leader_dt, xi, opts), self.follower(follower_dt, opts)
+    def check(self) -> None:
+        """Raise ``TypeError`` if a hook is not compiled, ``ValueError`` if a half with a PC
+        has no observer or budget."""
+        for name in ("observe", "budget", "dissipation"):
+            if not isinstance(getattr(self, name), numba.core.registry.CPUDispatcher):
+                raise TypeError(f"{self.name}: {name} must be a teleop.stabilizers.base.kernel function")
+        if self.leader_pc and self.observe is no_observer:
+            raise ValueError(f"{self.name}: a leader PC needs an observer")
+        if self.follower_pc and self.budget is no_budget:
+            raise ValueError(f"{self.name}: a follower PC needs a budget")
+
+
+def law_kwargs(law: Law) -> dict[str, Any]:
+    """The hooks and flags of ``law`` by name (for deriving one law from another)."""
+    return {k: getattr(law, k) for k in ("observe", "budget", "dissipation", "leader_pc", "follower_pc", "drift")}

@@ -12,19 +12,6 @@ not passive; it is the reference the other stabilizers are measured against.
 
 from __future__ import annotations
 
-from teleop.stabilizers.base import FollowerHalf, LeaderHalf, Options, Stabilizer
+from teleop.stabilizers.base import Law, Options
 
-
-class Leader(LeaderHalf):
-    """Pass-through leader half: ``f0 = f1``."""
-
-    has_pc = False
-
-
-class Follower(FollowerHalf):
-    """Pass-through follower half: ``v3 = v2``."""
-
-    has_pc = False
-
-
-STABILIZER = Stabilizer("none", Leader, Follower, Options, "no stabilizer (reference)")
+LAW = Law("none", Options, "no stabilizer (reference)", leader_pc=False, follower_pc=False)

@@ -39,34 +39,22 @@ Readings chosen here (see ``docs/algorithms.md``):
 
 from __future__ import annotations
 
-from teleop.stabilizers.base import (
-    F2L,
-    L2F,
-    Array,
-    DriftOptions,
-    FollowerHalf,
-    LeaderHalf,
-    LeaderState,
-    Stabilizer,
-)
+from teleop.stabilizers.base import DriftOptions, Law, kernel
 
 
-class Leader(LeaderHalf):
-    """Leader half: ``η_L = E1in − E1out + E_Lc(k−1) + Ê_hand``."""
-
-    def observe(self, s: LeaderState, rx: F2L) -> Array:
-        return s.e1_in - s.e1_out + s.e_lc + s.e_hand
-
-
-class Follower(FollowerHalf):
-    """Follower half: budget ``E1in + Ê_hand`` (received), drift compensation."""
-
-    drift = True
-
-    def budget(self, rx: L2F) -> Array:
-        return rx.e_in + rx.e_hand
+@kernel
+def observe(e1_in: float, e1_out: float, e_hand: float, e_lc: float, e_ret_rx: float) -> float:
+    """``η_L = E1in − E1out + E_Lc(k−1) + Ê_hand``, J (the operator port plus the hand margin)."""
+    return e1_in - e1_out + e_lc + e_hand
 
 
-STABILIZER = Stabilizer(
-    "tbps2", Leader, Follower, DriftOptions, "TBPS²: hand-margin leader, drift-compensating follower"
-)
+@kernel
+def budget(e_in: float, e_hand: float, e_lc: float) -> float:
+    """``E1in(k−K1) + Ê_hand(k−K1)``, J: what the operator put in plus what the hand absorbs."""
+    return e_in + e_hand
+
+
+LAW = Law(
+    "tbps2", DriftOptions, "TBPS²: hand-margin leader, drift-compensating follower",
+    observe=observe, budget=budget, drift=True,
+)  # fmt: skip

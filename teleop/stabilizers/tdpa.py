@@ -26,30 +26,19 @@ received, whatever the delay ``K1, K2`` (in ticks) was. Readings chosen here:
 
 from __future__ import annotations
 
-from teleop.stabilizers.base import (
-    F2L,
-    L2F,
-    Array,
-    FollowerHalf,
-    LeaderHalf,
-    LeaderState,
-    Options,
-    Stabilizer,
-)
+from teleop.stabilizers.base import Law, Options, kernel
 
 
-class Leader(LeaderHalf):
-    """Channel-passivity leader half: ``η_L = E_ret(k−K2) − E1out + E_Lc(k−1)``."""
-
-    def observe(self, s: LeaderState, rx: F2L) -> Array:
-        return rx.e_ret - s.e1_out + s.e_lc
-
-
-class Follower(FollowerHalf):
-    """Channel-passivity follower half with budget ``E1in(k−K1)``."""
-
-    def budget(self, rx: L2F) -> Array:
-        return rx.e_in
+@kernel
+def observe(e1_in: float, e1_out: float, e_hand: float, e_lc: float, e_ret_rx: float) -> float:
+    """Channel passivity at the leader: ``η_L = E_ret(k−K2) − E1out + E_Lc(k−1)``, J."""
+    return e_ret_rx - e1_out + e_lc
 
 
-STABILIZER = Stabilizer("tdpa", Leader, Follower, Options, "classic two-port TDPA (Ryu 2010)")
+@kernel
+def budget(e_in: float, e_hand: float, e_lc: float) -> float:
+    """``E1in(k−K1)``, J: the energy the operator put into the channel."""
+    return e_in
+
+
+LAW = Law("tdpa", Options, "classic two-port TDPA (Ryu 2010)", observe=observe, budget=budget)

@@ -31,10 +31,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from teleop.stabilizers import tdpa
-from teleop.stabilizers.base import Array, Options, Stabilizer
+from teleop.stabilizers.base import Law, Options, kernel, maximum, minimum
 
 
 @dataclass(frozen=True)
@@ -53,6 +51,10 @@ class CFOptions(Options):
     alpha_max: float = 20.0
     beta_max: float = 0.01
 
+    def law_params(self, side: str) -> tuple[float, float, float]:
+        """``(E_ref, τ_cf, α_max)`` on the leader, ``(E_ref, τ_cf, β_max)`` on the follower."""
+        return (self.e_ref, self.tau_cf, self.alpha_max if side == "leader" else self.beta_max)
+
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in ("e_ref", "alpha_max", "beta_max"):
@@ -62,9 +64,10 @@ class CFOptions(Options):
             raise ValueError(f"tau_cf must be > 0 s, got {self.tau_cf!r}")
 
 
+@kernel
 def reference_following(
-    eta: Array, y: Array, outflow: Array, dt: float, eps: float, e_ref: float, tau: float, g_max: float
-) -> Array:
+    eta: float, y: float, outflow: float, dt: float, eps: float, e_ref: float, tau: float, g_max: float
+) -> float:
     """Energy to dissipate this tick (J) under reference energy following.
 
     Args:
@@ -77,28 +80,13 @@ def reference_following(
         tau: Following time constant, s.
         g_max: Cap on the smooth gain (``α_max`` or ``β_max``).
     """
-    required = np.maximum(-eta, 0.0)
-    smooth = np.minimum(np.maximum(e_ref - eta, 0.0) * (dt / tau), dt * g_max * y * y)
-    smooth = np.minimum(smooth, outflow)
-    return np.where(np.abs(y) > eps, np.maximum(required, smooth), 0.0)
+    required = maximum(-eta, 0.0)
+    smooth = minimum(maximum(e_ref - eta, 0.0) * (dt / tau), dt * g_max * y * y)
+    smooth = minimum(smooth, outflow)
+    return maximum(required, smooth) if abs(y) > eps else 0.0
 
 
-class Leader(tdpa.Leader):
-    """Classic observer, reference-following force PC."""
-
-    def dissipation(self, eta: Array, v0: Array, outflow: Array) -> Array:
-        o = self.options
-        assert isinstance(o, CFOptions)
-        return reference_following(eta, v0, outflow, self.dt, o.eps_v, o.e_ref, o.tau_cf, o.alpha_max)
-
-
-class Follower(tdpa.Follower):
-    """Classic observer, reference-following velocity PC."""
-
-    def dissipation(self, eta: Array, f3: Array, outflow: Array) -> Array:
-        o = self.options
-        assert isinstance(o, CFOptions)
-        return reference_following(eta, f3, outflow, self.dt, o.eps_f, o.e_ref, o.tau_cf, o.beta_max)
-
-
-STABILIZER = Stabilizer("tdpa-cf", Leader, Follower, CFOptions, "chattering-free TDPA, reference energy following")
+LAW = Law(
+    "tdpa-cf", CFOptions, "chattering-free TDPA, reference energy following",
+    observe=tdpa.observe, budget=tdpa.budget, dissipation=reference_following,
+)  # fmt: skip

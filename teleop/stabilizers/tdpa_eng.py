@@ -24,20 +24,16 @@ so that the comparison isolates the budget.
 from __future__ import annotations
 
 from teleop.stabilizers import tdpa
-from teleop.stabilizers.base import L2F, Array, DriftOptions, Stabilizer
+from teleop.stabilizers.base import DriftOptions, Law, kernel
 
 
-class Leader(tdpa.Leader):
-    """Classic channel-passivity leader half (its ``E_Lc`` is sent over)."""
+@kernel
+def budget(e_in: float, e_hand: float, e_lc: float) -> float:
+    """``E1in(k−K1) + E_Lc(k−K1)``, J: the leader PC's dissipated energy is injected too."""
+    return e_in + e_lc
 
 
-class Follower(tdpa.Follower):
-    """Follower half with budget ``E1in + E_Lc`` and drift compensation."""
-
-    drift = True
-
-    def budget(self, rx: L2F) -> Array:
-        return rx.e_in + rx.e_lc
-
-
-STABILIZER = Stabilizer("tdpa-eng", Leader, Follower, DriftOptions, "TDPA + drift compensation by energy injection")
+LAW = Law(
+    "tdpa-eng", DriftOptions, "TDPA + drift compensation by energy injection",
+    observe=tdpa.observe, budget=budget, drift=True,
+)  # fmt: skip

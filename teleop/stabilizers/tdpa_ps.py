@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from teleop.stabilizers import tdpa
-from teleop.stabilizers.base import DriftOptions, Stabilizer
+from teleop.stabilizers.base import DriftOptions, Law
 
 
 @dataclass(frozen=True)
@@ -37,14 +37,7 @@ class PSOptions(DriftOptions):
     drift_v_max: float = 0.5
 
 
-class Leader(tdpa.Leader):
-    """Classic channel-passivity leader half."""
-
-
-class Follower(tdpa.Follower):
-    """Classic follower half plus energy-pocket drift compensation."""
-
-    drift = True
-
-
-STABILIZER = Stabilizer("tdpa-ps", Leader, Follower, PSOptions, "TDPA + smoothed energy-pocket drift compensation")
+LAW = Law(
+    "tdpa-ps", PSOptions, "TDPA + smoothed energy-pocket drift compensation",
+    observe=tdpa.observe, budget=tdpa.budget, drift=True,
+)  # fmt: skip

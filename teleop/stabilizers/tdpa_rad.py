@@ -16,28 +16,16 @@ running sum ``E1in − E1out`` itself (no separate tank cap).
 
 from __future__ import annotations
 
-from teleop.stabilizers.base import (
-    F2L,
-    Array,
-    FollowerHalf,
-    LeaderHalf,
-    LeaderState,
-    Options,
-    Stabilizer,
-)
+from teleop.stabilizers.base import Law, Options, kernel
 
 
-class Leader(LeaderHalf):
-    """Operator-port leader half: ``η_L = E1in − E1out + E_Lc(k−1)``."""
-
-    def observe(self, s: LeaderState, rx: F2L) -> Array:
-        return s.e1_in - s.e1_out + s.e_lc
-
-
-class Follower(FollowerHalf):
-    """Pass-through follower half: ``v3 = v2``."""
-
-    has_pc = False
+@kernel
+def observe(e1_in: float, e1_out: float, e_hand: float, e_lc: float, e_ret_rx: float) -> float:
+    """Operator-port passivity: ``η_L = E1in − E1out + E_Lc(k−1)``, J."""
+    return e1_in - e1_out + e_lc
 
 
-STABILIZER = Stabilizer("tdpa-rad", Leader, Follower, Options, "single-sided TDPA, energy storage at the leader")
+LAW = Law(
+    "tdpa-rad", Options, "single-sided TDPA, energy storage at the leader",
+    observe=observe, follower_pc=False,
+)  # fmt: skip
