@@ -17,7 +17,7 @@ from teleop.launch import command
 from .conftest import ROOT
 from .live import poll
 
-SMALL = ["--env", "resistive", "--stabilizers", "tbps2,tdpa-cf,tdpa-ps,none", "--n", "6", "--duration", "3",
+SMALL = ["--env", "resistive", "--stabilizers", "tbps2,tdpa-cf,tdpa-ps,none", "--n", "6", "--duration", "20",
          "--no-figures", "--no-showcases", "--no-progress"]  # fmt: skip
 
 
@@ -74,14 +74,8 @@ def test_a_killed_grid_resumes_where_it_stopped(tmp_path: Path, local_results: b
     poll(lambda: run.poll() is None and list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
     os.kill(run.pid, signal.SIGKILL)
     run.wait()
-    if (out / "results.json").exists():
-        # The run finished between the first batch and the kill (a batch takes ~0.1 s):
-        # leave what a kill right after the first batch leaves, the first batch kept.
-        (out / "results.json").unlink()
-        for p in sorted((out / "partial").glob("job-*.pkl"))[1:]:
-            p.unlink()
     kept = sorted(p.name for p in (out / "partial").glob("job-*.pkl"))
-    assert kept and len(kept) < 4
+    assert kept and not (out / "results.json").exists()
     r = subprocess.run([*command(), "grid", "--resume", str(out), "--no-figures", "--no-progress", "--workers", "1"],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
