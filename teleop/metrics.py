@@ -12,6 +12,8 @@ import warnings
 
 import numpy as np
 
+from teleop.stabilizers.base import kernel
+
 #: Metric names in the order ``teleop sim --json`` prints them.
 METRICS = (
     "drift_mean_m",
@@ -29,34 +31,78 @@ METRICS = (
 )
 
 
-#: Trials ranked together: small enough that the temporaries stay in cache.
-_RANK_BLOCK = 4
+@kernel
+def _doubled_ranks(bits: np.ndarray, out: np.ndarray, work: np.ndarray, work2: np.ndarray, count: np.ndarray) -> None:
+    """Twice the average ranks (1-based, ties averaged) of a 1-D float32 row into ``out``
+    (int64); ``bits`` is the row's bit pattern (uint32, ``−0`` already made ``+0``).
 
-
-def _doubled_ranks(x: np.ndarray) -> np.ndarray:
-    """Twice the average ranks (1-based, ties averaged) along axis 1 of a 2-D array.
-
-    The values are ranked as float32: each becomes an order-preserving int32 key
-    packed with its index into an int64, so one integer sort gives both order and
-    ties. Doubling keeps tied averages integral.
+    Each value becomes an order-preserving uint32 key packed above its index in a
+    uint64, sorted by a stable radix sort on the key (three passes of 11, 11 and 10
+    bits, histograms counted in one pass); doubling keeps tied averages integral.
+    ``work*`` (``len(bits)`` uint64) and ``count`` (``(3, 2048)`` int64) are scratch.
     """
-    b, n = x.shape
-    i = (x.astype(np.float32) + np.float32(0.0)).view(np.int32)  # + 0 turns −0 into +0
-    key = (i ^ ((i >> 31) & np.int32(0x7FFFFFFF))).astype(np.int64)
-    key <<= 32
-    key |= np.arange(n, dtype=np.int64)
-    key.sort(axis=1)
-    order = key & np.int64(0xFFFFFFFF)
-    key >>= 32
-    brk = np.ones((b, n), bool)
-    np.not_equal(key[:, 1:], key[:, :-1], out=brk[:, 1:])
-    starts = np.flatnonzero(brk)
-    sizes = np.diff(starts, append=b * n)
-    # Tie group at sorted positions s..s+m−1 (0-based in its row): doubled rank 2s + m + 1.
-    val = (2 * (starts % n) + sizes + 1).astype(np.int32)
-    out = np.empty((b, n), np.int32)
-    np.put_along_axis(out, order, np.repeat(val, sizes).reshape(b, n), axis=1)
-    return out
+    n = bits.shape[0]
+    count[:] = 0
+    for i in range(n):
+        u = bits[i]
+        k = ~u if u >> np.uint32(31) else u | np.uint32(0x80000000)
+        work[i] = (np.uint64(k) << np.uint64(32)) | np.uint64(i)
+        count[0, k & np.uint32(0x7FF)] += 1
+        count[1, (k >> np.uint32(11)) & np.uint32(0x7FF)] += 1
+        count[2, k >> np.uint32(22)] += 1
+    for p in range(3):
+        total = 0
+        for j in range(2048):
+            c = count[p, j]
+            count[p, j] = total
+            total += c
+    src, dst = work, work2
+    for p in range(3):
+        sh = np.uint64(32 + 11 * p)
+        for i in range(n):
+            w = src[i]
+            j = (w >> sh) & np.uint64(0x7FF)
+            q = count[p, j]
+            count[p, j] = q + 1
+            dst[q] = w
+        src, dst = dst, src
+    s = 0
+    while s < n:  # tie group at sorted positions s..s+m−1 (0-based): doubled rank 2s + m + 1
+        key = src[s] >> np.uint64(32)
+        e = s + 1
+        while e < n and src[e] >> np.uint64(32) == key:
+            e += 1
+        r = 2 * s + (e - s) + 1
+        for i in range(s, e):
+            out[src[i] & np.uint64(0xFFFFFFFF)] = r
+        s = e
+
+
+@kernel
+def _spearman_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray, ra: np.ndarray, rb: np.ndarray, w1: np.ndarray,
+                   w2: np.ndarray, count: np.ndarray) -> None:  # fmt: skip
+    """Spearman coefficient of each row pair ``a[r]``, ``b[r]`` (``(rows, n)`` float32
+    bit patterns, :func:`_doubled_ranks`) into ``out[r]``: the Pearson correlation of the
+    doubled ranks, whose sums are exact integers (their mean is ``n + 1``); NaN for a
+    constant row. The other arguments are scratch."""
+    n = a.shape[1]
+    for r in range(a.shape[0]):
+        _doubled_ranks(a[r], ra, w1, w2, count)
+        _doubled_ranks(b[r], rb, w1, w2, count)
+        num = saa = sbb = 0
+        for i in range(n):
+            x = ra[i] - (n + 1)
+            y = rb[i] - (n + 1)
+            num += x * y
+            saa += x * x
+            sbb += y * y
+        den = math.sqrt(float(saa) * float(sbb))
+        out[r] = num / den if den > 0 else math.nan
+
+
+def _float32_bits(x: np.ndarray) -> np.ndarray:
+    """``x`` as float32 bit patterns (uint32), ``−0`` turned into ``+0``, rows contiguous."""
+    return np.ascontiguousarray(x.astype(np.float32) + np.float32(0.0)).view(np.uint32)
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -67,21 +113,23 @@ def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     precision; constant columns and columns holding NaN give NaN.
     """
     shape = a.shape[1:]
-    at = np.ascontiguousarray(a.reshape(a.shape[0], -1).T)
-    bt = np.ascontiguousarray(b.reshape(b.shape[0], -1).T)
-    out = np.empty(at.shape[0])
-    for lo in range(0, at.shape[0], _RANK_BLOCK):
-        ra = _doubled_ranks(at[lo : lo + _RANK_BLOCK]).astype(np.float64)
-        rb = _doubled_ranks(bt[lo : lo + _RANK_BLOCK]).astype(np.float64)
-        ra -= ra.mean(axis=1, keepdims=True)
-        rb -= rb.mean(axis=1, keepdims=True)
-        num = np.einsum("ij,ij->i", ra, rb)
-        den = np.sqrt(np.einsum("ij,ij->i", ra, ra) * np.einsum("ij,ij->i", rb, rb))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out[lo : lo + _RANK_BLOCK] = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+    at = a.reshape(a.shape[0], -1).T
+    bt = b.reshape(b.shape[0], -1).T
+    n = at.shape[1]
+    out = np.full(at.shape[0], np.nan)
+    if n:
+        for lo in range(0, at.shape[0], _RANK_BLOCK):  # bounded temporaries
+            hi = lo + _RANK_BLOCK
+            scratch = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.uint64), np.empty(n, np.uint64),
+                       np.empty((3, 2048), np.int64))  # fmt: skip
+            _spearman_rows(_float32_bits(at[lo:hi]), _float32_bits(bt[lo:hi]), out[lo:hi], *scratch)
     bad = np.isnan(at).any(axis=1) | np.isnan(bt).any(axis=1)
     out[bad] = np.nan
     return out.reshape(shape)
+
+
+#: Rows ranked per call of the compiled kernel (bounds the float32 copies).
+_RANK_BLOCK = 256
 
 
 def _clean(x: float) -> float | None:

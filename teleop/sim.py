@@ -162,40 +162,43 @@ def _inbox(
 
 
 class _Recorder:
-    """Per-tick series of one side: the event loop writes :data:`CHUNK` ticks of the
-    series it is given slots for into ``chunk`` (float64, ``(batch, slots, CHUNK, dof)``);
-    they are then reduced and stored.
+    """Per-tick series of one side, as the event loop writes them.
+
+    * Stored series: ``kept`` (``(batch, stored, dof, n)`` of ``dtype``), trial-major so
+      that per-trial analysis (ranking) reads contiguous memory; :meth:`series` gives the
+      documented ``(n, batch, dof)`` views. ``to_kept`` pairs each stored series' row
+      index with its place in ``kept``.
+    * Series the reductions or the detail trials need: ``chunk`` (float64, ``(batch,
+      slots, CHUNK, dof)``), reduced every :data:`CHUNK` ticks; ``to_chunk`` likewise.
 
     Args:
         series: The side's series names, in row order.
-        keep: Names stored for every trial (``(batch, dof, n)`` of ``dtype``).
-        need: Further names the reductions or the detail trials need.
+        keep: Names stored for every trial.
+        need: Names the reductions or the detail trials need.
     """
 
     def __init__(self, series: Sequence[str], keep: set[str], need: set[str], n: int, shape: tuple[int, int],
                  dtype: type) -> None:  # fmt: skip
-        names = [name for name in series if name in keep or name in need]
-        self.slot = np.array([names.index(name) if name in names else -1 for name in series], np.int64)
-        self.names = names
-        self.chunk = np.zeros((shape[0], max(1, len(names)), CHUNK, shape[1]))  # trial-major
-        # Stored trial-major, (batch, dof, n), so that per-trial analysis (ranking) reads
-        # contiguous memory; :meth:`series` gives the documented (n, batch, dof) views.
-        self._kept = {name: np.zeros((*shape, n), dtype) for name in names if name in keep}
+        self.names = [name for name in series if name in need]
+        stored = [name for name in series if name in keep]
+        self.to_chunk = np.array([(series.index(m), j) for j, m in enumerate(self.names)], np.int64).reshape(-1, 2)
+        self.to_kept = np.array([(series.index(m), j) for j, m in enumerate(stored)], np.int64).reshape(-1, 2)
+        self.chunk = np.zeros((shape[0], max(1, len(self.names)), CHUNK, shape[1]))
+        self.kept = np.zeros((shape[0], max(1, len(stored)), shape[1], n), dtype)
+        self.stored = stored
         self.done = 0
 
     def series(self) -> dict[str, np.ndarray]:
         """Recorded series as ``(n, batch, dof)`` views."""
-        return {name: arr.transpose(2, 0, 1) for name, arr in self._kept.items()}
+        return {name: self.kept[:, j].transpose(2, 0, 1) for j, name in enumerate(self.stored)}
 
     def flush(self, upto: int, reduce: Callable[[dict[str, np.ndarray]], None],
               detail: list[tuple[str, np.ndarray]], sel: np.ndarray) -> None:  # fmt: skip
-        """Store and reduce ticks ``done..upto`` (exclusive) held in the chunk."""
+        """Reduce ticks ``done..upto`` (exclusive) held in the chunk; copy the detail trials'."""
         m = upto - self.done
         if m <= 0:
             return
         view = {name: self.chunk[:, j, :m].transpose(1, 0, 2) for j, name in enumerate(self.names)}
-        for name, arr in self._kept.items():
-            arr[:, :, self.done : upto] = view[name].transpose(1, 2, 0)
         for name, arr in detail:
             arr[self.done : upto] = view[name][:, sel]
         reduce(view)
@@ -214,7 +217,8 @@ def _events(
     yield_tau: float, robot: np.ndarray, is_f: np.ndarray, k_l0: int, k_f0: int, held_l: np.ndarray,
     fresh_l: np.ndarray, held_f: np.ndarray, fresh_f: np.ndarray, last_l: np.ndarray, last_f: np.ndarray,
     buf_l: np.ndarray, buf_f: np.ndarray, f_star: np.ndarray, which_f: np.ndarray, clock_l: np.ndarray,
-    clock_f: np.ndarray, slot_l: np.ndarray, slot_f: np.ndarray, out_l: np.ndarray, out_f: np.ndarray,
+    clock_f: np.ndarray, to_chunk_l: np.ndarray, to_chunk_f: np.ndarray, chunk_l: np.ndarray, chunk_f: np.ndarray,
+    to_kept_l: np.ndarray, to_kept_f: np.ndarray, kept_l: np.ndarray, kept_f: np.ndarray,
     row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
 ) -> None:  # fmt: skip
     """The event loop over events ``is_f`` (0: a leader tick, 1: a follower tick), for
@@ -222,8 +226,8 @@ def _events(
     and robot (:mod:`teleop.models`), each side's sent messages in a ring buffer
     (``buf_l``: ``(batch, ring, L2F fields, dof)``), the held message of each tick given
     by ``held_*`` (``(batch, n)``, index of the sender tick) and ``fresh_*``, the rows
-    written to the ``out_*`` chunks (``(batch, slots, CHUNK, dof)``) at the series'
-    slots (−1: not kept)."""
+    copied to the ``chunk_*`` (``(batch, slots, CHUNK, dof)``) and ``kept_*``
+    (``(batch, stored, dof, n)``) recordings as ``to_*`` (row index, place) pairs say."""
     batch, dof = ls.shape[0], ls.shape[2]
     mask_l, mask_f = buf_l.shape[1] - 1, buf_f.shape[1] - 1  # ring lengths are powers of two
     for b in range(batch):  # one trial at a time: its rings and state stay in cache
@@ -248,10 +252,12 @@ def _events(
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
                     row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
                 c = k_l - k_l0
-                for j in range(slot_l.shape[0]):
-                    if slot_l[j] >= 0:
-                        for d in range(dof):
-                            out_l[b, slot_l[j], c, d] = row_l[b, j, d]
+                for i in range(to_chunk_l.shape[0]):
+                    for d in range(dof):
+                        chunk_l[b, to_chunk_l[i, 1], c, d] = row_l[b, to_chunk_l[i, 0], d]
+                for i in range(to_kept_l.shape[0]):
+                    for d in range(dof):
+                        kept_l[b, to_kept_l[i, 1], d, k_l] = row_l[b, to_kept_l[i, 0], d]
                 k_l += 1
             else:
                 h = held_f[b, k_f]
@@ -271,10 +277,12 @@ def _events(
                     row_f[b, R_XR, d] = x
                     row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
                 c = k_f - k_f0
-                for j in range(slot_f.shape[0]):
-                    if slot_f[j] >= 0:
-                        for d in range(dof):
-                            out_f[b, slot_f[j], c, d] = row_f[b, j, d]
+                for i in range(to_chunk_f.shape[0]):
+                    for d in range(dof):
+                        chunk_f[b, to_chunk_f[i, 1], c, d] = row_f[b, to_chunk_f[i, 0], d]
+                for i in range(to_kept_f.shape[0]):
+                    for d in range(dof):
+                        kept_f[b, to_kept_f[i, 1], d, k_f] = row_f[b, to_kept_f[i, 0], d]
                 k_f += 1
 
 
@@ -457,8 +465,9 @@ def _run(
         _events(leader.half.params, follower.half.params, leader.step_gain, leader.state, leader.gain, leader.run,
                 follower.state, follower.ints, hand, np.array([op.mass, op.damping, op.stiffness]), env.code, env_p,
                 float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, held_f, fresh_f, last_l,
-                last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.slot, rec_f.slot, rec_l.chunk,
-                rec_f.chunk, row_l, row_f, f3, c0.leader.period, c0.follower.period)  # fmt: skip
+                last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.to_chunk, rec_f.to_chunk, rec_l.chunk,
+                rec_f.chunk, rec_l.to_kept, rec_f.to_kept, rec_l.kept, rec_f.kept, row_l, row_f, f3, c0.leader.period,
+                c0.follower.period)  # fmt: skip
         k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
         rec_l.flush(k_l, acc.leader, det_l, sel)
         rec_f.flush(k_f, acc.follower, det_f, sel)

@@ -50,8 +50,11 @@ Array = NDArray[np.float64]
 
 #: Decorator of every compiled function: no Python objects, IEEE semantics (a division
 #: by zero gives ±inf or NaN as in numpy, never an exception), no fast-math reordering
-#: (results equal numpy's to the bit), compiled once and cached next to the source.
-kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+#: (results equal numpy's to the bit), compiled once and cached on disk. Kernels are
+#: inlined into their callers, and allocate nothing: with numba's reference counting
+#: off (``_nrt=False``) an array passed down a call costs nothing, which halves the
+#: simulator's event loop (``docs/benchmarks.md``); callers pass every buffer in.
+kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 
 
 class L2F(NamedTuple):
