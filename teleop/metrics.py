@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-from teleop.stabilizers.base import kernel
+from teleop.stabilizers.base import kernel, maximum
 
 #: Metric names in the order ``teleop sim --json`` prints them.
 METRICS = (
@@ -158,6 +158,46 @@ def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return mean, p95, mx
 
 
+@kernel
+def _reduce_leader(margin: np.ndarray, f0: np.ndarray, pc: bool, min_margin: np.ndarray, max_f0: np.ndarray) -> None:
+    """Fold leader ticks ``(ticks, batch, dof)`` into the per-trial running minimum of the
+    margin (NaN ticks skipped) and maximum of ``|f0|`` (NaN propagates: unbounded)."""
+    for b in range(f0.shape[1]):
+        lo, hi = min_margin[b], max_f0[b]
+        for t in range(f0.shape[0]):
+            for d in range(f0.shape[2]):
+                m = margin[t, b, d]
+                if pc and m < lo:
+                    lo = m
+                hi = maximum(hi, abs(f0[t, b, d]))
+        min_margin[b], max_f0[b] = lo, hi
+
+
+@kernel
+def _reduce_follower(margin: np.ndarray, v3: np.ndarray, x2: np.ndarray, x3: np.ndarray, err: np.ndarray, pc: bool,
+                     min_margin: np.ndarray, max_v3: np.ndarray, max_x3: np.ndarray, drift_sum: np.ndarray,
+                     final_v3: np.ndarray, abs_err: np.ndarray, n_done: int) -> None:  # fmt: skip
+    """Fold follower ticks ``(ticks, batch, dof)`` into the per-trial reductions of
+    :class:`Accumulator` (``abs_err``: ``(batch, dof, n)``, from tick ``n_done`` on)."""
+    n, dof = v3.shape[0], v3.shape[2]
+    for b in range(v3.shape[1]):
+        lo, hv, hx, drift = min_margin[b], max_v3[b], max_x3[b], 0.0
+        for t in range(n):
+            for d in range(dof):
+                m = margin[t, b, d]
+                if pc and m < lo:
+                    lo = m
+                hv = maximum(hv, abs(v3[t, b, d]))
+                hx = maximum(hx, abs(x3[t, b, d]))
+                drift += abs(x2[t, b, d] - x3[t, b, d])
+                abs_err[b, d, n_done + t] = abs(err[t, b, d])
+        last = abs(v3[n - 1, b, 0])
+        for d in range(1, dof):
+            last = maximum(last, abs(v3[n - 1, b, d]))
+        min_margin[b], max_v3[b], max_x3[b], final_v3[b] = lo, hv, hx, last
+        drift_sum[b] += drift
+
+
 class Accumulator:
     """Per-trial metric reductions, fed chunk by chunk (the simulator) or a whole
     recording at once (the live processes): one definition of every metric.
@@ -205,26 +245,15 @@ class Accumulator:
         """Reduce a chunk of leader ticks."""
         if len(v["f0"]) == 0:
             return
-        if self.leader_pc:
-            with warnings.catch_warnings():  # all-NaN trials (no packet yet, or no PC): skipped
-                warnings.simplefilter("ignore", RuntimeWarning)
-                np.fmin(self.min_ml, np.nanmin(v["margin"], axis=(0, 2)), out=self.min_ml)
-        np.maximum(self.max_f0, np.abs(v["f0"]).max(axis=(0, 2)), out=self.max_f0)
+        _reduce_leader(v["margin"], v["f0"], self.leader_pc, self.min_ml, self.max_f0)
 
     def follower(self, v: dict[str, np.ndarray]) -> None:
         """Reduce a chunk of follower ticks."""
         m = len(v["x3"])
         if m == 0:
             return
-        if self.follower_pc:
-            with warnings.catch_warnings():  # a chunk all in the safe state of a PC-less half: NaN
-                warnings.simplefilter("ignore", RuntimeWarning)
-                np.fmin(self.min_mf, np.nanmin(v["margin"], axis=(0, 2)), out=self.min_mf)
-        np.maximum(self.max_v3, np.abs(v["v3"]).max(axis=(0, 2)), out=self.max_v3)
-        np.maximum(self.max_x3, np.abs(v["x3"]).max(axis=(0, 2)), out=self.max_x3)
-        self.drift_sum += np.abs(v["x2"] - v["x3"]).sum(axis=(0, 2))
-        self.final_v3 = np.abs(v["v3"][-1]).max(axis=-1)
-        self.abs_err[:, :, self.n_f : self.n_f + m] = np.abs(v["tracking_error"]).transpose(1, 2, 0)
+        _reduce_follower(v["margin"], v["v3"], v["x2"], v["x3"], v["tracking_error"], self.follower_pc, self.min_mf,
+                         self.max_v3, self.max_x3, self.drift_sum, self.final_v3, self.abs_err, self.n_f)  # fmt: skip
         self.n_f += m
 
     def metrics(self, leader: dict[str, np.ndarray], follower: dict[str, np.ndarray]) -> list[dict[str, float | None]]:

@@ -118,8 +118,9 @@ class _Inbox:
     """What one receiver gets, precomputed for every tick of a trial batch.
 
     Attributes:
-        held: Per tick, index of the held message (−1: none yet), ``(n_recv, batch)`` int32.
-        fresh: Per tick, which trials' held message is fresh (:func:`teleop.node.is_fresh`).
+        held: Per trial and tick, index of the held message (−1: none yet), ``(batch,
+            n_recv)`` int32.
+        fresh: Per trial and tick, whether the held message is fresh (:func:`teleop.node.is_fresh`).
         ring: Ring-buffer length, in sender ticks (no held message is older).
     """
 
@@ -155,9 +156,9 @@ def _inbox(
             if lp.deterministic:
                 cache[lp] = hit
         which[b] = hit
-    uniq = np.ascontiguousarray(np.stack(cols).T)  # (n_recv, distinct), -1 before the first message
-    ufresh = np.ascontiguousarray(np.stack(fresh_cols).T)
-    idx, fresh = (uniq, ufresh) if len(cols) == len(link) else (uniq[:, which], ufresh[:, which])
+    uniq = np.stack(cols)  # (distinct, n_recv), -1 before the first message
+    ufresh = np.stack(fresh_cols)
+    idx, fresh = (uniq, ufresh) if len(cols) == len(link) else (uniq[which], ufresh[which])
     return _Inbox(idx, fresh, worst // send_period_ns + 3)
 
 
@@ -397,7 +398,7 @@ def replay(
             raise ValueError(f"{name} schedule: tick {k} holds message {int(s.held[k])}, "
                              f"but its peer had sent only {int(sent[k])} by then (not one clock)")  # fmt: skip
         lag = int((sent - s.held).max(initial=0))
-        inboxes.append(_Inbox(s.held.astype(np.int32)[:, None], s.fresh[:, None], lag + 3))
+        inboxes.append(_Inbox(s.held.astype(np.int32)[None, :], s.fresh[None, :], lag + 3))
     return _run([config], inboxes[0], inboxes[1], _event_order(wl_ns, wf_ns), (wl_ns, wf_ns), (n_l, n_f), record,
                 dtype, None, (), ())  # fmt: skip
 
@@ -455,8 +456,8 @@ def _run(
     row_l = np.zeros((batch, len(LEADER_SERIES), dof))
     row_f = np.zeros((batch, len(FOLLOWER_SERIES), dof))
     f3 = np.zeros((batch, dof))
-    held_l, held_f = (np.ascontiguousarray(i.held.T, np.int32) for i in (in_l, in_f))  # (batch, n)
-    fresh_l, fresh_f = (np.ascontiguousarray(i.fresh.T, np.bool_) for i in (in_l, in_f))
+    held_l, held_f = (np.ascontiguousarray(i.held, np.int32) for i in (in_l, in_f))  # (batch, n)
+    fresh_l, fresh_f = (np.ascontiguousarray(i.fresh, np.bool_) for i in (in_l, in_f))
     e0 = k_l = k_f = 0
     while e0 < len(events):
         # the segment ends after the CHUNK-th tick of either side
