@@ -184,11 +184,13 @@ def test_invariants_hold_with_the_position_reference(name: str, sc: dict[str, An
     res = simulate(build(name, sc, options=opts))
     check_invariants(name, res)
     F = res.follower
-    # x2 is the received leader position advanced by one tick of the received velocity
-    # (x0,rx is NaN before the first message).
+    # At every tick the half steps (a fresh message held), x2 is the received leader
+    # position advanced by one tick of the received velocity (x0,rx is NaN before the
+    # first message; in the safe state x2 is held and v2 recorded as 0).
     dt = res.configs[0].follower.period
     held = np.isfinite(F["x0_rx"])
-    assert held[-1].all() and np.allclose(F["x2"][held], (F["x0_rx"] + dt * F["v2"])[held], atol=1e-12)
+    stepped = held & (F["fresh"] > 0.5)
+    assert held[-1].all() and np.allclose(F["x2"][stepped], (F["x0_rx"] + dt * F["v2"])[stepped], atol=1e-12)
 
 
 def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from teleop.stabilizers import F2L, L2F, REGISTRY, get
+from teleop.stabilizers import F2L, L2F, REGISTRY, base, get, kernels
 from teleop.stabilizers.base import DriftOptions
 from teleop.stabilizers.tdpa_cf import CFOptions
 
@@ -258,3 +260,30 @@ def test_position_reference_pulls_the_follower_to_the_received_leader_position()
     assert s.x3[0, 0] == pytest.approx(0.05) and s.x2[0, 0] == pytest.approx(0.05)
     s, out = fol.step(fol.init((1, 1)), a(10.0), l2f(v=0.0, e_in=0.0, x=0.05))  # f3·c > 0 costs: no margin
     assert out.v3[0, 0] == 0.0 and out.margin[0, 0] >= 0.0
+
+
+def test_every_hook_is_compiled_and_reached_through_its_table() -> None:
+    """The compiled halves reach each hook by index: every registered law's hooks are in
+    the tables, and each table index calls exactly that hook."""
+    for stab in REGISTRY.values():
+        stab.law.check()
+        assert stab.law.observe in kernels.OBSERVERS and stab.law.budget in kernels.BUDGETS
+        assert stab.law.dissipation in kernels.DISSIPATIONS
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.normal(size=8)
+        x[5:] = np.abs(x[5:]) + 0.1  # law parameters are positive
+        for i, f in enumerate(kernels.OBSERVERS):
+            np.testing.assert_equal(kernels.observe(i, *x[:5]), f(*x[:5]))
+        for i, f in enumerate(kernels.BUDGETS):
+            np.testing.assert_equal(kernels.budget(i, *x[:3]), f(*x[:3]))
+        for i, f in enumerate(kernels.DISSIPATIONS):
+            np.testing.assert_equal(kernels.dissipation(i, *x), f(*x))
+
+
+def test_a_hook_that_is_not_compiled_is_refused() -> None:
+    law = get("tdpa").law
+    with pytest.raises(TypeError, match="observe"):
+        dataclasses.replace(law, observe=lambda *a: 0.0).check()
+    with pytest.raises(ValueError, match="budget"):
+        dataclasses.replace(law, budget=base.no_budget).check()

@@ -37,9 +37,12 @@ its compiled event loop.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numba
@@ -47,6 +50,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+
+def _cache_dir() -> str:
+    """Where compiled kernels are cached: ``$TELEOP_CACHE_DIR`` (default
+    ``~/.cache/teleop/numba``) / a digest of the numba version and of every module that
+    holds kernels. numba checks only a function's own file before reusing its cached
+    machine code, but a kernel inlines the hooks and helpers of other files; keyed on
+    all of them, an edited stabilizer can never run stale code."""
+    root = Path(__file__).resolve().parents[1]
+    others = (root / n for n in ("models.py", "node.py", "sim.py", "metrics.py"))
+    files = sorted([*root.glob("stabilizers/*.py"), *others])
+    digest = hashlib.blake2b(numba.__version__.encode(), digest_size=8)
+    for f in files:
+        digest.update(f.name.encode() + f.read_bytes())
+    base = os.environ.get("TELEOP_CACHE_DIR") or str(Path.home() / ".cache" / "teleop" / "numba")
+    return str(Path(base) / digest.hexdigest())
+
+
+numba.config.CACHE_DIR = _cache_dir()
 
 #: Decorator of every compiled function: no Python objects, IEEE semantics (a division
 #: by zero gives ±inf or NaN as in numpy, never an exception), no fast-math reordering

@@ -126,6 +126,9 @@ class Stabilizer:
 
     law: Law
 
+    def __post_init__(self) -> None:
+        self.law.check()
+
     @property
     def name(self) -> str:
         """Registry name (``tbps2``, ``tdpa-cf``, ...)."""
