@@ -138,8 +138,12 @@ def check_invariants(name: str, res: SimResult) -> None:
     if get(name).law.leader_pc:
         assert (L["margin"] >= -tol(L["e1_in"], L["e1_out"], L["e_lc"], L["e_hand"], L["e_ret_rx"])).all()
         assert (L["alpha"] >= 0).all()
-        # The PC never pushes harder than the received force.
-        assert (np.abs(L["f0"] - L["f1"]) <= np.abs(L["f1"]) * (1 + 1e-9) + 1e-6).all()
+        # The PC never pushes harder than the received force: |f_Lc| = d/(ΔT_L·|v0|) ≤ |f1|,
+        # up to the rounding of the energies d is computed from (a few ulps of their
+        # scale), which that division amplifies at small |v0|.
+        scale = np.abs(L["e1_in"]) + np.abs(L["e1_out"]) + np.abs(L["e_lc"]) + np.abs(L["e_ret_rx"]) + L["e_hand"]
+        rounding = 1e-15 * scale / (res.configs[0].leader.period * np.maximum(np.abs(L["v0"]), 1e-300))
+        assert (np.abs(L["f0"] - L["f1"]) <= np.abs(L["f1"]) * (1 + 1e-9) + 1e-6 + rounding).all()
 
     # Follower invariants.
     budgets = {
