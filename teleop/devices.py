@@ -21,7 +21,15 @@ from typing import Protocol
 
 import numpy as np
 
-from teleop.models import Environment, OperatorParams, operator_init, operator_step, robot_init
+from teleop.models import (
+    Environment,
+    OperatorParams,
+    OperatorState,
+    RobotState,
+    env_force_batch,
+    env_step_batch,
+    hand_batch,
+)
 
 Array = np.ndarray
 
@@ -55,38 +63,70 @@ class FollowerDevice(Protocol):
 
 
 class SimulatedHand:
-    """The operator's hand on a haptic device (:func:`teleop.models.operator_step`):
+    """The operator's hand on a haptic device (:func:`teleop.models.hand_element`):
     mass–damper–spring driven by the exogenous force f* and the rendered force f0,
     semi-implicit Euler with period ``dt``."""
 
     def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float) -> None:
-        self.params, self.dt = params, dt
-        self.state = operator_init(shape)
+        self.params, self.dt, self.shape = params, float(dt), shape
+        self._s = np.zeros((2, shape[0] * shape[1]))  # position, velocity
+        e = np.zeros(0)
+        hand_batch(params.mass, params.damping, params.stiffness, e, e, e, e, self.dt, np.zeros((2, 0)))  # load it now
+
+    @property
+    def state(self) -> OperatorState:
+        """Hand position (m) and velocity (m/s) now."""
+        return OperatorState(self._s[0].reshape(self.shape), self._s[1].reshape(self.shape))
 
     @property
     def x(self) -> Array:
         """Hand position now, m."""
-        return self.state.x
+        return self._s[0].reshape(self.shape)
 
     def read(self) -> tuple[Array, Array]:
-        return self.state.x, self.state.v
+        return self._s[0].reshape(self.shape), self._s[1].reshape(self.shape)
 
     def render(self, f0: Array, f_star: Array) -> Array:
-        self.state = operator_step(self.params, self.state, f_star, f0, self.dt)
-        return self.state.x
+        out = np.empty_like(self._s)
+        p = self.params
+        hand_batch(p.mass, p.damping, p.stiffness, self._s[0], self._s[1], _flat(f_star, self.shape),
+                   _flat(f0, self.shape), self.dt, out)  # fmt: skip
+        self._s = out
+        return out[0].reshape(self.shape)
 
 
 class SimulatedRobot:
-    """The follower robot (a velocity-controlled point, :func:`teleop.models.robot_init`)
-    in one environment per trial."""
+    """The follower robot (a velocity-controlled point, :func:`teleop.models.env_step`)
+    in one environment per trial (:func:`teleop.models.env_force`)."""
 
     def __init__(self, env: Environment, shape: tuple[int, int], dt: float) -> None:
-        self.env, self.dt = env, dt
-        self.state = robot_init(shape)
+        self.env, self.dt, self.shape = env, float(dt), shape
+        self._p = np.ascontiguousarray(env.params(shape).reshape(4, -1))
+        self._s = np.zeros((4, shape[0] * shape[1]))  # RobotState order
+        e = np.zeros((4, 0))  # load the kernels now, not at the first tick
+        env_force_batch(env.code, e, e, self.dt, np.zeros(0))
+        env_step_batch(env.code, env.yield_tau, e, np.zeros(0), self.dt, np.zeros((4, 0)))
+
+    @property
+    def state(self) -> RobotState:
+        """Robot position, velocity, previous velocity and environment anchor now."""
+        return RobotState(*(a.reshape(self.shape) for a in self._s))
 
     def read(self) -> tuple[Array, Array]:
-        return self.state.x, self.env.force(self.state, self.dt)
+        f3 = np.empty(self._s.shape[1])
+        env_force_batch(self.env.code, self._p, self._s, self.dt, f3)
+        return self._s[0].reshape(self.shape), f3.reshape(self.shape)
 
     def command(self, v3: Array) -> Array:
-        self.state = self.env.step(self.state, v3, self.dt)
-        return self.state.x
+        out = np.empty_like(self._s)
+        env_step_batch(self.env.code, self.env.yield_tau, self._s, _flat(v3, self.shape), self.dt, out)
+        self._s = out
+        return out[0].reshape(self.shape)
+
+
+def _flat(a: Array, shape: tuple[int, int]) -> Array:
+    """``a`` as a contiguous flat float64 array of ``shape``'s size (broadcast if needed)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a).reshape(-1)

@@ -59,8 +59,9 @@ def hand_element(mass: float, damping: float, stiffness: float, x: float, v: flo
 
 
 @kernel
-def _hand_batch(mass: float, damping: float, stiffness: float, x: Array, v: Array, f_star: Array, f0: Array,
-                dt: float, out: Array) -> None:  # fmt: skip
+def hand_batch(mass: float, damping: float, stiffness: float, x: Array, v: Array, f_star: Array, f0: Array,
+               dt: float, out: Array) -> None:  # fmt: skip
+    """:func:`hand_element` over flat arrays; ``out`` is ``(2, n)``: position, velocity."""
     for i in range(x.shape[0]):
         out[0, i], out[1, i] = hand_element(mass, damping, stiffness, x[i], v[i], f_star[i], f0[i], dt)
 
@@ -80,7 +81,7 @@ def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array,
     b = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s.x, s.v, f_star, f0)))
     flat = [np.ascontiguousarray(a).reshape(-1) for a in b]
     out = np.empty((2, flat[0].size))
-    _hand_batch(p.mass, p.damping, p.stiffness, *flat, float(dt), out)
+    hand_batch(p.mass, p.damping, p.stiffness, *flat, float(dt), out)
     return OperatorState(out[0].reshape(b[0].shape), out[1].reshape(b[0].shape))
 
 
@@ -290,13 +291,16 @@ def env_step(kind: int, yield_tau: float, x: float, v: float, anchor: float, v3:
 
 
 @kernel
-def _env_force_batch(kind: int, p: Array, s: Array, dt: float, out: Array) -> None:
+def env_force_batch(kind: int, p: Array, s: Array, dt: float, out: Array) -> None:
+    """:func:`env_force` over flat arrays: ``p`` is ``(4, n)`` (stiffness, damping, mass,
+    position), ``s`` the robot state ``(4, n)`` (:class:`RobotState` order)."""
     for i in range(out.shape[0]):
         out[i] = env_force(kind, p[0, i], p[1, i], p[2, i], p[3, i], s[0, i], s[1, i], s[2, i], s[3, i], dt)
 
 
 @kernel
-def _env_step_batch(kind: int, yield_tau: float, s: Array, v3: Array, dt: float, out: Array) -> None:
+def env_step_batch(kind: int, yield_tau: float, s: Array, v3: Array, dt: float, out: Array) -> None:
+    """:func:`env_step` over flat arrays: ``s`` and ``out`` are robot states ``(4, n)``."""
     for i in range(v3.shape[0]):
         out[0, i], out[1, i], out[2, i], out[3, i] = env_step(kind, yield_tau, s[0, i], s[1, i], s[3, i], v3[i], dt)
 
@@ -355,7 +359,7 @@ class Environment:
         shape = np.shape(s.x)
         st = np.stack([np.broadcast_to(a, shape) for a in s]).reshape(4, -1)
         out = np.empty(st.shape[1])
-        _env_force_batch(self.code, self.params(shape).reshape(4, -1), np.ascontiguousarray(st), float(dt), out)
+        env_force_batch(self.code, self.params(shape).reshape(4, -1), np.ascontiguousarray(st), float(dt), out)
         return out.reshape(shape)
 
     def step(self, s: RobotState, v3: Array, dt: float) -> RobotState:
@@ -364,5 +368,5 @@ class Environment:
         st = np.ascontiguousarray(np.stack([np.broadcast_to(a, shape) for a in s]).reshape(4, -1))
         out = np.empty_like(st)
         v = np.ascontiguousarray(np.broadcast_to(np.asarray(v3, dtype=np.float64), shape)).reshape(-1)
-        _env_step_batch(self.code, self.yield_tau, st, v, float(dt), out)
+        env_step_batch(self.code, self.yield_tau, st, v, float(dt), out)
         return RobotState(*(r.reshape(shape) for r in out))

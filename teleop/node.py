@@ -246,7 +246,8 @@ def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
 
 
 def _batch_array(a: Array, shape: tuple[int, int]) -> Array:
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), shape))
+    a = np.asarray(a, dtype=np.float64)
+    return np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape))
 
 
 class Tick(NamedTuple):
@@ -257,8 +258,8 @@ class Tick(NamedTuple):
 
 
 def _row_dict(rows: Array, names: tuple[str, ...]) -> dict[str, Array]:
-    """Rows ``(batch, series, dof)`` as named ``(batch, dof)`` arrays (per-trial scalars ``(batch, 1)``)."""
-    return {n: (rows[:, j, :1] if n in SCALAR_SERIES else rows[:, j]).copy() for j, n in enumerate(names)}
+    """Rows ``(batch, series, dof)`` as named ``(batch, dof)`` views (per-trial scalars ``(batch, 1)``)."""
+    return {n: rows[:, j, :1] if n in SCALAR_SERIES else rows[:, j] for j, n in enumerate(names)}
 
 
 class LeaderNode:
@@ -292,7 +293,12 @@ class LeaderNode:
         self.run = np.full(batch, -1, np.int64)
         self.gain = np.zeros(batch)
         self.step_gain = self.dt / cfg.live.ramp
-        self._rows = np.zeros((batch, len(LEADER_SERIES), self.dof))
+        # Load (or compile) the kernels now, with no trial, not at the first tick of a live loop.
+        empty = LeaderNode.__new__(LeaderNode)
+        empty.__dict__ |= self.__dict__ | {"state": self.state[:0], "run": self.run[:0], "gain": self.gain[:0]}
+        empty.receive(np.zeros((0, len(F2L._fields), self.dof)), np.zeros(0, np.int64))
+        _leader_tick_all(self.half.params, self.step_gain, self.state[:0], self.gain[:0], np.zeros(0, bool),
+                         np.zeros((0, 2, self.dof)), np.zeros((0, len(LEADER_SERIES), self.dof)))  # fmt: skip
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
@@ -313,7 +319,7 @@ class LeaderNode:
         """
         shape = (self.state.shape[0], self.dof)
         x_pre, v0 = (_batch_array(a, shape) for a in self.device.read())
-        rows = self._rows
+        rows = np.empty((shape[0], len(LEADER_SERIES), self.dof))  # the row's views live on with it
         hand = np.stack([x_pre, v0], axis=1)
         _leader_tick_all(self.half.params, self.step_gain, self.state, self.gain, np.asarray(fresh, bool), hand, rows)
         x0 = self.device.render(rows[:, R_F0].copy(), f_star)
@@ -366,7 +372,11 @@ class FollowerNode:
         self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
         self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)
         self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
-        self._rows = np.zeros((batch, len(FOLLOWER_SERIES), self.dof))
+        # Load (or compile) the kernels now, with no trial, not at the first tick of a live loop.
+        msgs = np.zeros((0, len(L2F._fields), self.dof))[:, None]
+        _follower_receive_all(self.state[:0], self.ints[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
+        _follower_tick_all(self.half.params, self.state[:0], self.ints[:0], np.zeros(0, bool), np.zeros((0, self.dof)),
+                           np.zeros((0, len(FOLLOWER_SERIES), self.dof)))  # fmt: skip
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,
@@ -386,7 +396,7 @@ class FollowerNode:
         shape = (self.state.shape[0], self.dof)
         _, f3 = self.device.read()
         f3 = _batch_array(f3, shape)
-        rows = self._rows
+        rows = np.empty((shape[0], len(FOLLOWER_SERIES), self.dof))
         _follower_tick_all(self.half.params, self.state, self.ints, np.asarray(fresh, bool), f3, rows)
         rows[:, R_XR] = self.device.command(rows[:, R_V3].copy())
         row = _row_dict(rows, FOLLOWER_SERIES)

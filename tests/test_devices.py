@@ -63,9 +63,12 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     L, F, H, R = (load(p) for p in (lrec, frec, lhand, frobot))
     # The hand is the driver's: every position the leader used is one the driver published,
     # and the forces the driver received are the ones the leader rendered.
-    seen = L["x0"][:, 0][np.abs(L["x0"][:, 0]) > 0]
+    # Counted from the driver's first state (the processes start in either order).
+    moved = np.abs(L["x0"][:, 0]) > 0
+    driven = len(moved) - int(np.argmax(moved))
+    seen = L["x0"][:, 0][moved]
     published = set(H["x"][:, 0].tolist())
-    assert seen.size > 0.9 * len(L["x0"]) and np.isin(seen, list(published)).mean() > 0.99
+    assert driven > 0.75 * len(moved) and seen.size > 0.9 * driven and np.isin(seen, list(published)).mean() > 0.99
     assert np.ptp(L["x0"][:, 0]) > 0.01  # the scripted operator moved it
     rendered = set(L["f0"][:, 0].tolist())
     got = H["cmd"][:, 0][H["cmd"][:, 0] != 0]
@@ -74,7 +77,7 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     assert abs(len(H["wall"]) - 5000) < 50 and np.median(np.diff(H["wall"])) == pytest.approx(1e-3, abs=1e-4)
     # Two free-running 1 kHz clocks beat: a tick sometimes finds no newer state and reuses
     # the last one (about a third of the ticks here).
-    assert len(set(seen.tolist())) > 0.5 * len(L["x0"])
+    assert len(set(seen.tolist())) > 0.5 * driven
     # The robot is the other driver's: the follower's commanded velocities reach it, its
     # measured force comes back, and the session keeps its invariants.
     assert np.isin(R["cmd"][:, 0][R["cmd"][:, 0] != 0], F["v3"][:, 0]).mean() > 0.99

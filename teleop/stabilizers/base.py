@@ -75,7 +75,7 @@ numba.config.CACHE_DIR = _cache_dir()
 #: inlined into their callers, and allocate nothing: with numba's reference counting
 #: off (``_nrt=False``) an array passed down a call costs nothing, which halves the
 #: simulator's event loop (``docs/benchmarks.md``); callers pass every buffer in.
-kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+kernel = numba.njit(cache=True, error_model="numpy", inline="always", _nrt=False)
 
 
 class L2F(NamedTuple):
