@@ -8,7 +8,7 @@ Measures, on this machine, in one run:
 2. per core: the TBPS² grid of 512 trials (``--lockstep-duration`` s each) in one
    worker, against the same trials in a plain vectorised numpy lock-step loop of the
    same equations (:func:`numpy_lockstep`, checked against the simulator on two trials);
-3. the start-up of ``teleop grid`` (a one-trial grid, command to exit);
+3. the start-up of ``teleop grid`` (a four-trial grid of 10 ms trials, command to exit);
 4. the same shared code one trial at a time (``simulate`` with one configuration);
 5. a plain scalar loop of the same model (TBPS², operator admittance, spring-damper
    environment, the paper's delay, one trial at a time with Python floats), checked
@@ -215,10 +215,10 @@ def main() -> None:
     steps = len(cfgs) * round(args.lockstep_duration / 1e-3)
     grid_rate, lock_rate = steps / one.wall_s, steps / lock_wall
 
-    with tempfile.TemporaryDirectory() as tmp:  # start-up: a one-trial grid, command to exit
+    with tempfile.TemporaryDirectory() as tmp:  # start-up: a four-trial grid, command to exit
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "teleop", "grid", "--env", "resistive", "--stabilizers", "tbps2",
-                        "--n", "1", "--duration", "0.01", "--no-figures", "--no-showcases", "--no-progress",
+                        "--n", "2", "--duration", "0.01", "--no-figures", "--no-showcases", "--no-progress",
                         "--workers", "1", "--out", tmp], check=True, capture_output=True)  # fmt: skip
         startup = time.perf_counter() - t0
 
@@ -279,7 +279,7 @@ def main() -> None:
     print(f"| `teleop grid` TBPS², 1 worker | {len(cfgs)} × {args.lockstep_duration:g} s | {one.wall_s:.1f} | "
           f"{grid_rate:,.0f} | {grid_rate / lock_rate:.1f}× |")  # fmt: skip
     print()
-    print(f"`teleop grid` start-up: a one-trial grid (10 ms of simulated time), command to exit: {startup:.2f} s")
+    print(f"`teleop grid` start-up: a four-trial grid (10 ms of simulated time each), command to exit: {startup:.2f} s")
 
 
 if __name__ == "__main__":

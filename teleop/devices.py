@@ -70,8 +70,11 @@ class SimulatedHand:
     def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float) -> None:
         self.params, self.dt, self.shape = params, float(dt), shape
         self._s = np.zeros((2, shape[0] * shape[1]))  # position, velocity
-        e = np.zeros(0)
-        hand_batch(params.mass, params.damping, params.stiffness, e, e, e, e, self.dt, np.zeros((2, 0)))  # load it now
+
+    def warm_up(self) -> None:
+        """Load (or compile) the hand's kernel now, on no element (before a live loop starts)."""
+        e, p = np.zeros(0), self.params
+        hand_batch(p.mass, p.damping, p.stiffness, e, e, e, e, self.dt, np.zeros((2, 0)))
 
     @property
     def state(self) -> OperatorState:
@@ -103,9 +106,12 @@ class SimulatedRobot:
         self.env, self.dt, self.shape = env, float(dt), shape
         self._p = np.ascontiguousarray(env.params(shape).reshape(4, -1))
         self._s = np.zeros((4, shape[0] * shape[1]))  # RobotState order
-        e = np.zeros((4, 0))  # load the kernels now, not at the first tick
-        env_force_batch(env.code, e, e, self.dt, np.zeros(0))
-        env_step_batch(env.code, env.yield_tau, e, np.zeros(0), self.dt, np.zeros((4, 0)))
+
+    def warm_up(self) -> None:
+        """Load (or compile) the robot's kernels now, on no element (before a live loop starts)."""
+        e = np.zeros((4, 0))
+        env_force_batch(self.env.code, e, e, self.dt, np.zeros(0))
+        env_step_batch(self.env.code, self.env.yield_tau, e, np.zeros(0), self.dt, np.zeros((4, 0)))
 
     @property
     def state(self) -> RobotState:

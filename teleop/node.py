@@ -293,12 +293,17 @@ class LeaderNode:
         self.run = np.full(batch, -1, np.int64)
         self.gain = np.zeros(batch)
         self.step_gain = self.dt / cfg.live.ramp
-        # Load (or compile) the kernels now, with no trial, not at the first tick of a live loop.
-        empty = LeaderNode.__new__(LeaderNode)
-        empty.__dict__ |= self.__dict__ | {"state": self.state[:0], "run": self.run[:0], "gain": self.gain[:0]}
-        empty.receive(np.zeros((0, len(F2L._fields), self.dof)), np.zeros(0, np.int64))
+
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled ticks and the device's now, on no trial: a live
+        loop calls this before its clock starts, so that its first tick is not late."""
+        msgs = np.zeros((0, len(F2L._fields), self.dof))[:, None]
+        _leader_receive_all(self.state[:0], self.run[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
         _leader_tick_all(self.half.params, self.step_gain, self.state[:0], self.gain[:0], np.zeros(0, bool),
                          np.zeros((0, 2, self.dof)), np.zeros((0, len(LEADER_SERIES), self.dof)))  # fmt: skip
+        warm = getattr(self.device, "warm_up", None)
+        if warm is not None:
+            warm()
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
@@ -372,11 +377,16 @@ class FollowerNode:
         self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
         self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)
         self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
-        # Load (or compile) the kernels now, with no trial, not at the first tick of a live loop.
+
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled ticks and the device's now (see :meth:`LeaderNode.warm_up`)."""
         msgs = np.zeros((0, len(L2F._fields), self.dof))[:, None]
         _follower_receive_all(self.state[:0], self.ints[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
         _follower_tick_all(self.half.params, self.state[:0], self.ints[:0], np.zeros(0, bool), np.zeros((0, self.dof)),
                            np.zeros((0, len(FOLLOWER_SERIES), self.dof)))  # fmt: skip
+        warm = getattr(self.device, "warm_up", None)
+        if warm is not None:
+            warm()
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,

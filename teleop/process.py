@@ -96,6 +96,7 @@ class Endpoint:
 
     def __init__(self, cfg: Config, auth: Authenticator, node: Any, dt: float, kind: Kind) -> None:
         self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
+        node.warm_up()  # compiled ticks loaded before the loop's clock starts
         self.dof = cfg.dof
         self.run = new_run()
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests

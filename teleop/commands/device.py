@@ -57,6 +57,7 @@ def cmd_device(args: argparse.Namespace) -> int:
         env = Environment.stack([cfg.follower.environment])
         device = SimulatedRobot(env, shape, cfg.follower.period)
         period = cfg.follower.period
+    device.warm_up()  # its compiled model loaded before the driver's clock starts
     other = STATE[role][1]
     recorder = None
     stop, restore = stop_on_signals()

@@ -22,12 +22,16 @@ def add(sub: argparse._SubParsersAction) -> None:
 
 def write_report(table: Any, out: Path, figures_too: bool) -> list[Path]:
     """Write ``report.md`` (atomically) and, if asked, the figures; return the figure paths."""
-    from teleop import figures, report
+    from teleop import report
 
     tmp = out / "report.md.part"
     tmp.write_text(report.markdown(table) + "\n")
     tmp.replace(out / "report.md")
-    return figures.all_figures(table, out / "figures") if figures_too else []
+    if not figures_too:
+        return []
+    from teleop import figures  # matplotlib: only when figures are drawn
+
+    return figures.all_figures(table, out / "figures")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
