@@ -212,6 +212,19 @@ def _pow2(n: int) -> int:
 
 
 @kernel
+def _record(rows: np.ndarray, b: int, to_chunk: np.ndarray, chunk: np.ndarray, c: int, to_kept: np.ndarray,
+            kept: np.ndarray, k: int) -> None:  # fmt: skip
+    """Copy trial ``b``'s row to its chunk (tick ``c`` of the chunk) and its stored series
+    (tick ``k``), as the ``(row index, place)`` pairs say."""
+    for i in range(to_chunk.shape[0]):
+        for d in range(rows.shape[2]):
+            chunk[b, to_chunk[i, 1], c, d] = rows[b, to_chunk[i, 0], d]
+    for i in range(to_kept.shape[0]):
+        for d in range(rows.shape[2]):
+            kept[b, to_kept[i, 1], d, k] = rows[b, to_kept[i, 0], d]
+
+
+@kernel
 def _events(
     lp: np.ndarray, fp: np.ndarray, step_gain: float, ls: np.ndarray, gain: np.ndarray, lrun: np.ndarray,
     fs: np.ndarray, fi: np.ndarray, hand: np.ndarray, hand_p: np.ndarray, env_kind: int, env_p: np.ndarray,
@@ -253,12 +266,7 @@ def _events(
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
                     row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
                 c = k_l - k_l0
-                for i in range(to_chunk_l.shape[0]):
-                    for d in range(dof):
-                        chunk_l[b, to_chunk_l[i, 1], c, d] = row_l[b, to_chunk_l[i, 0], d]
-                for i in range(to_kept_l.shape[0]):
-                    for d in range(dof):
-                        kept_l[b, to_kept_l[i, 1], d, k_l] = row_l[b, to_kept_l[i, 0], d]
+                _record(row_l, b, to_chunk_l, chunk_l, c, to_kept_l, kept_l, k_l)
                 k_l += 1
             else:
                 h = held_f[b, k_f]
@@ -278,12 +286,7 @@ def _events(
                     row_f[b, R_XR, d] = x
                     row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
                 c = k_f - k_f0
-                for i in range(to_chunk_f.shape[0]):
-                    for d in range(dof):
-                        chunk_f[b, to_chunk_f[i, 1], c, d] = row_f[b, to_chunk_f[i, 0], d]
-                for i in range(to_kept_f.shape[0]):
-                    for d in range(dof):
-                        kept_f[b, to_kept_f[i, 1], d, k_f] = row_f[b, to_kept_f[i, 0], d]
+                _record(row_f, b, to_chunk_f, chunk_f, c, to_kept_f, kept_f, k_f)
                 k_f += 1
 
 
