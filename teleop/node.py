@@ -9,7 +9,7 @@ Each tick a driver hands a node what its receiver holds:
 
 * :meth:`receive` when a newer peer message is held: its signals, the peer's run id and
   which trials hold one at all. Cumulative energies become effective budgets
-  (:class:`Budgets`).
+  (:func:`leader_receive`, :func:`follower_receive`).
 * :meth:`tick` with the freshness of the held message (:func:`is_fresh`: it arrived
   at most ``live.timeout`` s ago) and, for the leader, the exogenous force.
 
