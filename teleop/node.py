@@ -83,6 +83,34 @@ def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.nda
     return since_arrival <= timeout
 
 
+#: What a received message's run id says (:func:`_run_event`).
+SAME_RUN, FIRST_RUN, NEW_RUN = 0, 1, 2
+
+
+@kernel
+def _run_event(held: int, run: int) -> int:
+    """:data:`SAME_RUN`, :data:`FIRST_RUN` (nothing held before, ``held < 0``) or
+    :data:`NEW_RUN` (the peer restarted) for a message of peer run ``run``."""
+    if run == held:
+        return SAME_RUN
+    return FIRST_RUN if held < 0 else NEW_RUN
+
+
+@kernel
+def _budget(st: Array, b: int, msgs: Array, slot: int, field: int, rx: int, off: int, last: int, event: int) -> None:
+    """One cumulative energy of a held message as an effective budget, per DoF of trial
+    ``b``: ``st[b, rx] = max(received + offset, last)``, where the offset restarts at
+    ``−received`` on a first run and at ``last`` on a new one (see :func:`leader_receive`)."""
+    for d in range(st.shape[2]):
+        if event == FIRST_RUN:
+            st[b, off, d] = -msgs[b, slot, field, d]
+        elif event == NEW_RUN:
+            st[b, off, d] = st[b, last, d]
+        eff = maximum(msgs[b, slot, field, d] + st[b, off, d], st[b, last, d])
+        st[b, last, d] = eff
+        st[b, rx, d] = eff
+
+
 @kernel
 def leader_receive(ls: Array, run_of: Array, b: int, msgs: Array, slot: int, run: int) -> None:
     """Hold a newer follower message in trial ``b``: ``msgs[b, slot]`` (``(F2L fields,
@@ -95,16 +123,10 @@ def leader_receive(ls: Array, run_of: Array, b: int, msgs: Array, slot: int, run
     resume without resetting the other side's stabilizer, and every invariant keeps
     holding with the effective values.
     """
-    dof = ls.shape[2]
-    if run != run_of[b]:
-        first = run_of[b] < 0
-        for d in range(dof):
-            ls[b, OFFE, d] = -msgs[b, slot, 1, d] if first else ls[b, LASTE, d]
-        run_of[b] = run
-    for d in range(dof):
-        eff = maximum(msgs[b, slot, 1, d] + ls[b, OFFE, d], ls[b, LASTE, d])
-        ls[b, LASTE, d] = eff
-        ls[b, RXE, d] = eff
+    event = _run_event(run_of[b], run)
+    run_of[b] = run
+    _budget(ls, b, msgs, slot, 1, RXE, OFFE, LASTE, event)
+    for d in range(ls.shape[2]):
         ls[b, RXF, d] = msgs[b, slot, 0, d]
 
 
@@ -149,24 +171,15 @@ def leader_tick(lp: Array, step_gain: float, ls: Array, gain: Array, b: int, fre
 def follower_receive(fs: Array, fi: Array, b: int, msgs: Array, slot: int, run: int) -> None:
     """Hold a newer leader message in trial ``b``: ``msgs[b, slot]`` (``(L2F fields,
     dof)``, raw energies), from peer run ``run`` (≥ 0); budgets as in :func:`leader_receive`."""
-    dof = fs.shape[2]
-    new_run = run != fi[b, I_RUN]
-    if new_run:
-        first = fi[b, I_RUN] < 0
-        for j in range(3):
-            for d in range(dof):
-                fs[b, OFF0 + j, d] = -msgs[b, slot, 1 + j, d] if first else fs[b, LAST0 + j, d]
-        fi[b, I_RUN] = run
-    for j in range(3):
-        for d in range(dof):
-            eff = maximum(msgs[b, slot, 1 + j, d] + fs[b, OFF0 + j, d], fs[b, LAST0 + j, d])
-            fs[b, LAST0 + j, d] = eff
-            fs[b, RXEIN + j, d] = eff
-    for d in range(dof):
+    event = _run_event(fi[b, I_RUN], run)
+    fi[b, I_RUN] = run
+    for j in range(3):  # E1in, Ê_hand, E_Lc
+        _budget(fs, b, msgs, slot, 1 + j, RXEIN + j, OFF0 + j, LAST0 + j, event)
+    for d in range(fs.shape[2]):
         fs[b, RXV, d] = msgs[b, slot, 0, d]
         fs[b, RXX, d] = msgs[b, slot, 4, d]
     fi[b, I_HAVE] = 1
-    if new_run:
+    if event != SAME_RUN:
         fi[b, I_HELD] = run
 
 

@@ -110,16 +110,6 @@ class F2L(NamedTuple):
     e_ret: Array
 
 
-def zeros_l2f(shape: tuple[int, ...]) -> L2F:
-    """An all-zero leader message: what a follower holds before the first packet."""
-    return L2F(*(np.zeros(shape) for _ in L2F._fields))
-
-
-def zeros_f2l(shape: tuple[int, ...]) -> F2L:
-    """An all-zero follower message: what a leader holds before the first packet."""
-    return F2L(*(np.zeros(shape) for _ in F2L._fields))
-
-
 class LeaderState(NamedTuple):
     """Cumulative energies owned by the leader half, J, shaped ``(..., dof)``."""
 
