@@ -4,7 +4,10 @@ Telemetry arrives in batches from processes whose clocks need not agree with the
 dashboard's (two machines). Each sample is placed at ``arrival − (t_last − t_i)``:
 its age within the batch, measured on the sender's nominal clock, subtracted from the
 dashboard's receive time. All series then share one time axis, and memory is fixed
-by ``capacity`` whatever the run length.
+by ``capacity`` whatever the run length. A batch that arrives late is placed late, so the
+next one, on time, would start before its end: each ring keeps its times strictly
+increasing (the plots interpolate on them), moving such samples to just after the last
+one stored.
 """
 
 from __future__ import annotations
@@ -13,6 +16,9 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
+
+#: Spacing given to samples moved to just after the last one stored, s.
+STEP = 1e-6
 
 
 @dataclass
@@ -30,11 +36,17 @@ class Ring:
         self.times = np.full(self.capacity, np.nan)
 
     def add(self, times: np.ndarray, values: dict[str, np.ndarray]) -> None:
-        """Append samples: ``times`` (k,), each value (k, width)."""
+        """Append samples: ``times`` (k,) in s, each value (k, width). A time not after the
+        last one stored becomes that time plus :data:`STEP` per sample, so that the ring's
+        times stay strictly increasing."""
         k = len(times)
         if k == 0:
             return
         with self.lock:
+            times = np.maximum.accumulate(np.asarray(times, dtype=float))
+            if self.n:
+                last = self.times[(self.n - 1) % self.capacity]
+                times = np.maximum(times, last + STEP * np.arange(1, k + 1))
             idx = (self.n + np.arange(k)) % self.capacity
             self.times[idx] = times
             for name, v in values.items():

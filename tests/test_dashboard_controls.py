@@ -47,3 +47,28 @@ def test_a_slider_changes_only_what_it_shows() -> None:
     assert netem_update("jitter", 0.0, s, "l2f")["delay"]["jitter"]["dist"] == "none"
     with pytest.raises(ValueError, match="unknown netem control 'x'"):
         netem_update("x", 1.0, s, "l2f")
+
+
+def test_a_late_batch_keeps_the_ring_times_increasing_and_a_cumulative_series_rising() -> None:
+    """Batch 1 is placed 30 ms late, batch 2 on time: its first samples would be placed
+    before batch 1's last ones. The window's times stay strictly increasing, so what the
+    plots interpolate from a non-decreasing energy stays non-decreasing."""
+    import numpy as np
+
+    from dashboard.app import _interp
+    from dashboard.buffers import Store
+
+    store = Store(seconds=10.0)
+    t = np.arange(1, 51) * 1e-3  # sender's nominal clock, s
+
+    def batch(t: np.ndarray) -> dict[str, object]:
+        return {"role": "leader", "samples": {"t": t.tolist(), "e_hand": (t * 2.0).tolist()}}
+
+    store.add_batch(batch(t), now=10.050 + 0.030)  # late by 30 ms
+    store.add_batch(batch(t + 0.050), now=10.100)  # on time
+    times, fields = store.ring("leader").window(0.0)
+    assert len(times) == 100 and np.all(np.diff(times) > 0)
+    assert times[-1] == pytest.approx(10.100)
+    e = fields["e_hand"][:, 0]
+    drawn = _interp(np.linspace(times[0], times[-1], 37), times, e)
+    assert np.all(np.diff(drawn) >= 0)
