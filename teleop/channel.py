@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleop.models import load_trace
-from teleop.stabilizers.base import Array
+from teleop.stabilizers.base import Array, kernel
 
 IntArray = NDArray[np.int64]
 
@@ -359,12 +359,26 @@ def freshest_index(arrival_ns: IntArray, recv_period_ns: int, n_recv: int, sende
         n_recv: Number of receiver ticks.
         sender_first: Tie rule (True: arrival == tick time counts).
     """
-    seq = np.broadcast_to(np.arange(arrival_ns.shape[0])[:, None], arrival_ns.shape).ravel()
-    a = arrival_ns.ravel()
-    ok = a != NEVER
-    seq, a = seq[ok], a[ok]
-    k = -(-a // recv_period_ns) if sender_first else a // recv_period_ns + 1
-    keep = k < n_recv
-    cand = np.full(n_recv, -1, dtype=np.int64)
-    np.maximum.at(cand, k[keep], seq[keep])
-    return np.maximum.accumulate(cand)
+    out = np.empty(n_recv, np.int64)
+    _freshest(np.ascontiguousarray(arrival_ns, np.int64).reshape(len(arrival_ns), -1), recv_period_ns,
+              sender_first, out)  # fmt: skip
+    return out
+
+
+@kernel
+def _freshest(arrival_ns: IntArray, recv_period_ns: int, sender_first: bool, out: IntArray) -> None:
+    """:func:`freshest_index` into ``out`` (``(n_recv,)``): each copy's first usable
+    tick gets the highest sequence number usable there, then a running maximum."""
+    out[:] = -1
+    n_recv = out.shape[0]
+    for seq in range(arrival_ns.shape[0]):
+        for c in range(arrival_ns.shape[1]):
+            a = arrival_ns[seq, c]
+            if a == NEVER:
+                continue
+            k = -(-a // recv_period_ns) if sender_first else a // recv_period_ns + 1
+            if k < n_recv and out[k] < seq:
+                out[k] = seq
+    for k in range(1, n_recv):
+        if out[k] < out[k - 1]:
+            out[k] = out[k - 1]

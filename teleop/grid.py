@@ -38,8 +38,11 @@ from teleop.stabilizers import REGISTRY
 ENV_RANGES = {"resistive": (0.0, 90.0), "assistive": (-90.0, 0.0)}
 #: Paper order of the stabilizers (TBPS² first: every test compares against it).
 STABILIZERS = ("tbps2", "tdpa", "tdpa-cf", "tdpa-ps", "tdpa-eng", "tdpa-rad", "none")
-#: Largest batch one worker runs at once (memory: ~1 GB per 512 trials of 50 s).
-MAX_BATCH = 512
+#: Largest batch one worker runs at once. Results do not depend on it; speed does: 128
+#: trials of 50 s (~100 MB of series) ran the default study 1.3× faster than 512 here, as
+#: the event loop's per-segment state of 128 trials stays in cache and fresh memory is
+#: paged in a quarter at a time (``docs/benchmarks.md``).
+MAX_BATCH = 128
 #: Series kept for the showcase trials (case simulation and assistive impulse).
 SHOWCASE_SERIES = (
     "leader.x0", "leader.v0", "leader.f0", "leader.f_star", "follower.x2", "follower.x3",

@@ -79,16 +79,34 @@ def _doubled_ranks(bits: np.ndarray, out: np.ndarray, work: np.ndarray, work2: n
 
 
 @kernel
-def _spearman_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray, ra: np.ndarray, rb: np.ndarray, w1: np.ndarray,
-                   w2: np.ndarray, count: np.ndarray) -> None:  # fmt: skip
-    """Spearman coefficient of each row pair ``a[r]``, ``b[r]`` (``(rows, n)`` float32
-    bit patterns, :func:`_doubled_ranks`) into ``out[r]``: the Pearson correlation of the
-    doubled ranks, whose sums are exact integers (their mean is ``n + 1``); NaN for a
-    constant row. The other arguments are scratch."""
-    n = a.shape[1]
-    for r in range(a.shape[0]):
-        _doubled_ranks(a[r], ra, w1, w2, count)
-        _doubled_ranks(b[r], rb, w1, w2, count)
+def _float32_key_bits(col: np.ndarray, f32: np.ndarray, bits: np.ndarray) -> bool:
+    """``col`` (1-D, any float type and stride) rounded to float32 into ``f32``, whose
+    bit patterns ``bits`` views, ``−0`` made ``+0``; False if ``col`` holds a NaN."""
+    for i in range(col.shape[0]):
+        f32[i] = np.float32(col[i])
+        if f32[i] != f32[i]:
+            return False
+        if bits[i] == np.uint32(0x80000000):
+            bits[i] = np.uint32(0)
+    return True
+
+
+@kernel
+def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndarray, fb: np.ndarray, ra: np.ndarray,
+                      rb: np.ndarray, w1: np.ndarray, w2: np.ndarray, count: np.ndarray) -> None:  # fmt: skip
+    """Spearman coefficient of each column pair ``a[:, c]``, ``b[:, c]`` (``(n, m)``,
+    any float type and layout) into ``out[c]``: the Pearson correlation of the doubled
+    ranks of the float32-rounded values (:func:`_doubled_ranks`), whose sums are exact
+    integers (their mean is ``n + 1``); NaN for a constant column or one holding NaN.
+    The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32)."""
+    n = a.shape[0]
+    ba, bb = fa.view(np.uint32), fb.view(np.uint32)
+    for c in range(a.shape[1]):
+        if not (_float32_key_bits(a[:, c], fa, ba) and _float32_key_bits(b[:, c], fb, bb)):
+            out[c] = math.nan
+            continue
+        _doubled_ranks(ba, ra, w1, w2, count)
+        _doubled_ranks(bb, rb, w1, w2, count)
         num = saa = sbb = 0
         for i in range(n):
             x = ra[i] - (n + 1)
@@ -97,12 +115,7 @@ def _spearman_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray, ra: np.ndarray
             saa += x * x
             sbb += y * y
         den = math.sqrt(float(saa) * float(sbb))
-        out[r] = num / den if den > 0 else math.nan
-
-
-def _float32_bits(x: np.ndarray) -> np.ndarray:
-    """``x`` as float32 bit patterns (uint32), ``−0`` turned into ``+0``, rows contiguous."""
-    return np.ascontiguousarray(x.astype(np.float32) + np.float32(0.0)).view(np.uint32)
+        out[c] = num / den if den > 0 else math.nan
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -110,26 +123,18 @@ def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
     ``a`` and ``b`` have shape ``(n, ...)``; the result has shape ``(...)``. Ties get
     average ranks (as ``scipy.stats.spearmanr``), values are ranked at float32
-    precision; constant columns and columns holding NaN give NaN.
+    precision; constant columns and columns holding NaN give NaN. The columns are read
+    where they are (a view of ``a`` when its layout allows), with scratch of ``O(n)``.
     """
     shape = a.shape[1:]
-    at = a.reshape(a.shape[0], -1).T
-    bt = b.reshape(b.shape[0], -1).T
-    n = at.shape[1]
-    out = np.full(at.shape[0], np.nan)
+    n = a.shape[0]
+    a2, b2 = a.reshape(n, -1), b.reshape(n, -1)
+    out = np.full(a2.shape[1], np.nan)
     if n:
-        for lo in range(0, at.shape[0], _RANK_BLOCK):  # bounded temporaries
-            hi = lo + _RANK_BLOCK
-            scratch = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.uint64), np.empty(n, np.uint64),
-                       np.empty((3, 2048), np.int64))  # fmt: skip
-            _spearman_rows(_float32_bits(at[lo:hi]), _float32_bits(bt[lo:hi]), out[lo:hi], *scratch)
-    bad = np.isnan(at).any(axis=1) | np.isnan(bt).any(axis=1)
-    out[bad] = np.nan
+        scratch = (np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.int64), np.empty(n, np.int64),
+                   np.empty(n, np.uint64), np.empty(n, np.uint64), np.empty((3, 2048), np.int64))  # fmt: skip
+        _spearman_columns(a2, b2, out, *scratch)
     return out.reshape(shape)
-
-
-#: Rows ranked per call of the compiled kernel (bounds the float32 copies).
-_RANK_BLOCK = 256
 
 
 def _clean(x: float) -> float | None:

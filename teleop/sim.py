@@ -118,15 +118,27 @@ class _Inbox:
     """What one receiver gets, precomputed for every tick of a trial batch.
 
     Attributes:
-        held: Per trial and tick, index of the held message (−1: none yet), ``(batch,
-            n_recv)`` int32.
-        fresh: Per trial and tick, whether the held message is fresh (:func:`teleop.node.is_fresh`).
+        held: Per distinct channel realisation and tick, index of the held message (−1:
+            none yet), ``(distinct, n_recv)`` int32.
+        fresh: Likewise, whether the held message is fresh (:func:`teleop.node.is_fresh`).
+        of: Per trial, its row of ``held`` and ``fresh`` (trials on one deterministic link
+            share a row), ``(batch,)`` int64.
         ring: Ring-buffer length, in sender ticks (no held message is older).
     """
 
     held: np.ndarray
     fresh: np.ndarray
+    of: np.ndarray
     ring: int
+
+
+@kernel
+def _since_first(held: np.ndarray, first: np.ndarray, recv_period_ns: int, out: np.ndarray) -> None:
+    """Per receiver tick ``k`` (at ``k·recv_period_ns``, ns), seconds since the held
+    message's first copy arrived (``first``, ns); ``inf`` while none is held."""
+    for k in range(held.shape[0]):
+        h = held[k]
+        out[k] = (k * recv_period_ns - first[h]) * 1e-9 if h >= 0 else math.inf
 
 
 def _inbox(
@@ -139,8 +151,8 @@ def _inbox(
     cache: dict[LinkParams, int] = {}
     cols: list[np.ndarray] = []
     fresh_cols: list[np.ndarray] = []
-    t_recv = np.arange(n_recv, dtype=np.int64) * recv_period_ns
-    which = np.empty(len(link), np.intp)
+    since = np.empty(n_recv)
+    which = np.empty(len(link), np.int64)
     worst = 0
     for b, (lp, seed) in enumerate(zip(link, seeds, strict=True)):
         hit = cache.get(lp) if lp.deterministic else None
@@ -149,17 +161,13 @@ def _inbox(
             hit = len(cols)
             held = freshest_index(arr, recv_period_ns, n_recv, sender_first)
             cols.append(held.astype(np.int32))
-            first = arr.min(axis=1)  # arrival of each message's first copy, ns
-            since = np.where(held >= 0, (t_recv - first[np.maximum(held, 0)]) * 1e-9, np.inf)
+            _since_first(held, arr.min(axis=1), recv_period_ns, since)  # first copy of each message, ns
             fresh_cols.append(is_fresh(since, timeout))
             worst = max(worst, _max_lag(arr, t_send_ns))
             if lp.deterministic:
                 cache[lp] = hit
         which[b] = hit
-    uniq = np.stack(cols)  # (distinct, n_recv), -1 before the first message
-    ufresh = np.stack(fresh_cols)
-    idx, fresh = (uniq, ufresh) if len(cols) == len(link) else (uniq[which], ufresh[which])
-    return _Inbox(idx, fresh, worst // send_period_ns + 3)
+    return _Inbox(np.stack(cols), np.stack(fresh_cols), which, worst // send_period_ns + 3)
 
 
 class _Recorder:
@@ -229,31 +237,32 @@ def _events(
     lp: np.ndarray, fp: np.ndarray, step_gain: float, ls: np.ndarray, gain: np.ndarray, lrun: np.ndarray,
     fs: np.ndarray, fi: np.ndarray, hand: np.ndarray, hand_p: np.ndarray, env_kind: int, env_p: np.ndarray,
     yield_tau: float, robot: np.ndarray, is_f: np.ndarray, k_l0: int, k_f0: int, held_l: np.ndarray,
-    fresh_l: np.ndarray, held_f: np.ndarray, fresh_f: np.ndarray, last_l: np.ndarray, last_f: np.ndarray,
-    buf_l: np.ndarray, buf_f: np.ndarray, f_star: np.ndarray, which_f: np.ndarray, clock_l: np.ndarray,
-    clock_f: np.ndarray, to_chunk_l: np.ndarray, to_chunk_f: np.ndarray, chunk_l: np.ndarray, chunk_f: np.ndarray,
-    to_kept_l: np.ndarray, to_kept_f: np.ndarray, kept_l: np.ndarray, kept_f: np.ndarray,
-    row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
+    fresh_l: np.ndarray, of_l: np.ndarray, held_f: np.ndarray, fresh_f: np.ndarray, of_f: np.ndarray,
+    last_l: np.ndarray, last_f: np.ndarray, buf_l: np.ndarray, buf_f: np.ndarray, f_star: np.ndarray,
+    which_f: np.ndarray, clock_l: np.ndarray, clock_f: np.ndarray, to_chunk_l: np.ndarray, to_chunk_f: np.ndarray,
+    chunk_l: np.ndarray, chunk_f: np.ndarray, to_kept_l: np.ndarray, to_kept_f: np.ndarray, kept_l: np.ndarray,
+    kept_f: np.ndarray, row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
 ) -> None:  # fmt: skip
     """The event loop over events ``is_f`` (0: a leader tick, 1: a follower tick), for
     every trial: the nodes' compiled ticks (:mod:`teleop.node`) with the simulated hand
     and robot (:mod:`teleop.models`), each side's sent messages in a ring buffer
     (``buf_l``: ``(batch, ring, L2F fields, dof)``), the held message of each tick given
-    by ``held_*`` (``(batch, n)``, index of the sender tick) and ``fresh_*``, the rows
+    by ``held_*`` (``(distinct, n)``, index of the sender tick; trial ``b`` reads row
+    ``of_*[b]``) and ``fresh_*``, the rows
     copied to the ``chunk_*`` (``(batch, slots, CHUNK, dof)``) and ``kept_*``
     (``(batch, stored, dof, n)``) recordings as ``to_*`` (row index, place) pairs say."""
     batch, dof = ls.shape[0], ls.shape[2]
     mask_l, mask_f = buf_l.shape[1] - 1, buf_f.shape[1] - 1  # ring lengths are powers of two
     for b in range(batch):  # one trial at a time: its rings and state stay in cache
         k_l, k_f = k_l0, k_f0
-        w = which_f[b]
+        w, il, jf = which_f[b], of_l[b], of_f[b]
         for e in range(is_f.shape[0]):
             if is_f[e] == 0:
-                h = held_l[b, k_l]
+                h = held_l[il, k_l]
                 if h > last_l[b]:
                     leader_receive(ls, lrun, b, buf_f, h & mask_f, 0)
                     last_l[b] = h
-                leader_tick(lp, step_gain, ls, gain, b, fresh_l[b, k_l], hand, row_l)
+                leader_tick(lp, step_gain, ls, gain, b, fresh_l[il, k_l], hand, row_l)
                 s = k_l & mask_l
                 for d in range(dof):  # the message carries the hand as read at this tick
                     buf_l[b, s, 0, d], buf_l[b, s, 4, d] = hand[b, 1, d], hand[b, 0, d]
@@ -269,14 +278,14 @@ def _events(
                 _record(row_l, b, to_chunk_l, chunk_l, c, to_kept_l, kept_l, k_l)
                 k_l += 1
             else:
-                h = held_f[b, k_f]
+                h = held_f[jf, k_f]
                 if h > last_f[b]:
                     follower_receive(fs, fi, b, buf_l, h & mask_l, 0)
                     last_f[b] = h
                 for d in range(dof):
                     f3[b, d] = env_force(env_kind, env_p[b, 0], env_p[b, 1], env_p[b, 2], env_p[b, 3], robot[b, 0, d],
                                          robot[b, 1, d], robot[b, 2, d], robot[b, 3, d], dtf)  # fmt: skip
-                follower_tick(fp, fs, fi, b, fresh_f[b, k_f], f3, row_f)
+                follower_tick(fp, fs, fi, b, fresh_f[jf, k_f], f3, row_f)
                 s = k_f & mask_f
                 for d in range(dof):
                     buf_f[b, s, 0, d], buf_f[b, s, 1, d] = f3[b, d], fs[b, ERET, d]
@@ -401,7 +410,7 @@ def replay(
             raise ValueError(f"{name} schedule: tick {k} holds message {int(s.held[k])}, "
                              f"but its peer had sent only {int(sent[k])} by then (not one clock)")  # fmt: skip
         lag = int((sent - s.held).max(initial=0))
-        inboxes.append(_Inbox(s.held.astype(np.int32)[None, :], s.fresh[None, :], lag + 3))
+        inboxes.append(_Inbox(s.held.astype(np.int32)[None, :], s.fresh[None, :], np.zeros(1, np.int64), lag + 3))
     return _run([config], inboxes[0], inboxes[1], _event_order(wl_ns, wf_ns), (wl_ns, wf_ns), (n_l, n_f), record,
                 dtype, None, (), ())  # fmt: skip
 
@@ -459,7 +468,7 @@ def _run(
     row_l = np.zeros((batch, len(LEADER_SERIES), dof))
     row_f = np.zeros((batch, len(FOLLOWER_SERIES), dof))
     f3 = np.zeros((batch, dof))
-    held_l, held_f = (np.ascontiguousarray(i.held, np.int32) for i in (in_l, in_f))  # (batch, n)
+    held_l, held_f = (np.ascontiguousarray(i.held, np.int32) for i in (in_l, in_f))  # (distinct, n)
     fresh_l, fresh_f = (np.ascontiguousarray(i.fresh, np.bool_) for i in (in_l, in_f))
     e0 = k_l = k_f = 0
     while e0 < len(events):
@@ -468,10 +477,10 @@ def _run(
                  len(events))  # fmt: skip
         _events(leader.half.params, follower.half.params, leader.step_gain, leader.state, leader.gain, leader.run,
                 follower.state, follower.ints, hand, np.array([op.mass, op.damping, op.stiffness]), env.code, env_p,
-                float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, held_f, fresh_f, last_l,
-                last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.to_chunk, rec_f.to_chunk, rec_l.chunk,
-                rec_f.chunk, rec_l.to_kept, rec_f.to_kept, rec_l.kept, rec_f.kept, row_l, row_f, f3, c0.leader.period,
-                c0.follower.period)  # fmt: skip
+                float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, in_l.of, held_f, fresh_f,
+                in_f.of, last_l, last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.to_chunk,
+                rec_f.to_chunk, rec_l.chunk, rec_f.chunk, rec_l.to_kept, rec_f.to_kept, rec_l.kept, rec_f.kept,
+                row_l, row_f, f3, c0.leader.period, c0.follower.period)  # fmt: skip
         k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
         rec_l.flush(k_l, acc.leader, det_l, sel)
         rec_f.flush(k_f, acc.follower, det_f, sel)

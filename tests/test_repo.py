@@ -26,3 +26,14 @@ def test_every_stabilizer_is_documented() -> None:
     readme = (ROOT / "README.md").read_text()
     for name in REGISTRY:
         assert f"`{name}`" in algos and f"`{name}`" in readme, name
+
+
+def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels() -> None:
+    """A kernel inlines code from other files, and numba checks only its own: every file
+    with a kernel must be in the cache's digest, or an edit could run stale code."""
+    from teleop.stabilizers.base import KERNEL_MODULES
+
+    pkg = ROOT / "teleop"
+    with_kernels = {p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py") if "\n@kernel" in p.read_text()}
+    covered = {f"stabilizers/{p.name}" for p in (pkg / "stabilizers").glob("*.py")} | set(KERNEL_MODULES)
+    assert with_kernels and with_kernels <= covered, sorted(with_kernels - covered)

@@ -51,6 +51,11 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
+#: Modules of :mod:`teleop` outside ``stabilizers/`` that define kernels (paths relative to
+#: the package): the compile cache is keyed on them (:func:`_cache_dir`).
+KERNEL_MODULES = ("channel.py", "metrics.py", "models.py", "node.py", "sim.py")
+
+
 def _cache_dir() -> str:
     """Where compiled kernels are cached: ``$TELEOP_CACHE_DIR`` (default
     ``~/.cache/teleop/numba``) / a digest of the numba version and of every module that
@@ -58,7 +63,7 @@ def _cache_dir() -> str:
     machine code, but a kernel inlines the hooks and helpers of other files; keyed on
     all of them, an edited stabilizer can never run stale code."""
     root = Path(__file__).resolve().parents[1]
-    others = (root / n for n in ("models.py", "node.py", "sim.py", "metrics.py"))
+    others = (root / n for n in KERNEL_MODULES)
     files = sorted([*root.glob("stabilizers/*.py"), *others])
     digest = hashlib.blake2b(numba.__version__.encode(), digest_size=8)
     for f in files:
