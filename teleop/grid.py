@@ -230,13 +230,15 @@ class Job:
 def plan(spec: GridSpec, all_trials: Sequence[Trial], workers: int) -> list[Job]:
     """Split the trials into batches so that ``workers`` processes get equal shares.
 
-    Trials are laid out stabilizer by stabilizer and cut into ``workers`` equal runs;
-    each run is split at stabilizer boundaries and at :data:`MAX_BATCH`. Jobs are
-    returned largest first (longest-processing-time order for the pool).
+    Trials are laid out stabilizer by stabilizer, delay by delay (trials on one delay
+    share their channel realisation within a batch, :func:`teleop.sim.simulate`), and cut
+    into ``workers`` equal runs; each run is split at stabilizer boundaries and at
+    :data:`MAX_BATCH`. Jobs are returned largest first (longest-processing-time order for
+    the pool).
     """
     by_stab: dict[str, list[int]] = {s: [] for s in spec.stabilizers}
-    for k, t in enumerate(all_trials):
-        by_stab[t.stabilizer].append(k)
+    for k in sorted(range(len(all_trials)), key=lambda k: all_trials[k].i_delay):  # stable: env, B_e order kept
+        by_stab[all_trials[k].stabilizer].append(k)
     flat = [(s, k) for s in spec.stabilizers for k in by_stab[s]]
     share = math.ceil(len(flat) / max(1, workers))
     jobs: list[Job] = []

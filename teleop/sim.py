@@ -224,6 +224,12 @@ def _record(rows: np.ndarray, b: int, to_chunk: np.ndarray, chunk: np.ndarray, c
             kept: np.ndarray, k: int) -> None:  # fmt: skip
     """Copy trial ``b``'s row to its chunk (tick ``c`` of the chunk) and its stored series
     (tick ``k``), as the ``(row index, place)`` pairs say."""
+    if rows.shape[2] == 1:  # one DoF, the common case: no inner loops (~10 % of the event loop)
+        for i in range(to_chunk.shape[0]):
+            chunk[b, to_chunk[i, 1], c, 0] = rows[b, to_chunk[i, 0], 0]
+        for i in range(to_kept.shape[0]):
+            kept[b, to_kept[i, 1], 0, k] = rows[b, to_kept[i, 0], 0]
+        return
     for i in range(to_chunk.shape[0]):
         for d in range(rows.shape[2]):
             chunk[b, to_chunk[i, 1], c, d] = rows[b, to_chunk[i, 0], d]
