@@ -274,13 +274,19 @@ def link_ranges(prefix: str) -> dict[str, tuple[Any, str]]:
     return {prefix + k[len("channel.l2f") :]: v for k, v in _RANGES.items() if k.startswith("channel.l2f.")}
 
 
+@functools.cache
+def _fields_of(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field[Any]]]:
+    """A configuration dataclass's resolved type hints and fields (resolving the hints
+    costs ~0.1 ms a class; a grid builds thousands of configurations)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+
+
 def _build(prefix: str, cls: Any, data: Any, ranges: dict[str, tuple[Any, str]] | None = None) -> Any:
     """Instantiate dataclass ``cls`` from mapping ``data`` (missing keys: defaults)."""
     ranges = _RANGES if ranges is None else ranges
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints, fields = _fields_of(cls)
     kwargs = {}
     for key, value in data.items():
         path = f"{prefix}.{key}" if prefix else str(key)
