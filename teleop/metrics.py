@@ -163,44 +163,67 @@ def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return mean, p95, mx
 
 
+#: Per-trial leader reductions (columns of :attr:`Accumulator.leader_acc`): the running
+#: minimum of the margin (J) and maximum of ``|f0|`` (N).
+LEADER_REDUCTIONS = ("min_margin", "max_abs_f0")
+#: Per-trial follower reductions (:attr:`Accumulator.follower_acc`): minimum margin (J),
+#: maximum ``|v3|`` (m/s) and ``|x3|`` (m), ``Σ|x2 − x3|`` over ticks and axes (m) and
+#: ``|v3|`` at the last tick (m/s, max over axes).
+FOLLOWER_REDUCTIONS = ("min_margin", "max_abs_v3", "max_abs_x3", "drift_sum", "final_abs_v3")
+RL_MARGIN, RL_F0 = range(len(LEADER_REDUCTIONS))
+RF_MARGIN, RF_V3, RF_X3, RF_DRIFT, RF_FINAL = range(len(FOLLOWER_REDUCTIONS))
+
+
 @kernel
-def _reduce_leader(margin: np.ndarray, f0: np.ndarray, pc: bool, min_margin: np.ndarray, max_f0: np.ndarray) -> None:
-    """Fold leader ticks ``(ticks, batch, dof)`` into the per-trial running minimum of the
-    margin (NaN ticks skipped) and maximum of ``|f0|`` (NaN propagates: unbounded)."""
+def fold_leader(lo: float, hi: float, margin: float, f0: float, pc: bool) -> tuple[float, float]:
+    """One leader tick and axis folded into the running minimum ``lo`` of the margin (J;
+    with a PC only, NaN skipped) and maximum ``hi`` of ``|f0|`` (N; NaN propagates:
+    unbounded)."""
+    if pc and margin < lo:
+        lo = margin
+    return lo, maximum(hi, abs(f0))
+
+
+@kernel
+def fold_follower(lo: float, hv: float, hx: float, drift: float, margin: float, v3: float, x2: float, x3: float,
+                  pc: bool) -> tuple[float, float, float, float]:  # fmt: skip
+    """One follower tick and axis folded into the running minimum margin (J, as
+    :func:`fold_leader`), maxima of ``|v3|`` and ``|x3|`` and the sum of ``|x2 − x3|``."""
+    if pc and margin < lo:
+        lo = margin
+    return lo, maximum(hv, abs(v3)), maximum(hx, abs(x3)), drift + abs(x2 - x3)
+
+
+@kernel
+def _reduce_leader(margin: np.ndarray, f0: np.ndarray, pc: bool, acc: np.ndarray) -> None:
+    """Fold leader ticks ``(ticks, batch, dof)`` into ``acc`` (``(batch,``
+    :data:`LEADER_REDUCTIONS` ``)``), tick by tick (:func:`fold_leader`)."""
     for b in range(f0.shape[1]):
-        lo, hi = min_margin[b], max_f0[b]
+        lo, hi = acc[b, RL_MARGIN], acc[b, RL_F0]
         for t in range(f0.shape[0]):
             for d in range(f0.shape[2]):
-                m = margin[t, b, d]
-                if pc and m < lo:
-                    lo = m
-                hi = maximum(hi, abs(f0[t, b, d]))
-        min_margin[b], max_f0[b] = lo, hi
+                lo, hi = fold_leader(lo, hi, margin[t, b, d], f0[t, b, d], pc)
+        acc[b, RL_MARGIN], acc[b, RL_F0] = lo, hi
 
 
 @kernel
 def _reduce_follower(margin: np.ndarray, v3: np.ndarray, x2: np.ndarray, x3: np.ndarray, err: np.ndarray, pc: bool,
-                     min_margin: np.ndarray, max_v3: np.ndarray, max_x3: np.ndarray, drift_sum: np.ndarray,
-                     final_v3: np.ndarray, abs_err: np.ndarray, n_done: int) -> None:  # fmt: skip
-    """Fold follower ticks ``(ticks, batch, dof)`` into the per-trial reductions of
-    :class:`Accumulator` (``abs_err``: ``(batch, dof, n)``, from tick ``n_done`` on)."""
+                     acc: np.ndarray, abs_err: np.ndarray, n_done: int) -> None:  # fmt: skip
+    """Fold follower ticks ``(ticks, batch, dof)`` into ``acc`` (``(batch,``
+    :data:`FOLLOWER_REDUCTIONS` ``)``, :func:`fold_follower`) and ``|err|`` into ``abs_err``
+    (``(batch, dof, n)``, from tick ``n_done`` on). The drift is summed per chunk, then
+    added to the trial's total."""
     n, dof = v3.shape[0], v3.shape[2]
     for b in range(v3.shape[1]):
-        lo, hv, hx, drift = min_margin[b], max_v3[b], max_x3[b], 0.0
+        lo, hv, hx, drift, last = acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], 0.0, acc[b, RF_FINAL]
         for t in range(n):
             for d in range(dof):
-                m = margin[t, b, d]
-                if pc and m < lo:
-                    lo = m
-                hv = maximum(hv, abs(v3[t, b, d]))
-                hx = maximum(hx, abs(x3[t, b, d]))
-                drift += abs(x2[t, b, d] - x3[t, b, d])
+                lo, hv, hx, drift = fold_follower(lo, hv, hx, drift, margin[t, b, d], v3[t, b, d], x2[t, b, d],
+                                                  x3[t, b, d], pc)  # fmt: skip
                 abs_err[b, d, n_done + t] = abs(err[t, b, d])
-        last = abs(v3[n - 1, b, 0])
-        for d in range(1, dof):
-            last = maximum(last, abs(v3[n - 1, b, d]))
-        min_margin[b], max_v3[b], max_x3[b], final_v3[b] = lo, hv, hx, last
-        drift_sum[b] += drift
+                last = abs(v3[t, b, d]) if d == 0 else maximum(last, abs(v3[t, b, d]))
+        acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], acc[b, RF_FINAL] = lo, hv, hx, last
+        acc[b, RF_DRIFT] += drift
 
 
 class Accumulator:
@@ -227,6 +250,13 @@ class Accumulator:
         n_follower: Follower ticks in all (the tracking error is kept for percentiles).
         leader_pc: Whether the leader half has a PC (else its margin is ``None``).
         follower_pc: Likewise for the follower.
+
+    Attributes:
+        leader_acc: ``(batch,`` :data:`LEADER_REDUCTIONS` ``)``, folded by :func:`fold_leader`.
+        follower_acc: ``(batch,`` :data:`FOLLOWER_REDUCTIONS` ``)``, by :func:`fold_follower`.
+        abs_err: ``|x0,rx − x3|`` per trial, axis and follower tick, m (float32; NaN
+            before the first packet), for the percentiles.
+        n_f: Follower ticks folded so far.
     """
 
     #: Leader series a chunk must hold.
@@ -236,13 +266,11 @@ class Accumulator:
 
     def __init__(self, batch: int, dof: int, n_follower: int, leader_pc: bool = True, follower_pc: bool = True) -> None:
         self.leader_pc, self.follower_pc = leader_pc, follower_pc
-        self.min_ml = np.full(batch, np.inf)
-        self.min_mf = np.full(batch, np.inf)
-        self.max_f0 = np.zeros(batch)
-        self.max_v3 = np.zeros(batch)
-        self.max_x3 = np.zeros(batch)
-        self.drift_sum = np.zeros(batch)
-        self.final_v3 = np.full(batch, np.nan)
+        self.leader_acc = np.zeros((batch, len(LEADER_REDUCTIONS)))
+        self.leader_acc[:, RL_MARGIN] = np.inf
+        self.follower_acc = np.zeros((batch, len(FOLLOWER_REDUCTIONS)))
+        self.follower_acc[:, RF_MARGIN] = np.inf
+        self.follower_acc[:, RF_FINAL] = np.nan
         self.abs_err = np.full((batch, dof, n_follower), np.nan, np.float32)
         self.n_f = 0
 
@@ -250,15 +278,15 @@ class Accumulator:
         """Reduce a chunk of leader ticks."""
         if len(v["f0"]) == 0:
             return
-        _reduce_leader(v["margin"], v["f0"], self.leader_pc, self.min_ml, self.max_f0)
+        _reduce_leader(v["margin"], v["f0"], self.leader_pc, self.leader_acc)
 
     def follower(self, v: dict[str, np.ndarray]) -> None:
         """Reduce a chunk of follower ticks."""
         m = len(v["x3"])
         if m == 0:
             return
-        _reduce_follower(v["margin"], v["v3"], v["x2"], v["x3"], v["tracking_error"], self.follower_pc, self.min_mf,
-                         self.max_v3, self.max_x3, self.drift_sum, self.final_v3, self.abs_err, self.n_f)  # fmt: skip
+        _reduce_follower(v["margin"], v["v3"], v["x2"], v["x3"], v["tracking_error"], self.follower_pc,
+                         self.follower_acc, self.abs_err, self.n_f)  # fmt: skip
         self.n_f += m
 
     def metrics(self, leader: dict[str, np.ndarray], follower: dict[str, np.ndarray]) -> list[dict[str, float | None]]:
@@ -267,19 +295,20 @@ class Accumulator:
         for name, d in (("f1", leader), ("f0", leader), ("v2", follower), ("v3", follower)):
             if name not in d:
                 raise ValueError(f"metrics need the recorded series {name!r}")
-        batch = self.min_ml.shape[0]
+        batch = self.leader_acc.shape[0]
         nan = np.full(batch, np.nan)
         with warnings.catch_warnings():  # all-NaN axes (constant series) give NaN, reported as None
             warnings.simplefilter("ignore", RuntimeWarning)
             sv = np.nanmean(spearman(follower["v2"], follower["v3"]), axis=-1) if len(follower["v2"]) > 1 else nan
             sf = np.nanmean(spearman(leader["f1"], leader["f0"]), axis=-1) if len(leader["f1"]) > 1 else nan
         n = self.n_f
-        drift = self.drift_sum / max(1, n * self.abs_err.shape[1])
+        la, fa = self.leader_acc, self.follower_acc
+        drift = fa[:, RF_DRIFT] / max(1, n * self.abs_err.shape[1])
         te_mean, te_p95, te_max = tracking_stats(self.abs_err[:, :, :n].reshape(batch, -1))
-        min_ml = self.min_ml if self.leader_pc else nan
-        min_mf = self.min_mf if self.follower_pc else nan
-        cols = (drift, te_mean, te_p95, te_max, sv, sf, self.max_x3, self.final_v3, min_ml, min_mf,
-                self.max_f0, self.max_v3)  # fmt: skip
+        min_ml = la[:, RL_MARGIN] if self.leader_pc else nan
+        min_mf = fa[:, RF_MARGIN] if self.follower_pc else nan
+        cols = (drift, te_mean, te_p95, te_max, sv, sf, fa[:, RF_X3], fa[:, RF_FINAL], min_ml, min_mf,
+                la[:, RL_F0], fa[:, RF_V3])  # fmt: skip
         return [{name: _clean(col[b]) for name, col in zip(METRICS, cols, strict=True)} for b in range(batch)]
 
 

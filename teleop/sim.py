@@ -27,7 +27,18 @@ import numpy as np
 
 from teleop.channel import NEVER, LinkParams, freshest_index
 from teleop.config import Config
-from teleop.metrics import Accumulator
+from teleop.metrics import (
+    RF_DRIFT,
+    RF_FINAL,
+    RF_MARGIN,
+    RF_V3,
+    RF_X3,
+    RL_F0,
+    RL_MARGIN,
+    Accumulator,
+    fold_follower,
+    fold_leader,
+)
 from teleop.models import Environment, env_force, env_step, hand_element
 from teleop.node import (
     E1IN,
@@ -38,10 +49,15 @@ from teleop.node import (
     LEADER_SERIES,
     R_F0,
     R_FSTAR,
+    R_MARGIN_F,
+    R_MARGIN_L,
     R_RXAGE_F,
     R_RXAGE_L,
+    R_TERR,
     R_V3,
     R_X0,
+    R_X2,
+    R_X3,
     R_XR,
     FollowerNode,
     LeaderNode,
@@ -52,7 +68,7 @@ from teleop.node import (
     leader_tick,
 )
 from teleop.stabilizers import F2L, L2F
-from teleop.stabilizers.base import kernel
+from teleop.stabilizers.base import kernel, maximum
 
 __all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "Schedule", "SimResult", "replay", "simulate"]
 
@@ -177,13 +193,14 @@ class _Recorder:
       that per-trial analysis (ranking) reads contiguous memory; :meth:`series` gives the
       documented ``(n, batch, dof)`` views. ``to_kept`` pairs each stored series' row
       index with its place in ``kept``.
-    * Series the reductions or the detail trials need: ``chunk`` (float64, ``(batch,
-      slots, CHUNK, dof)``), reduced every :data:`CHUNK` ticks; ``to_chunk`` likewise.
+    * Series the detail trials need: ``chunk`` (float64, ``(batch, slots, CHUNK, dof)``),
+      copied out every :data:`CHUNK` ticks; ``to_chunk`` likewise. (The metric reductions
+      are folded in the event loop itself.)
 
     Args:
         series: The side's series names, in row order.
         keep: Names stored for every trial.
-        need: Names the reductions or the detail trials need.
+        need: Names the detail trials need.
     """
 
     def __init__(self, series: Sequence[str], keep: set[str], need: set[str], n: int, shape: tuple[int, int],
@@ -201,16 +218,14 @@ class _Recorder:
         """Recorded series as ``(n, batch, dof)`` views."""
         return {name: self.kept[:, j].transpose(2, 0, 1) for j, name in enumerate(self.stored)}
 
-    def flush(self, upto: int, reduce: Callable[[dict[str, np.ndarray]], None],
-              detail: list[tuple[str, np.ndarray]], sel: np.ndarray) -> None:  # fmt: skip
-        """Reduce ticks ``done..upto`` (exclusive) held in the chunk; copy the detail trials'."""
+    def flush(self, upto: int, detail: list[tuple[str, np.ndarray]], sel: np.ndarray) -> None:
+        """Copy the detail trials' ticks ``done..upto`` (exclusive) from the chunk."""
         m = upto - self.done
         if m <= 0:
             return
         view = {name: self.chunk[:, j, :m].transpose(1, 0, 2) for j, name in enumerate(self.names)}
         for name, arr in detail:
             arr[self.done : upto] = view[name][:, sel]
-        reduce(view)
         self.done = upto
 
 
@@ -248,20 +263,26 @@ def _events(
     which_f: np.ndarray, clock_l: np.ndarray, clock_f: np.ndarray, to_chunk_l: np.ndarray, to_chunk_f: np.ndarray,
     chunk_l: np.ndarray, chunk_f: np.ndarray, to_kept_l: np.ndarray, to_kept_f: np.ndarray, kept_l: np.ndarray,
     kept_f: np.ndarray, row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
+    acc_l: np.ndarray, acc_f: np.ndarray, abs_err: np.ndarray, pc_l: bool, pc_f: bool,
 ) -> None:  # fmt: skip
     """The event loop over events ``is_f`` (0: a leader tick, 1: a follower tick), for
     every trial: the nodes' compiled ticks (:mod:`teleop.node`) with the simulated hand
     and robot (:mod:`teleop.models`), each side's sent messages in a ring buffer
     (``buf_l``: ``(batch, ring, L2F fields, dof)``), the held message of each tick given
     by ``held_*`` (``(distinct, n)``, index of the sender tick; trial ``b`` reads row
-    ``of_*[b]``) and ``fresh_*``, the rows
-    copied to the ``chunk_*`` (``(batch, slots, CHUNK, dof)``) and ``kept_*``
-    (``(batch, stored, dof, n)``) recordings as ``to_*`` (row index, place) pairs say."""
+    ``of_*[b]``) and ``fresh_*``, the rows copied to the ``chunk_*`` (``(batch, slots,
+    CHUNK, dof)``) and ``kept_*`` (``(batch, stored, dof, n)``) recordings as ``to_*`` (row
+    index, place) pairs say. The metric reductions are folded in as each tick is made
+    (:func:`teleop.metrics.fold_leader`, :func:`~teleop.metrics.fold_follower`) into
+    ``acc_*`` and ``abs_err``, as :class:`teleop.metrics.Accumulator` folds a chunk, with
+    the drift summed per segment."""
     batch, dof = ls.shape[0], ls.shape[2]
     mask_l, mask_f = buf_l.shape[1] - 1, buf_f.shape[1] - 1  # ring lengths are powers of two
     for b in range(batch):  # one trial at a time: its rings and state stay in cache
         k_l, k_f = k_l0, k_f0
         w, il, jf = which_f[b], of_l[b], of_f[b]
+        lo_l, hi_l = acc_l[b, RL_MARGIN], acc_l[b, RL_F0]
+        lo_f, hv, hx, drift, last = acc_f[b, RF_MARGIN], acc_f[b, RF_V3], acc_f[b, RF_X3], 0.0, acc_f[b, RF_FINAL]
         for e in range(is_f.shape[0]):
             if is_f[e] == 0:
                 h = held_l[il, k_l]
@@ -280,6 +301,7 @@ def _events(
                     row_l[b, R_X0, d] = x
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
                     row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
+                    lo_l, hi_l = fold_leader(lo_l, hi_l, row_l[b, R_MARGIN_L, d], row_l[b, R_F0, d], pc_l)
                 c = k_l - k_l0
                 _record(row_l, b, to_chunk_l, chunk_l, c, to_kept_l, kept_l, k_l)
                 k_l += 1
@@ -300,9 +322,17 @@ def _events(
                     robot[b, 0, d], robot[b, 1, d], robot[b, 2, d], robot[b, 3, d] = x, v, vp, anchor
                     row_f[b, R_XR, d] = x
                     row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
+                    v3 = row_f[b, R_V3, d]
+                    lo_f, hv, hx, drift = fold_follower(lo_f, hv, hx, drift, row_f[b, R_MARGIN_F, d], v3,
+                                                        row_f[b, R_X2, d], row_f[b, R_X3, d], pc_f)  # fmt: skip
+                    abs_err[b, d, k_f] = abs(row_f[b, R_TERR, d])
+                    last = abs(v3) if d == 0 else maximum(last, abs(v3))
                 c = k_f - k_f0
                 _record(row_f, b, to_chunk_f, chunk_f, c, to_kept_f, kept_f, k_f)
                 k_f += 1
+        acc_l[b, RL_MARGIN], acc_l[b, RL_F0] = lo_l, hi_l
+        acc_f[b, RF_MARGIN], acc_f[b, RF_V3], acc_f[b, RF_X3], acc_f[b, RF_FINAL] = lo_f, hv, hx, last
+        acc_f[b, RF_DRIFT] += drift
 
 
 def simulate(
@@ -462,8 +492,8 @@ def _run(
         raise ValueError(f"unknown series {sorted(unknown)}")
     det_l = [(n, np.zeros((n_l, len(sel), dof))) for n in LEADER_SERIES if f"leader.{n}" in det_names]
     det_f = [(n, np.zeros((n_f, len(sel), dof))) for n in FOLLOWER_SERIES if f"follower.{n}" in det_names]
-    rec_l = _Recorder(LEADER_SERIES, keep_l, set(Accumulator.LEADER) | {n for n, _ in det_l}, n_l, shape, dtype)
-    rec_f = _Recorder(FOLLOWER_SERIES, keep_f, set(Accumulator.FOLLOWER) | {n for n, _ in det_f}, n_f, shape, dtype)
+    rec_l = _Recorder(LEADER_SERIES, keep_l, {n for n, _ in det_l}, n_l, shape, dtype)
+    rec_f = _Recorder(FOLLOWER_SERIES, keep_f, {n for n, _ in det_f}, n_f, shape, dtype)
     acc = Accumulator(batch, dof, n_f, leader.half.has_pc, follower.half.has_pc)
 
     events = np.asarray(is_f, np.int8)
@@ -486,10 +516,12 @@ def _run(
                 float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, in_l.of, held_f, fresh_f,
                 in_f.of, last_l, last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.to_chunk,
                 rec_f.to_chunk, rec_l.chunk, rec_f.chunk, rec_l.to_kept, rec_f.to_kept, rec_l.kept, rec_f.kept,
-                row_l, row_f, f3, c0.leader.period, c0.follower.period)  # fmt: skip
+                row_l, row_f, f3, c0.leader.period, c0.follower.period, acc.leader_acc, acc.follower_acc, acc.abs_err,
+                acc.leader_pc, acc.follower_pc)  # fmt: skip
         k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
-        rec_l.flush(k_l, acc.leader, det_l, sel)
-        rec_f.flush(k_f, acc.follower, det_f, sel)
+        rec_l.flush(k_l, det_l, sel)
+        rec_f.flush(k_f, det_f, sel)
+        acc.n_f = k_f
         e0 = e1
         if progress is not None:
             progress(e0)
