@@ -74,7 +74,8 @@ __all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "Schedule", "Sim
 
 #: What :meth:`SimResult.metrics` needs recorded (the Spearman coefficients rank whole series).
 METRIC_RECORD = ("leader.f1", "leader.f0", "follower.v2", "follower.v3")
-#: Ticks buffered in float64 before reductions run and recordings are stored.
+#: Ticks of each side per segment of the event loop: the detail trials' series are buffered
+#: in float64 for this many ticks, and the drift is summed per segment.
 CHUNK = 256
 
 

@@ -40,6 +40,31 @@ def test_a_trial_gives_the_same_result_alone_or_in_a_batch() -> None:
             assert np.array_equal(arr[:, 0], batch.leader[name][:, i], equal_nan=True), name
 
 
+@pytest.mark.parametrize("stabilizer", ["tbps2", "tdpa-ps", "none"])
+def test_metrics_folded_in_the_loop_equal_the_recording_reducer(stabilizer: str) -> None:
+    """The event loop folds the reductions tick by tick; a live run's recordings are
+    reduced chunk by chunk (:func:`teleop.metrics.recording_metrics`). Both must give the
+    same metrics from the same series (the drift's sum is grouped differently: 1e-12)."""
+    from teleop.metrics import recording_metrics
+
+    base = {"duration": 3.0, "stabilizer": {"name": stabilizer}, "dof": 2, "follower": {"period": 1.25e-3}}
+    trials = [cfg(**base, seed=s, channel={"l2f": {"delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
+                                                   "loss": {"kind": "bernoulli", "p": 0.1}},
+                                           "f2l": {"delay": {"base": d}}})
+              for s, d in ((1, 0.05), (2, 0.2))]  # fmt: skip
+    res = simulate(trials)
+    for i, got in enumerate(res.metrics()):
+        lrec = {k: v[:, i] for k, v in res.leader.items()}
+        frec = {k: v[:, i] for k, v in res.follower.items()}
+        want = recording_metrics(lrec, frec)
+        assert set(got) == set(want)
+        for k, v in want.items():
+            if k == "drift_mean_m":
+                assert got[k] == pytest.approx(v, rel=1e-12), k
+            else:
+                assert got[k] == v, (k, got[k], v)
+
+
 def test_zero_delay_follower_sees_the_same_tick_and_leader_the_previous() -> None:
     res = simulate([cfg(duration=0.5)])
     assert np.array_equal(res.follower["e_in_rx"][:, 0], res.leader["e1_in"][:, 0])
