@@ -81,14 +81,14 @@ def _doubled_ranks(bits: np.ndarray, out: np.ndarray, work: np.ndarray, work2: n
 @kernel
 def _float32_key_bits(col: np.ndarray, f32: np.ndarray, bits: np.ndarray) -> bool:
     """``col`` (1-D, any float type and stride) rounded to float32 into ``f32``, whose
-    bit patterns ``bits`` views, ``−0`` made ``+0``; False if ``col`` holds a NaN."""
+    bit patterns ``bits`` views, ``−0`` made ``+0``; False if ``col`` holds a NaN (one
+    pass with no early exit, so that it vectorises)."""
+    nan = False
     for i in range(col.shape[0]):
-        f32[i] = np.float32(col[i])
-        if f32[i] != f32[i]:
-            return False
-        if bits[i] == np.uint32(0x80000000):
-            bits[i] = np.uint32(0)
-    return True
+        x = np.float32(col[i])
+        nan |= x != x
+        f32[i] = x + np.float32(0.0)  # −0 + 0 = +0 (round to nearest)
+    return not nan
 
 
 @kernel
