@@ -8,9 +8,11 @@ Two processes on loopback, as the live pair's traffic, doing nothing else:
 * ``echo``: subscribes and publishes one reply per message, as the follower does.
 
 Each prints its CPU (user + system, % of a core) over the window; the driver runs both
-and prints a Markdown row. The config variants are zenoh's: ``default`` (peer, TCP),
-``express`` (publishers skip batching), ``noqos`` (``transport/unicast/qos/enabled:
-false``), ``udp``.
+and prints a Markdown row. The variants: ``default`` (peer, TCP), ``express``
+(publishers skip batching), ``noqos`` (``transport/unicast/qos/enabled: false``),
+``udp``, and ``direct`` (express, with the subscriber callbacks run on zenoh's receiving
+thread, ``zenoh.handlers.Callback(f, indirect=False)``, instead of handed to a Python
+thread of their own).
 
     python bench/zenoh_floor.py [--seconds 10] [--variant default]
 """
@@ -23,6 +25,8 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -48,7 +52,11 @@ def _cpu() -> float:
 
 def role_main(role: str, variant: str, seconds: float) -> None:
     """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
-    express = variant == "express"
+    express = variant in ("express", "direct")
+
+    def handler(f: Callable[[zenoh.Sample], None]) -> Any:
+        return zenoh.handlers.Callback(f, indirect=False) if variant == "direct" else f
+
     got = [0]
     with zenoh.open(_config(role, variant)) as session:
         if role == "echo":
@@ -59,7 +67,7 @@ def role_main(role: str, variant: str, seconds: float) -> None:
                 got[0] += 1
                 pub.put(PAYLOAD)
 
-            sub = session.declare_subscriber("floor/l2f", reply)
+            sub = session.declare_subscriber("floor/l2f", handler(reply))
             time.sleep(1.5)  # the publisher connects and starts
             c0, t0 = _cpu(), time.monotonic()
             time.sleep(seconds)
@@ -72,7 +80,7 @@ def role_main(role: str, variant: str, seconds: float) -> None:
                 sample.payload.to_bytes()
                 got[0] += 1
 
-            session.declare_subscriber("floor/f2l", count)
+            session.declare_subscriber("floor/f2l", handler(count))
             time.sleep(1.0)
             c0 = _cpu()
             t0 = due = time.monotonic()
@@ -89,7 +97,7 @@ def role_main(role: str, variant: str, seconds: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--variant", choices=("default", "express", "noqos", "udp"), default="express")
+    ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct"), default="express")
     ap.add_argument("--role", choices=("pub", "echo"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role:

@@ -55,25 +55,42 @@ def test_a_grid_on_two_dask_workers_writes_the_local_results(cluster: LoopbackCl
 def test_a_worker_killed_mid_run_changes_nothing(
     cluster: LoopbackCluster, tmp_path: Path, local_results: bytes
 ) -> None:
+    """Worker 0 is stopped (SIGSTOP) before the run, so the batches the scheduler gives it
+    cannot finish whatever the machine's speed: the run is still in progress when worker
+    1 has kept a batch, and then worker 0 is killed; its batches run again on worker 1."""
     out = tmp_path / "dask"
+    victim = cluster.workers[0]
+    os.kill(victim.pid, signal.SIGSTOP)
     run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--scheduler", cluster.address],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    poll(lambda: list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
-    n_jobs = len(list((out / "partial").glob("job-*.pkl")))
-    cluster.workers[0].kill()  # its batch in flight is run again on the other worker
+    try:
+        poll(lambda: run.poll() is None and list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
+        n_jobs = len(list((out / "partial").glob("job-*.pkl")))
+    finally:
+        victim.kill()  # a stopped process dies of SIGKILL too
     _, err = run.communicate(timeout=600)
     assert run.returncode == 0, err
-    assert n_jobs < 4  # the kill came while batches were still running
+    assert n_jobs < 4  # the stopped worker held at least one batch
     assert (out / "results.json").read_bytes() == local_results
 
 
-def test_a_killed_grid_resumes_where_it_stopped(tmp_path: Path, local_results: bytes) -> None:
+@pytest.mark.live
+def test_a_killed_grid_resumes_where_it_stopped(cluster: LoopbackCluster, tmp_path: Path,
+                                                local_results: bytes) -> None:  # fmt: skip
+    """The grid is killed (SIGKILL) once a batch was kept, then resumed locally. Worker 0
+    is stopped (SIGSTOP) before the run, so the batches given to it cannot finish: the
+    kill always comes mid-run, whatever the machine's speed."""
     out = tmp_path / "partial-run"
-    run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--workers", "1"], cwd=ROOT,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    poll(lambda: run.poll() is None and list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
-    os.kill(run.pid, signal.SIGKILL)
-    run.wait()
+    victim = cluster.workers[0]
+    os.kill(victim.pid, signal.SIGSTOP)
+    run = subprocess.Popen([*command(), "grid", *SMALL, "--out", str(out), "--scheduler", cluster.address],
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        poll(lambda: run.poll() is None and list((out / "partial").glob("job-*.pkl")), 300, "a first batch kept")
+        os.kill(run.pid, signal.SIGKILL)
+        run.wait()
+    finally:
+        victim.kill()
     kept = sorted(p.name for p in (out / "partial").glob("job-*.pkl"))
     assert kept and not (out / "results.json").exists()
     r = subprocess.run([*command(), "grid", "--resume", str(out), "--no-figures", "--no-progress", "--workers", "1"],
