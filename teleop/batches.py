@@ -20,13 +20,20 @@ from typing import Any
 
 from teleop.config import ConfigError
 
-#: Version of the ``partial/`` layout.
-CHECKPOINT_VERSION = 1
+#: Version of the ``partial/`` layout (2: the plan stores a digest of the jobs' contents).
+CHECKPOINT_VERSION = 2
+
+
+def layout_digest(jobs: Sequence[Sequence[Any]]) -> str:
+    """A short digest of which items (JSON values: trial indices, names) each job holds."""
+    import hashlib
+
+    return hashlib.blake2b(json.dumps([list(j) for j in jobs]).encode(), digest_size=8).hexdigest()
 
 
 class Checkpoint:
-    """``DIR/partial/``: ``plan.json`` (what the run is: its kind, arguments and number
-    of jobs) and ``job-<i>.pkl`` per finished job (written under a temporary name and
+    """``DIR/partial/``: ``plan.json`` (what the run is: its kind, arguments, number of
+    jobs and a digest of what each job holds) and ``job-<i>.pkl`` per finished job (written under a temporary name and
     renamed, so a killed run leaves whole files only). The files are this run's own
     (pickle): resume only directories you wrote."""
 
@@ -53,18 +60,20 @@ class Checkpoint:
             raise ConfigError(f"--resume: {p}: not a partial run of this version")
         return data
 
-    def start(self, kind: str, args: dict[str, Any], n_jobs: int) -> None:
-        """Begin a new run: a fresh ``partial/`` with the plan (an old one is replaced)."""
+    def start(self, kind: str, args: dict[str, Any], n_jobs: int, layout: str = "") -> None:
+        """Begin a new run: a fresh ``partial/`` with the plan (an old one is replaced);
+        ``layout``: a digest of which items each job holds (:func:`layout_digest`)."""
         if self.dir.exists():
             shutil.rmtree(self.dir)
         self.dir.mkdir(parents=True)
-        plan = {"version": CHECKPOINT_VERSION, "kind": kind, "args": args, "jobs": n_jobs}
+        plan = {"version": CHECKPOINT_VERSION, "kind": kind, "args": args, "jobs": n_jobs, "layout": layout}
         tmp = self.dir / "plan.json.part"
         tmp.write_text(json.dumps(plan, indent=1, sort_keys=True) + "\n")
         tmp.replace(self.dir / "plan.json")
 
-    def check(self, kind: str, args: dict[str, Any], n_jobs: int) -> None:
-        """Check that the stored plan is this run's (same kind, arguments, jobs).
+    def check(self, kind: str, args: dict[str, Any], n_jobs: int, layout: str = "") -> None:
+        """Check that the stored plan is this run's (same kind, arguments, jobs, and the
+        same items in each job: a kept job's results are placed by today's plan).
 
         Raises:
             ConfigError: naming the first argument that differs.
@@ -79,6 +88,9 @@ class Checkpoint:
                 raise ConfigError(f"--resume: argument {key!r} differs from the partial run's")
         if plan.get("jobs") != n_jobs:
             raise ConfigError(f"--resume: {plan.get('jobs')} jobs stored, {n_jobs} planned")
+        if plan.get("layout", "") != layout:
+            raise ConfigError(f"--resume: {self.dir}: its jobs hold other items than this version plans "
+                              "(written by another version of teleop); run it again without --resume")  # fmt: skip
 
     def done(self) -> set[int]:
         """Indices of the jobs already finished."""

@@ -371,7 +371,7 @@ def run(
     """
     from tqdm import tqdm
 
-    from teleop.batches import Checkpoint, connect, dask_map
+    from teleop.batches import Checkpoint, connect, dask_map, layout_digest
 
     all_trials = trials(spec)
     store = Checkpoint(checkpoint) if checkpoint is not None else None
@@ -389,13 +389,14 @@ def run(
         planned = workers
     jobs = plan(spec, all_trials, planned)
     kind_args = {**spec.args(), "planned_workers": planned}
+    layout = layout_digest([[*job.trial_ids, *job.showcases] for job in jobs])
     done_before: set[int] = set()
     if store is not None:
         if resume:
-            store.check("grid", kind_args, len(jobs))
+            store.check("grid", kind_args, len(jobs), layout)
             done_before = store.done()
         else:
-            store.start("grid", kind_args, len(jobs))
+            store.start("grid", kind_args, len(jobs), layout)
     weights = [len(j.configs) for j in jobs]
     done = [0.0] * len(jobs)
     rows: list[dict[str, float | None] | None] = [None] * len(all_trials)

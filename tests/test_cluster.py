@@ -100,3 +100,17 @@ def test_a_killed_grid_resumes_where_it_stopped(cluster: LoopbackCluster, tmp_pa
     bad = subprocess.run([*command(), "grid", "--resume", str(tmp_path / "nothing")], capture_output=True, text=True,
                          cwd=ROOT, timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "--resume" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_partial_run_laid_out_otherwise_is_refused(tmp_path: Path) -> None:
+    """Kept jobs are placed by today's plan: a partial run whose jobs held other trials
+    (another version's batch layout) must be refused, not resumed into wrong rows."""
+    from teleop.batches import Checkpoint, layout_digest
+    from teleop.config import ConfigError
+
+    store = Checkpoint(tmp_path)
+    args = {"n": 6}
+    store.start("grid", args, 2, layout_digest([[0, 1], [2, 3]]))
+    store.check("grid", args, 2, layout_digest([[0, 1], [2, 3]]))  # the same plan resumes
+    with pytest.raises(ConfigError, match="other items than this version plans"):
+        store.check("grid", args, 2, layout_digest([[0, 2], [1, 3]]))
