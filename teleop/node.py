@@ -154,7 +154,7 @@ def leader_tick(lp: Array, step_gain: float, ls: Array, gain: Array, b: int, fre
         f1 = ls[b, RXF, d] * g
         v0 = hand[b, 1, d]
         e1_in, e1_out, e_hand, e_lc, f0, _, alpha, margin = leader_element(
-            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RXE, d])
+            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RXE, d])  # fmt: skip
         ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d] = e1_in, e1_out, e_hand, e_lc
         rows[b, R_FRESH, d] = 1.0 if fresh else 0.0
         rows[b, R_GAIN, d] = g
@@ -208,7 +208,7 @@ def follower_tick(fp: Array, fs: Array, fi: Array, b: int, fresh: bool, f3: Arra
         if fresh:
             e2_out, e_fc, e_ret, x2, x3, v3, v_fc, beta, margin = follower_element(
                 fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], x3_pre, f3[b, d], v2,
-                fs[b, RXEIN, d], fs[b, RXEHAND, d], fs[b, RXELC, d], fs[b, RXX, d])
+                fs[b, RXEIN, d], fs[b, RXEHAND, d], fs[b, RXELC, d], fs[b, RXX, d])  # fmt: skip
             fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], fs[b, X3, d] = e2_out, e_fc, e_ret, x2, x3
         else:  # the safe state: zero velocity, the half not stepped (its energies stay exact)
             v2 = v3 = v_fc = beta = 0.0
