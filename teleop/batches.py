@@ -33,9 +33,9 @@ def layout_digest(jobs: Sequence[Sequence[Any]]) -> str:
 
 class Checkpoint:
     """``DIR/partial/``: ``plan.json`` (what the run is: its kind, arguments, number of
-    jobs and a digest of what each job holds) and ``job-<i>.pkl`` per finished job (written under a temporary name and
-    renamed, so a killed run leaves whole files only). The files are this run's own
-    (pickle): resume only directories you wrote."""
+    jobs and a digest of what each job holds) and ``job-<i>.pkl`` per finished job
+    (written under a temporary name and renamed, so a killed run leaves whole files
+    only). The files are this run's own (pickle): resume only directories you wrote."""
 
     def __init__(self, directory: str | Path) -> None:
         self.dir = Path(directory) / "partial"

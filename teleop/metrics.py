@@ -79,10 +79,10 @@ def _doubled_ranks(bits: np.ndarray, out: np.ndarray, work: np.ndarray, work2: n
 
 
 @kernel
-def _float32_key_bits(col: np.ndarray, f32: np.ndarray, bits: np.ndarray) -> bool:
-    """``col`` (1-D, any float type and stride) rounded to float32 into ``f32``, whose
-    bit patterns ``bits`` views, ``−0`` made ``+0``; False if ``col`` holds a NaN (one
-    pass with no early exit, so that it vectorises)."""
+def _rounded_float32(col: np.ndarray, f32: np.ndarray) -> bool:
+    """``col`` (1-D, any float type and stride) rounded to float32 into ``f32``, ``−0``
+    made ``+0``; False if ``col`` holds a NaN (one pass with no early exit, so that it
+    vectorises)."""
     nan = False
     for i in range(col.shape[0]):
         x = np.float32(col[i])
@@ -102,7 +102,7 @@ def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndar
     n = a.shape[0]
     ba, bb = fa.view(np.uint32), fb.view(np.uint32)
     for c in range(a.shape[1]):
-        if not (_float32_key_bits(a[:, c], fa, ba) and _float32_key_bits(b[:, c], fb, bb)):
+        if not (_rounded_float32(a[:, c], fa) and _rounded_float32(b[:, c], fb)):
             out[c] = math.nan
             continue
         _doubled_ranks(ba, ra, w1, w2, count)
@@ -185,13 +185,15 @@ def fold_leader(lo: float, hi: float, margin: float, f0: float, pc: bool) -> tup
 
 
 @kernel
-def fold_follower(lo: float, hv: float, hx: float, drift: float, margin: float, v3: float, x2: float, x3: float,
-                  pc: bool) -> tuple[float, float, float, float]:  # fmt: skip
+def fold_follower(lo: float, hv: float, hx: float, drift: float, last: float, margin: float, v3: float, x2: float,
+                  x3: float, first_axis: bool, pc: bool) -> tuple[float, float, float, float, float]:  # fmt: skip
     """One follower tick and axis folded into the running minimum margin (J, as
-    :func:`fold_leader`), maxima of ``|v3|`` and ``|x3|`` and the sum of ``|x2 − x3|``."""
+    :func:`fold_leader`), maxima of ``|v3|`` and ``|x3|``, the sum of ``|x2 − x3|`` and
+    ``last``, this tick's ``|v3|`` (m/s, max over axes: restarted at ``first_axis``)."""
     if pc and margin < lo:
         lo = margin
-    return lo, maximum(hv, abs(v3)), maximum(hx, abs(x3)), drift + abs(x2 - x3)
+    last = abs(v3) if first_axis else maximum(last, abs(v3))
+    return lo, maximum(hv, abs(v3)), maximum(hx, abs(x3)), drift + abs(x2 - x3), last
 
 
 @kernel
@@ -218,17 +220,18 @@ def _reduce_follower(margin: np.ndarray, v3: np.ndarray, x2: np.ndarray, x3: np.
         lo, hv, hx, drift, last = acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], 0.0, acc[b, RF_FINAL]
         for t in range(n):
             for d in range(dof):
-                lo, hv, hx, drift = fold_follower(lo, hv, hx, drift, margin[t, b, d], v3[t, b, d], x2[t, b, d],
-                                                  x3[t, b, d], pc)  # fmt: skip
+                lo, hv, hx, drift, last = fold_follower(lo, hv, hx, drift, last, margin[t, b, d], v3[t, b, d],
+                                                        x2[t, b, d], x3[t, b, d], d == 0, pc)  # fmt: skip
                 abs_err[b, d, n_done + t] = abs(err[t, b, d])
-                last = abs(v3[t, b, d]) if d == 0 else maximum(last, abs(v3[t, b, d]))
         acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], acc[b, RF_FINAL] = lo, hv, hx, last
         acc[b, RF_DRIFT] += drift
 
 
 class Accumulator:
-    """Per-trial metric reductions, fed chunk by chunk (the simulator) or a whole
-    recording at once (the live processes): one definition of every metric.
+    """Per-trial metric reductions, fed chunk by chunk (a live run's recordings,
+    :func:`recording_metrics`) or folded tick by tick in the simulator's event loop, by
+    the same kernels (:func:`fold_leader`, :func:`fold_follower`): one definition of every
+    metric.
 
     * ``drift_mean_m``: mean over follower ticks of ``|x2 − x3|``, m (the paper's Δx).
     * ``tracking_error_mean_m`` / ``_p95_m`` / ``_max_m``: the true leader–follower
@@ -259,11 +262,6 @@ class Accumulator:
         n_f: Follower ticks folded so far.
     """
 
-    #: Leader series a chunk must hold.
-    LEADER = ("margin", "f0")
-    #: Follower series a chunk must hold.
-    FOLLOWER = ("margin", "v3", "x2", "x3", "tracking_error")
-
     def __init__(self, batch: int, dof: int, n_follower: int, leader_pc: bool = True, follower_pc: bool = True) -> None:
         self.leader_pc, self.follower_pc = leader_pc, follower_pc
         self.leader_acc = np.zeros((batch, len(LEADER_REDUCTIONS)))
@@ -275,13 +273,13 @@ class Accumulator:
         self.n_f = 0
 
     def leader(self, v: dict[str, np.ndarray]) -> None:
-        """Reduce a chunk of leader ticks."""
+        """Reduce a chunk of leader ticks (``margin``, ``f0``)."""
         if len(v["f0"]) == 0:
             return
         _reduce_leader(v["margin"], v["f0"], self.leader_pc, self.leader_acc)
 
     def follower(self, v: dict[str, np.ndarray]) -> None:
-        """Reduce a chunk of follower ticks."""
+        """Reduce a chunk of follower ticks (``margin``, ``v3``, ``x2``, ``x3``, ``tracking_error``)."""
         m = len(v["x3"])
         if m == 0:
             return

@@ -68,7 +68,7 @@ from teleop.node import (
     leader_tick,
 )
 from teleop.stabilizers import F2L, L2F
-from teleop.stabilizers.base import kernel, maximum
+from teleop.stabilizers.base import kernel
 
 __all__ = ["FOLLOWER_SERIES", "LEADER_SERIES", "METRIC_RECORD", "Schedule", "SimResult", "replay", "simulate"]
 
@@ -323,11 +323,10 @@ def _events(
                     robot[b, 0, d], robot[b, 1, d], robot[b, 2, d], robot[b, 3, d] = x, v, vp, anchor
                     row_f[b, R_XR, d] = x
                     row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
-                    v3 = row_f[b, R_V3, d]
-                    lo_f, hv, hx, drift = fold_follower(lo_f, hv, hx, drift, row_f[b, R_MARGIN_F, d], v3,
-                                                        row_f[b, R_X2, d], row_f[b, R_X3, d], pc_f)  # fmt: skip
+                    lo_f, hv, hx, drift, last = fold_follower(lo_f, hv, hx, drift, last, row_f[b, R_MARGIN_F, d],
+                                                              row_f[b, R_V3, d], row_f[b, R_X2, d], row_f[b, R_X3, d],
+                                                              d == 0, pc_f)  # fmt: skip
                     abs_err[b, d, k_f] = abs(row_f[b, R_TERR, d])
-                    last = abs(v3) if d == 0 else maximum(last, abs(v3))
                 c = k_f - k_f0
                 _record(row_f, b, to_chunk_f, chunk_f, c, to_kept_f, kept_f, k_f)
                 k_f += 1
@@ -522,10 +521,10 @@ def _run(
         k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
         rec_l.flush(k_l, det_l, sel)
         rec_f.flush(k_f, det_f, sel)
-        acc.n_f = k_f
         e0 = e1
         if progress is not None:
             progress(e0)
+    acc.n_f = k_f  # the loop folded every follower tick
     return SimResult(
         leader_t=tl_ns * 1e-9,
         follower_t=tf_ns * 1e-9,
