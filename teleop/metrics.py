@@ -32,50 +32,84 @@ METRICS = (
 
 
 @kernel
-def _doubled_ranks(bits: np.ndarray, out: np.ndarray, work: np.ndarray, work2: np.ndarray, count: np.ndarray) -> None:
-    """Twice the average ranks (1-based, ties averaged) of a 1-D float32 row into ``out``
-    (int64); ``bits`` is the row's bit pattern (uint32, ``−0`` already made ``+0``).
-
-    Each value becomes an order-preserving uint32 key packed above its index in a
-    uint64, sorted by a stable radix sort on the key (three passes of 11, 11 and 10
-    bits, histograms counted in one pass); doubling keeps tied averages integral.
-    ``work*`` (``len(bits)`` uint64) and ``count`` (``(3, 2048)`` int64) are scratch.
-    """
-    n = bits.shape[0]
+def _pack(bits: np.ndarray, pos: np.ndarray, m: int, work: np.ndarray, count: np.ndarray) -> None:
+    """Pack ``m`` values ``bits[pos[j]]`` (or ``bits[j]`` when ``pos`` is empty) as
+    ``key << 32 | index`` into ``work`` (uint64), the key an order-preserving uint32 of
+    the float32 bit pattern, and count the three radix digits (11, 11, 10 bits) of
+    every key into ``count`` (``(3, 2048)`` int64, zeroed here)."""
     count[:] = 0
-    for i in range(n):
+    whole = pos.shape[0] == 0
+    for j in range(m):
+        i = j if whole else pos[j]
         u = bits[i]
         k = ~u if u >> np.uint32(31) else u | np.uint32(0x80000000)
-        work[i] = (np.uint64(k) << np.uint64(32)) | np.uint64(i)
+        work[j] = (np.uint64(k) << np.uint64(32)) | np.uint64(i)
         count[0, k & np.uint32(0x7FF)] += 1
         count[1, (k >> np.uint32(11)) & np.uint32(0x7FF)] += 1
         count[2, k >> np.uint32(22)] += 1
+
+
+@kernel
+def _radix(work: np.ndarray, out: np.ndarray, m: int, count: np.ndarray) -> None:
+    """Sort the first ``m`` packed values of ``work`` (:func:`_pack`, which counted
+    their digits into ``count``) into ``out`` by a stable LSD radix sort on the key:
+    three passes, ``work`` reused as scratch; equal keys keep index order, so ``out`` is
+    sorted as uint64."""
     for p in range(3):
         total = 0
         for j in range(2048):
             c = count[p, j]
             count[p, j] = total
             total += c
-    src, dst = work, work2
+    src, dst = work, out
     for p in range(3):
         sh = np.uint64(32 + 11 * p)
-        for i in range(n):
+        for i in range(m):
             w = src[i]
             j = (w >> sh) & np.uint64(0x7FF)
             q = count[p, j]
             count[p, j] = q + 1
             dst[q] = w
-        src, dst = dst, src
+        src, dst = dst, src  # three passes: work → out → work → out
+
+
+@kernel
+def _tie_ranks(srt: np.ndarray, out: np.ndarray) -> None:
+    """Twice the average ranks (1-based, ties averaged) from the sorted packed values
+    ``srt`` into ``out`` (int64, by index); doubling keeps tied averages integral."""
+    n = srt.shape[0]
     s = 0
     while s < n:  # tie group at sorted positions s..s+m−1 (0-based): doubled rank 2s + m + 1
-        key = src[s] >> np.uint64(32)
+        key = srt[s] >> np.uint64(32)
         e = s + 1
-        while e < n and src[e] >> np.uint64(32) == key:
+        while e < n and srt[e] >> np.uint64(32) == key:
             e += 1
         r = 2 * s + (e - s) + 1
         for i in range(s, e):
-            out[src[i] & np.uint64(0xFFFFFFFF)] = r
+            out[srt[i] & np.uint64(0xFFFFFFFF)] = r
         s = e
+
+
+@kernel
+def _merge_changed(sa: np.ndarray, changed: np.ndarray, sc: np.ndarray, m: int, out: np.ndarray) -> None:
+    """``out``: the sorted packed values of a row that equals the row sorted in ``sa``
+    but at the ``m`` indices flagged in ``changed``, whose own packed values are sorted
+    in ``sc[:m]`` (one merge: the unchanged values keep their order)."""
+    j = o = 0
+    for i in range(sa.shape[0]):
+        w = sa[i]
+        if changed[w & np.uint64(0xFFFFFFFF)]:
+            continue
+        while j < m and sc[j] < w:
+            out[o] = sc[j]
+            o += 1
+            j += 1
+        out[o] = w
+        o += 1
+    while j < m:
+        out[o] = sc[j]
+        o += 1
+        j += 1
 
 
 @kernel
@@ -93,20 +127,47 @@ def _rounded_float32(col: np.ndarray, f32: np.ndarray) -> bool:
 
 @kernel
 def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndarray, fb: np.ndarray, ra: np.ndarray,
-                      rb: np.ndarray, w1: np.ndarray, w2: np.ndarray, count: np.ndarray) -> None:  # fmt: skip
+                      rb: np.ndarray, w1: np.ndarray, w2: np.ndarray, w3: np.ndarray, changed: np.ndarray,
+                      pos: np.ndarray, count: np.ndarray) -> None:  # fmt: skip
     """Spearman coefficient of each column pair ``a[:, c]``, ``b[:, c]`` (``(n, m)``,
     any float type and layout) into ``out[c]``: the Pearson correlation of the doubled
-    ranks of the float32-rounded values (:func:`_doubled_ranks`), whose sums are exact
+    ranks (:func:`_tie_ranks`) of the float32-rounded values, whose sums are exact
     integers (their mean is ``n + 1``); NaN for a constant column or one holding NaN.
-    The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32)."""
+
+    Where ``b`` equals ``a`` but at an eighth of the ticks or fewer (a stabilizer that
+    seldom acts: ``v3 = v2``, ``f0 = f1`` elsewhere), ``b``'s sorted order is ``a``'s
+    merged with its changed values sorted alone; the ranks are the same as a full sort
+    gives. The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32;
+    ``changed``: bool; ``pos``: int64; ``w*``: uint64; ``ra``, ``rb``: int64).
+    """
     n = a.shape[0]
     ba, bb = fa.view(np.uint32), fb.view(np.uint32)
+    whole = pos[:0]
     for c in range(a.shape[1]):
         if not (_rounded_float32(a[:, c], fa) and _rounded_float32(b[:, c], fb)):
             out[c] = math.nan
             continue
-        _doubled_ranks(ba, ra, w1, w2, count)
-        _doubled_ranks(bb, rb, w1, w2, count)
+        _pack(ba, whole, n, w1, count)
+        _radix(w1, w2, n, count)
+        _tie_ranks(w2, ra)
+        m = 0
+        for i in range(n):  # the ticks where b differs from a, in order
+            d = ba[i] != bb[i]
+            changed[i] = d
+            pos[m] = i
+            m += d
+        if m == 0:
+            for i in range(n):
+                rb[i] = ra[i]
+        elif 8 * m <= n:  # the merge beats a full sort up to ~15 % changed (docs/benchmarks.md)
+            _pack(bb, pos, m, w1, count)
+            _radix(w1, w3, m, count)
+            _merge_changed(w2, changed, w3, m, w1)
+            _tie_ranks(w1, rb)
+        else:
+            _pack(bb, whole, n, w1, count)
+            _radix(w1, w3, n, count)
+            _tie_ranks(w3, rb)
         num = saa = sbb = 0
         for i in range(n):
             x = ra[i] - (n + 1)
@@ -131,8 +192,9 @@ def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a2, b2 = a.reshape(n, -1), b.reshape(n, -1)
     out = np.full(a2.shape[1], np.nan)
     if n:
+        u64 = [np.empty(n, np.uint64) for _ in range(3)]
         scratch = (np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.int64), np.empty(n, np.int64),
-                   np.empty(n, np.uint64), np.empty(n, np.uint64), np.empty((3, 2048), np.int64))  # fmt: skip
+                   *u64, np.empty(n, np.bool_), np.empty(n, np.int64), np.empty((3, 2048), np.int64))  # fmt: skip
         _spearman_columns(a2, b2, out, *scratch)
     return out.reshape(shape)
 

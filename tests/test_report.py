@@ -110,17 +110,21 @@ def test_holm_matches_its_definition_and_keeps_untested_entries() -> None:
     assert [out[k] for k in order] == sorted(out[k] for k in order)  # monotone in the raw p
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
     st.integers(2, 300),
     st.integers(1, 9),
     st.integers(0, 2**32 - 1),
     st.sampled_from([0, 2, 5]),
+    st.sampled_from([0.0, 0.01, 0.1, 0.13, 1.0]),
 )
-def test_spearman_equals_scipy_with_ties_signed_zeros_nan_and_constants(n: int, cols: int, seed: int, dec: int) -> None:
+def test_spearman_equals_scipy_with_ties_signed_zeros_nan_and_constants(
+    n: int, cols: int, seed: int, dec: int, changed: float
+) -> None:
     rng = np.random.default_rng(seed)
     a = np.round(rng.normal(size=(n, cols)), dec).astype(np.float32)  # dec = 0: heavy ties
     b = np.round(a + rng.normal(scale=0.5, size=(n, cols)), dec).astype(np.float32)
+    b = np.where(rng.random((n, cols)) < changed, b, a)  # b equals a but at a fraction of the values
     a[: n // 3, 0] = -0.0
     b[:, -1] = 2.5  # constant column
     if cols > 2:
