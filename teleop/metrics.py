@@ -137,7 +137,9 @@ def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndar
     Where ``b`` equals ``a`` but at an eighth of the ticks or fewer (a stabilizer that
     seldom acts: ``v3 = v2``, ``f0 = f1`` elsewhere), ``b``'s sorted order is ``a``'s
     merged with its changed values sorted alone; the ranks are the same as a full sort
-    gives. The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32;
+    gives. Where ``b`` equals ``a`` everywhere, the coefficient is 1 (NaN if constant)
+    without ranking: the formula gives ``saa / sqrt(saa · saa)``, exactly 1 in binary
+    floating point. The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32;
     ``changed``: bool; ``pos``: int64; ``w*``: uint64; ``ra``, ``rb``: int64).
     """
     n = a.shape[0]
@@ -147,19 +149,21 @@ def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndar
         if not (_rounded_float32(a[:, c], fa) and _rounded_float32(b[:, c], fb)):
             out[c] = math.nan
             continue
-        _pack(ba, whole, n, w1, count)
-        _radix(w1, w2, n, count)
-        _tie_ranks(w2, ra)
         m = 0
+        constant = True
         for i in range(n):  # the ticks where b differs from a, in order
             d = ba[i] != bb[i]
             changed[i] = d
             pos[m] = i
             m += d
-        if m == 0:
-            for i in range(n):
-                rb[i] = ra[i]
-        elif 8 * m <= n:  # the merge beats a full sort up to ~15 % changed (docs/benchmarks.md)
+            constant &= ba[i] == ba[0]
+        if m == 0:  # equal ranks: num = saa = sbb, and sqrt(saa · saa) is saa exactly (binary floats)
+            out[c] = math.nan if constant else 1.0
+            continue
+        _pack(ba, whole, n, w1, count)
+        _radix(w1, w2, n, count)
+        _tie_ranks(w2, ra)
+        if 8 * m <= n:  # the merge beats a full sort up to ~15 % changed (docs/benchmarks.md)
             _pack(bb, pos, m, w1, count)
             _radix(w1, w3, m, count)
             _merge_changed(w2, changed, w3, m, w1)
@@ -203,25 +207,88 @@ def _clean(x: float) -> float | None:
     return None if not math.isfinite(x) else float(x)
 
 
+@kernel
+def _valid(row: np.ndarray, out: np.ndarray) -> int:
+    """Copy the non-NaN values of ``row`` into ``out`` in order; their count."""
+    m = 0
+    for x in row:
+        out[m] = x
+        m += x == x
+    return m
+
+
+@kernel
+def _select(v: np.ndarray, k: int) -> float:
+    """The ``k``-th smallest value (0-based) of ``v`` (no NaN), which is partly reordered
+    in place (quickselect, Hoare partition about the median of three)."""
+    lo, hi = 0, v.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        a, b, c = v[lo], v[mid], v[hi]
+        p = max(min(a, b), min(max(a, b), c))
+        i, j = lo, hi
+        while i <= j:
+            while v[i] < p:
+                i += 1
+            while v[j] > p:
+                j -= 1
+            if i <= j:
+                v[i], v[j] = v[j], v[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return v[k]
+
+
+@kernel
+def _order_pair(v: np.ndarray, k: int) -> tuple[float, float, float]:
+    """The ``k``-th and ``k+1``-th smallest values of ``v`` (no NaN; the last index
+    repeats at the end) and its maximum; ``v`` is reordered."""
+    lo = _select(v, k)
+    n = v.shape[0]
+    hi = lo if k + 1 >= n else v[k + 1]
+    top = lo
+    for i in range(k + 1, n):  # after the selection, everything past k is ≥ v[k]
+        hi = min(hi, v[i])
+        top = max(top, v[i])
+    return lo, hi, top
+
+
 def tracking_stats(abs_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean, 95th percentile and max of the true tracking error per trial, m.
 
+    The mean is numpy's (float64 accumulation) and the percentile numpy's ``linear``
+    method (``np.percentile(v, 95)``), bit for bit, with the order statistics found by a
+    compiled selection.
+
     Args:
         abs_err: ``|e| = |x0,rx − x3|`` per trial, shape ``(batch, n)`` (ticks × axes
-            flattened); NaN where the follower held no packet yet (not counted).
+            flattened), float32; NaN where the follower held no packet yet (not counted).
 
     Returns:
         Three arrays of shape ``(batch,)``; NaN for a trial with no packet at all.
     """
     b = abs_err.shape[0]
     mean, p95, mx = (np.full(b, np.nan) for _ in range(3))
+    scratch = np.empty(abs_err.shape[1], abs_err.dtype)
     for i in range(b):
-        row = abs_err[i]
-        v = row[~np.isnan(row)]
-        if len(v):
+        m = _valid(abs_err[i], scratch)
+        if m:
+            v = scratch[:m]
             mean[i] = float(v.mean(dtype=np.float64))
-            p95[i] = float(np.percentile(v, 95))
-            mx[i] = float(v.max())
+            vi = (m - 1) * 0.95  # numpy's linear method: virtual index, its floor and weight
+            k = math.floor(vi)
+            t = vi - k
+            lo, hi, top = _order_pair(v, k)
+            a, c = v.dtype.type(lo), v.dtype.type(hi)
+            d = c - a
+            p95[i] = float(c - d * v.dtype.type(1 - t) if t >= 0.5 else a + d * v.dtype.type(t))
+            mx[i] = float(top)
     return mean, p95, mx
 
 

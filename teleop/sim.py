@@ -48,12 +48,14 @@ from teleop.node import (
     FOLLOWER_SERIES,
     LEADER_SERIES,
     R_F0,
+    R_F1,
     R_FSTAR,
     R_MARGIN_F,
     R_MARGIN_L,
     R_RXAGE_F,
     R_RXAGE_L,
     R_TERR,
+    R_V2,
     R_V3,
     R_X0,
     R_X2,
@@ -194,6 +196,10 @@ class _Recorder:
       that per-trial analysis (ranking) reads contiguous memory; :meth:`series` gives the
       documented ``(n, batch, dof)`` views. ``to_kept`` pairs each stored series' row
       index with its place in ``kept``.
+    * The pair of series the Spearman coefficient ranks (``ranked``: leader ``f1, f0``,
+      follower ``v2, v3``), when both are stored: ``pair`` (``(batch, 2, dof, n)``),
+      which the event loop writes at fixed rows (a stored value through the index pairs
+      costs ~3 ns, a fixed one under 1 ns); ``has_pair`` says whether it is in use.
     * Series the detail trials need: ``chunk`` (float64, ``(batch, slots, CHUNK, dof)``),
       copied out every :data:`CHUNK` ticks; ``to_chunk`` likewise. (The metric reductions
       are folded in the event loop itself.)
@@ -202,12 +208,17 @@ class _Recorder:
         series: The side's series names, in row order.
         keep: Names stored for every trial.
         need: Names the detail trials need.
+        ranked: The side's ranked pair of series names.
     """
 
     def __init__(self, series: Sequence[str], keep: set[str], need: set[str], n: int, shape: tuple[int, int],
-                 dtype: type) -> None:  # fmt: skip
+                 dtype: type, ranked: tuple[str, str]) -> None:  # fmt: skip
         self.names = [name for name in series if name in need]
-        stored = [name for name in series if name in keep]
+        self.has_pair = set(ranked) <= keep
+        self.ranked = ranked
+        self.pair = np.zeros((shape[0], 2, shape[1], n) if self.has_pair else (1, 2, 1, 1), dtype)
+        self.order = [name for name in series if name in keep]
+        stored = [name for name in self.order if not (self.has_pair and name in ranked)]
         self.to_chunk = np.array([(series.index(m), j) for j, m in enumerate(self.names)], np.int64).reshape(-1, 2)
         self.to_kept = np.array([(series.index(m), j) for j, m in enumerate(stored)], np.int64).reshape(-1, 2)
         self.chunk = np.zeros((shape[0], max(1, len(self.names)), CHUNK, shape[1]))
@@ -217,7 +228,10 @@ class _Recorder:
 
     def series(self) -> dict[str, np.ndarray]:
         """Recorded series as ``(n, batch, dof)`` views."""
-        return {name: self.kept[:, j].transpose(2, 0, 1) for j, name in enumerate(self.stored)}
+        out = {name: self.kept[:, j].transpose(2, 0, 1) for j, name in enumerate(self.stored)}
+        if self.has_pair:
+            out.update({name: self.pair[:, j].transpose(2, 0, 1) for j, name in enumerate(self.ranked)})
+        return {name: out[name] for name in self.order}
 
     def flush(self, upto: int, detail: list[tuple[str, np.ndarray]], sel: np.ndarray) -> None:
         """Copy the detail trials' ticks ``done..upto`` (exclusive) from the chunk."""
@@ -263,8 +277,9 @@ def _events(
     last_l: np.ndarray, last_f: np.ndarray, buf_l: np.ndarray, buf_f: np.ndarray, f_star: np.ndarray,
     which_f: np.ndarray, clock_l: np.ndarray, clock_f: np.ndarray, to_chunk_l: np.ndarray, to_chunk_f: np.ndarray,
     chunk_l: np.ndarray, chunk_f: np.ndarray, to_kept_l: np.ndarray, to_kept_f: np.ndarray, kept_l: np.ndarray,
-    kept_f: np.ndarray, row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float,
-    acc_l: np.ndarray, acc_f: np.ndarray, abs_err: np.ndarray, pc_l: bool, pc_f: bool,
+    kept_f: np.ndarray, pair_l: np.ndarray, pair_f: np.ndarray, has_pair_l: bool, has_pair_f: bool,
+    row_l: np.ndarray, row_f: np.ndarray, f3: np.ndarray, dtl: float, dtf: float, acc_l: np.ndarray,
+    acc_f: np.ndarray, abs_err: np.ndarray, pc_l: bool, pc_f: bool,
 ) -> None:  # fmt: skip
     """The event loop over events ``is_f`` (0: a leader tick, 1: a follower tick), for
     every trial: the nodes' compiled ticks (:mod:`teleop.node`) with the simulated hand
@@ -273,10 +288,12 @@ def _events(
     by ``held_*`` (``(distinct, n)``, index of the sender tick; trial ``b`` reads row
     ``of_*[b]``) and ``fresh_*``, the rows copied to the ``chunk_*`` (``(batch, slots,
     CHUNK, dof)``) and ``kept_*`` (``(batch, stored, dof, n)``) recordings as ``to_*`` (row
-    index, place) pairs say. The metric reductions are folded in as each tick is made
-    (:func:`teleop.metrics.fold_leader`, :func:`~teleop.metrics.fold_follower`) into
-    ``acc_*`` and ``abs_err``, as :class:`teleop.metrics.Accumulator` folds a chunk, with
-    the drift summed per segment."""
+    index, place) pairs say, and the ranked pair (leader ``f1, f0``, follower ``v2, v3``)
+    to ``pair_*`` (``(batch, 2, dof, n)``) where ``has_pair_*``. The metric reductions
+    are folded in as each tick is made (:func:`teleop.metrics.fold_leader`,
+    :func:`~teleop.metrics.fold_follower`) into ``acc_*`` and ``abs_err``, as
+    :class:`teleop.metrics.Accumulator` folds a chunk, with the drift summed per
+    segment."""
     batch, dof = ls.shape[0], ls.shape[2]
     mask_l, mask_f = buf_l.shape[1] - 1, buf_f.shape[1] - 1  # ring lengths are powers of two
     for b in range(batch):  # one trial at a time: its rings and state stay in cache
@@ -303,6 +320,8 @@ def _events(
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
                     row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
                     lo_l, hi_l = fold_leader(lo_l, hi_l, row_l[b, R_MARGIN_L, d], row_l[b, R_F0, d], pc_l)
+                    if has_pair_l:
+                        pair_l[b, 0, d, k_l], pair_l[b, 1, d, k_l] = row_l[b, R_F1, d], row_l[b, R_F0, d]
                 c = k_l - k_l0
                 _record(row_l, b, to_chunk_l, chunk_l, c, to_kept_l, kept_l, k_l)
                 k_l += 1
@@ -327,6 +346,8 @@ def _events(
                                                               row_f[b, R_V3, d], row_f[b, R_X2, d], row_f[b, R_X3, d],
                                                               d == 0, pc_f)  # fmt: skip
                     abs_err[b, d, k_f] = abs(row_f[b, R_TERR, d])
+                    if has_pair_f:
+                        pair_f[b, 0, d, k_f], pair_f[b, 1, d, k_f] = row_f[b, R_V2, d], row_f[b, R_V3, d]
                 c = k_f - k_f0
                 _record(row_f, b, to_chunk_f, chunk_f, c, to_kept_f, kept_f, k_f)
                 k_f += 1
@@ -492,8 +513,8 @@ def _run(
         raise ValueError(f"unknown series {sorted(unknown)}")
     det_l = [(n, np.zeros((n_l, len(sel), dof))) for n in LEADER_SERIES if f"leader.{n}" in det_names]
     det_f = [(n, np.zeros((n_f, len(sel), dof))) for n in FOLLOWER_SERIES if f"follower.{n}" in det_names]
-    rec_l = _Recorder(LEADER_SERIES, keep_l, {n for n, _ in det_l}, n_l, shape, dtype)
-    rec_f = _Recorder(FOLLOWER_SERIES, keep_f, {n for n, _ in det_f}, n_f, shape, dtype)
+    rec_l = _Recorder(LEADER_SERIES, keep_l, {n for n, _ in det_l}, n_l, shape, dtype, ("f1", "f0"))
+    rec_f = _Recorder(FOLLOWER_SERIES, keep_f, {n for n, _ in det_f}, n_f, shape, dtype, ("v2", "v3"))
     acc = Accumulator(batch, dof, n_f, leader.half.has_pc, follower.half.has_pc)
 
     events = np.asarray(is_f, np.int8)
@@ -516,8 +537,9 @@ def _run(
                 float(env.yield_tau), robot, events[e0:e1], k_l, k_f, held_l, fresh_l, in_l.of, held_f, fresh_f,
                 in_f.of, last_l, last_f, buf_l, buf_f, f_unique, which_f, clock_l, clock_f, rec_l.to_chunk,
                 rec_f.to_chunk, rec_l.chunk, rec_f.chunk, rec_l.to_kept, rec_f.to_kept, rec_l.kept, rec_f.kept,
-                row_l, row_f, f3, c0.leader.period, c0.follower.period, acc.leader_acc, acc.follower_acc, acc.abs_err,
-                acc.leader_pc, acc.follower_pc)  # fmt: skip
+                rec_l.pair, rec_f.pair, rec_l.has_pair, rec_f.has_pair, row_l, row_f, f3, c0.leader.period,
+                c0.follower.period, acc.leader_acc, acc.follower_acc, acc.abs_err, acc.leader_pc,
+                acc.follower_pc)  # fmt: skip
         k_l, k_f = int(cum_l[e1 - 1]), int(cum_f[e1 - 1])
         rec_l.flush(k_l, det_l, sel)
         rec_f.flush(k_f, det_f, sel)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from teleop import config, report
-from teleop.metrics import spearman
+from teleop.metrics import spearman, tracking_stats
 from teleop.sim import METRIC_RECORD, simulate
 
 DELAYS = np.linspace(0.0, 0.3, 4)
@@ -135,6 +135,28 @@ def test_spearman_equals_scipy_with_ties_signed_zeros_nan_and_constants(
             assert np.isnan(got[j])
         else:
             assert got[j] == pytest.approx(stats.spearmanr(a[:, j], b[:, j]).statistic, abs=1e-12)
+            if np.array_equal(a[:, j], b[:, j]):
+                assert got[j] == 1.0
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 400), st.integers(0, 2**32 - 1), st.sampled_from(["normal", "ties", "sorted", "nan"]))
+def test_tracking_stats_equal_numpy_bit_for_bit(n: int, seed: int, kind: str) -> None:
+    rng = np.random.default_rng(seed)
+    x = np.abs(rng.normal(size=(3, n))).astype(np.float32)
+    if kind == "ties":
+        x = np.round(x, 1)
+    elif kind == "sorted":
+        x = np.sort(x, axis=1)
+    elif kind == "nan":
+        x[:, : n // 3] = np.nan  # before the first packet
+        x[rng.random(x.shape) < 0.2] = np.nan
+    x[2] = np.nan  # a trial with no packet at all
+    mean, p95, mx = tracking_stats(x.copy())
+    for i in range(3):
+        v = x[i][~np.isnan(x[i])]
+        want = (v.mean(dtype=np.float64), np.percentile(v, 95), v.max()) if len(v) else (np.nan,) * 3
+        assert np.array_equal([mean[i], p95[i], mx[i]], np.array(want, float), equal_nan=True)
 
 
 def test_detail_trials_and_per_trial_forces_equal_their_own_runs() -> None:
