@@ -6,8 +6,9 @@ Measures, on this machine, in one run:
    stabilizers, 16 × 16, 50 s at 1 kHz: 3,584 trials) with ``--workers`` processes,
    in trial-steps per second (trials × leader ticks / grid seconds);
 2. per core: the TBPS² grid of 512 trials (``--lockstep-duration`` s each) in one
-   worker, against the same trials in a plain vectorised numpy lock-step loop of the
-   same equations (:func:`numpy_lockstep`, checked against the simulator on two trials);
+   worker, its kernels loaded (timed apart, part of the start-up in item 3), against
+   the same trials in a plain vectorised numpy lock-step loop of the same equations
+   (:func:`numpy_lockstep`, checked against the simulator on two trials);
 3. the start-up of ``teleop grid`` (a four-trial grid of 10 ms trials, command to exit);
 4. the same shared code one trial at a time (``simulate`` with one configuration);
 5. a plain scalar loop of the same model (TBPS², operator admittance, spring-damper
@@ -197,7 +198,12 @@ def main() -> None:
     ap.add_argument("--lockstep-duration", type=float, default=20.0, help="s per trial of the per-core comparison")
     args = ap.parse_args()
 
-    # Per core: the 512 TBPS² trials of the issue's measurement, grid (1 worker) vs numpy lock-step.
+    # Per core: the 512 TBPS² trials, grid (1 worker) vs numpy lock-step, both in a warm
+    # process. The first kernel call of a process loads the compiled kernels from the cache
+    # (numba's registries and scipy.linalg, which numba imports): timed apart, as start-up.
+    t0 = time.perf_counter()
+    run(GridSpec(stabilizers=("tbps2",), n=2, duration=0.01, showcases=False), workers=1, progress=False)
+    load = time.perf_counter() - t0
     spec = GridSpec(stabilizers=("tbps2",), duration=args.lockstep_duration, showcases=False)
     one = run(spec, workers=1, progress=False)
     cfgs = [t.config for t in one.trials]
@@ -279,7 +285,8 @@ def main() -> None:
     print(f"| `teleop grid` TBPS², 1 worker | {len(cfgs)} × {args.lockstep_duration:g} s | {one.wall_s:.1f} | "
           f"{grid_rate:,.0f} | {grid_rate / lock_rate:.1f}× |")  # fmt: skip
     print()
-    print(f"`teleop grid` start-up: a four-trial grid (10 ms of simulated time each), command to exit: {startup:.2f} s")
+    print(f"`teleop grid` start-up: a four-trial grid (10 ms of simulated time each), command to exit: "
+          f"{startup:.2f} s; the kernels' first load in a process (in both): {load:.2f} s")  # fmt: skip
 
 
 if __name__ == "__main__":
