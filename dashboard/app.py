@@ -315,7 +315,7 @@ class Dashboard:
             self.pause = gui.add_checkbox("Pause", False)
             self.pause.on_update(lambda _: setattr(self, "paused", self.pause.value))
             self.win = gui.add_dropdown("Window (s)", WINDOWS, initial_value="10")
-            self.win.on_update(lambda _: setattr(self, "window", float(self.win.value)))
+            self.win.on_update(lambda _: self.set_window(float(self.win.value)))
             self.axis_dd = gui.add_dropdown("Axis", ("0", "1", "2", "3", "4", "5"), initial_value="0")
             self.axis_dd.on_update(lambda _: setattr(self, "axis", int(self.axis_dd.value)))
             self.scene_cb = gui.add_checkbox("3D view", True)
@@ -356,8 +356,23 @@ class Dashboard:
         if title in MIN_SPAN:  # see span_series
             ser.append(up.Series(label=" ", stroke="rgba(0,0,0,0)", width=0))
         empty = tuple(np.zeros(1) for _ in ser)
-        return self.server.gui.add_uplot(empty, tuple(ser), title=title, scales={"x": up.Scale(time=False)},
+        return self.server.gui.add_uplot(empty, tuple(ser), title=title, scales=self._x_scale(),
                                          legend=up.Legend(live=False), height=PLOT_HEIGHT)  # fmt: skip
+
+    def _x_scale(self) -> dict[str, up.Scale]:
+        """The plots' x axis: seconds before now, ``[−window, 0]`` fixed. (An x range that
+        follows the data is kept by the page relative to the data's extent, and a plot
+        that updates while its tab is hidden has no extent: its range drifts off the data
+        and the lines stay blank after the tab is shown again.)"""
+        return {"x": up.Scale(time=False, auto=False, range=(-self.window, 0.0))}
+
+    def set_window(self, seconds: float) -> None:
+        """Show the last ``seconds`` of telemetry in every plot."""
+        self.window = seconds
+        scales = self._x_scale()
+        with self.server.atomic():
+            for plot in self.plots.values():
+                plot.scales = scales
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         public = self.token is not None

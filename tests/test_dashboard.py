@@ -221,6 +221,41 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
     poll(span, 60, "the tracking plot drawn over at least its minimum span")
 
 
+def x_views(page: Any) -> list[dict[str, Any]]:
+    """Per visible plot: its x scale (``min``, ``max``, s) and its data's x extent (``lo``, ``hi``)."""
+    return page.evaluate(
+        f"""() => ({UPLOTS})().filter(c => c.root.offsetParent !== null && c.data[0].length > 1).map(c => ({{
+            title: c.root.textContent.slice(0, 30), min: c.scales.x.min, max: c.scales.x.max,
+            lo: c.data[0][0], hi: c.data[0][c.data[0].length - 1]}}))"""
+    )
+
+
+def test_plots_show_the_window_after_tab_switches_and_a_window_change(session: Session, browser: Any) -> None:
+    """A plot updated while its tab was hidden shows the last ``window`` seconds as soon as
+    its tab is shown again (its x scale is ``[−window, 0]``, over its data), and the
+    window dropdown changes every plot's range."""
+    from dashboard.app import TABS
+
+    page = open_page(browser, session.dashboard())
+    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
+
+    def on_window(window: float, n_plots: int) -> list[dict[str, Any]] | None:
+        views = x_views(page)
+        ok = len(views) == n_plots and all(
+            abs(v["min"] + window) < 1e-9 and abs(v["max"]) < 1e-9 and v["lo"] < v["max"] and v["hi"] > v["min"]
+            for v in views
+        )
+        return views if ok else None
+
+    for tab in [*TABS, *TABS]:  # every tab shown twice, each time after the others updated hidden
+        show_tab(page, tab)
+        poll(lambda t=tab: on_window(10.0, len(TABS[t])), 10, f"{tab}: every plot on [-10 s, 0] over its data")
+    field(page, "Window (s)").click(force=True)
+    page.get_by_role("option", name="30", exact=True).click(force=True)
+    last = list(TABS)[-1]
+    poll(lambda: on_window(30.0, len(TABS[last])), 30, "every plot on [-30 s, 0] after the window change")
+
+
 def visible_box(page: Any, title: str) -> dict[str, float] | None:
     """The on-screen box of the plot titled ``title`` (px), if it is drawn and visible."""
     return page.evaluate(
