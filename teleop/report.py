@@ -34,7 +34,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import special
+
+
+@functools.cache
+def _stats() -> Any:
+    """``scipy.stats``, imported at its first use: ~0.4 s, which a grid of one
+    stabilizer (nothing to compare) does not wait for."""
+    from scipy import stats
+
+    return stats
 
 #: Metrics the report tabulates and tests: name → (label, unit, higher is better).
 REPORT_METRICS = {
@@ -119,7 +128,7 @@ def _ks_fitted(x: np.ndarray) -> np.ndarray:
     sample standard deviation, ddof = 1, as Lilliefors and ``scipy.stats.goodness_of_fit``)."""
     n = x.shape[-1]
     z = np.sort((x - x.mean(axis=-1, keepdims=True)) / x.std(axis=-1, ddof=1, keepdims=True), axis=-1)
-    cdf = stats.norm.cdf(z)
+    cdf = special.ndtr(z)  # the standard normal CDF (what scipy.stats.norm.cdf evaluates)
     i = np.arange(1, n + 1)
     return np.maximum((i / n - cdf).max(axis=-1), (cdf - (i - 1) / n).max(axis=-1))
 
@@ -182,7 +191,7 @@ def wilcoxon_p(a: np.ndarray, b: np.ndarray, alternative: str = "two-sided") -> 
         return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = stats.wilcoxon(x, y, alternative=alternative)
+        r = _stats().wilcoxon(x, y, alternative=alternative)
     return float(r.pvalue), int(x.size)
 
 
@@ -294,8 +303,8 @@ def claims(t: Table) -> list[Claim]:
             d = t.get(res, o, "drift_mean_m")
             assert d is not None
             by_delay = np.nanmean(d, axis=1)
-            lin = stats.linregress(t.delays, by_delay)
-            rho = stats.spearmanr(t.delays, by_delay).statistic
+            lin = _stats().linregress(t.delays, by_delay)
+            rho = _stats().spearmanr(t.delays, by_delay).statistic
             parts.append(
                 (
                     bool(lin.slope > 0 and lin.rvalue**2 > 0.8),
