@@ -45,6 +45,7 @@ def _stats() -> Any:
 
     return stats
 
+
 #: Metrics the report tabulates and tests: name → (label, unit, higher is better).
 REPORT_METRICS = {
     "drift_mean_m": ("drift mean ∣x2 − x3∣", "m", False),
