@@ -7,14 +7,18 @@ Two processes on loopback, as the live pair's traffic, doing nothing else:
   replies, as the leader does;
 * ``echo``: subscribes and publishes one reply per message, as the follower does.
 
-Each prints its CPU (user + system, % of a core) over the window; the driver runs both
+* with ``--relay``, a third process between them as the netem proxy is: it subscribes
+  to both directions and republishes every message (``.../tx`` → ``.../rx``), with no
+  delay.
+
+Each prints its CPU (user + system, % of a core) over the window; the driver runs them
 and prints a Markdown row. The variants: ``default`` (peer, TCP), ``express``
 (publishers skip batching), ``noqos`` (``transport/unicast/qos/enabled: false``),
 ``udp``, and ``direct`` (express, with the subscriber callbacks run on zenoh's receiving
 thread, ``zenoh.handlers.Callback(f, indirect=False)``, instead of handed to a Python
 thread of their own).
 
-    python bench/zenoh_floor.py [--seconds 10] [--variant default]
+    python bench/zenoh_floor.py [--seconds 10] [--variant default] [--relay]
 """
 
 from __future__ import annotations
@@ -34,12 +38,12 @@ PAYLOAD = bytes(120)
 ENDPOINT = "127.0.0.1:7996"
 
 
-def _config(role: str, variant: str) -> zenoh.Config:
+def _config(role: str, variant: str, listener: str) -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     ep = f"{'udp' if variant == 'udp' else 'tcp'}/{ENDPOINT}"
-    conf.insert_json5("listen/endpoints" if role == "echo" else "connect/endpoints", json.dumps([ep]))
+    conf.insert_json5("listen/endpoints" if role == listener else "connect/endpoints", json.dumps([ep]))
     if variant == "noqos":
         conf.insert_json5("transport/unicast/qos/enabled", "false")
     return conf
@@ -50,37 +54,55 @@ def _cpu() -> float:
     return t.user + t.system
 
 
-def role_main(role: str, variant: str, seconds: float) -> None:
+def role_main(role: str, variant: str, seconds: float, relay: bool) -> None:
     """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
     express = variant in ("express", "direct")
+    tx, rx = ("/tx", "/rx") if relay else ("", "")
 
     def handler(f: Callable[[zenoh.Sample], None]) -> Any:
         return zenoh.handlers.Callback(f, indirect=False) if variant == "direct" else f
 
     got = [0]
-    with zenoh.open(_config(role, variant)) as session:
-        if role == "echo":
-            pub = session.declare_publisher("floor/f2l", express=express)
+    with zenoh.open(_config(role, variant, "relay" if relay else "echo")) as session:
+        if role == "relay":
+            pubs = {d: session.declare_publisher(f"floor/{d}/rx", express=express) for d in ("l2f", "f2l")}
+
+            def forward(d: str) -> Callable[[zenoh.Sample], None]:
+                def cb(sample: zenoh.Sample) -> None:
+                    got[0] += 1
+                    pubs[d].put(sample.payload.to_bytes())
+
+                return cb
+
+            subs = [session.declare_subscriber(f"floor/{d}/tx", handler(forward(d))) for d in ("l2f", "f2l")]
+            time.sleep(2.0)  # the others connect and start
+            c0, t0 = _cpu(), time.monotonic()
+            time.sleep(seconds)
+            print(f"relay {100 * (_cpu() - c0) / (time.monotonic() - t0):.1f} {got[0]}", flush=True)
+            for sub in subs:
+                sub.undeclare()
+        elif role == "echo":
+            pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
 
             def reply(sample: zenoh.Sample) -> None:
                 sample.payload.to_bytes()
                 got[0] += 1
                 pub.put(PAYLOAD)
 
-            sub = session.declare_subscriber("floor/l2f", handler(reply))
+            sub = session.declare_subscriber(f"floor/l2f{rx}", handler(reply))
             time.sleep(1.5)  # the publisher connects and starts
             c0, t0 = _cpu(), time.monotonic()
             time.sleep(seconds)
             print(f"echo {100 * (_cpu() - c0) / (time.monotonic() - t0):.1f} {got[0]}", flush=True)
             sub.undeclare()  # no reply after the session closes
         else:
-            pub = session.declare_publisher("floor/l2f", express=express)
+            pub = session.declare_publisher(f"floor/l2f{tx}", express=express)
 
             def count(sample: zenoh.Sample) -> None:
                 sample.payload.to_bytes()
                 got[0] += 1
 
-            session.declare_subscriber("floor/f2l", handler(count))
+            session.declare_subscriber(f"floor/f2l{rx}", handler(count))
             time.sleep(1.0)
             c0 = _cpu()
             t0 = due = time.monotonic()
@@ -98,21 +120,32 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct"), default="express")
-    ap.add_argument("--role", choices=("pub", "echo"), help=argparse.SUPPRESS)
+    ap.add_argument("--relay", action="store_true", help="a proxy-like relay process between the two")
+    ap.add_argument("--role", choices=("pub", "echo", "relay"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role:
-        role_main(args.role, args.variant, args.seconds)
+        role_main(args.role, args.variant, args.seconds, args.relay)
         return
-    cmd = [sys.executable, __file__, "--seconds", str(args.seconds), "--variant", args.variant, "--role"]
+    cmd = [sys.executable, __file__, "--seconds", str(args.seconds), "--variant", args.variant,
+           *(["--relay"] if args.relay else []), "--role"]  # fmt: skip
+    relay = subprocess.Popen([*cmd, "relay"], stdout=subprocess.PIPE, text=True) if args.relay else None
+    time.sleep(0.7 if relay is not None else 0.0)
     echo = subprocess.Popen([*cmd, "echo"], stdout=subprocess.PIPE, text=True)
     time.sleep(0.7)
     pub = subprocess.run([*cmd, "pub"], stdout=subprocess.PIPE, text=True, check=True)
     out_echo, _ = echo.communicate(timeout=args.seconds + 30)
     _, cpu_pub, replies = pub.stdout.split()
     _, cpu_echo, msgs = out_echo.split()
-    print("| variant | publisher + subscriber (leader-like), % of a core | echo (follower-like) | messages |")
-    print("|---|---:|---:|---:|")
-    print(f"| {args.variant} | {cpu_pub} | {cpu_echo} | {msgs} received, {replies} replies |")
+    cpu_relay = "—"
+    if relay is not None:
+        out_relay, _ = relay.communicate(timeout=args.seconds + 30)
+        _, cpu_relay, forwarded = out_relay.split()
+        cpu_relay = f"{cpu_relay} ({forwarded} forwarded)"
+    print("| variant | publisher + subscriber (leader-like), % of a core | echo (follower-like) | relay "
+          "(proxy-like) | messages |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|")
+    print(f"| {args.variant}{' via a relay' if relay else ''} | {cpu_pub} | {cpu_echo} | {cpu_relay} | "
+          f"{msgs} received, {replies} replies |")  # fmt: skip
 
 
 if __name__ == "__main__":
