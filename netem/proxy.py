@@ -46,10 +46,15 @@ class DirectionStats:
     applied: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     residual: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
 
-    def summary(self, queue: int, configured: float) -> dict[str, Any]:
-        def q(a: deque[float], p: float) -> float | None:
-            return float(np.percentile(np.fromiter(a, float), p)) if a else None
+    def copy(self) -> DirectionStats:
+        """A copy to summarise outside the proxy's lock (the deques copied, ~10 µs)."""
+        return DirectionStats(self.received, self.sent, self.dropped, self.duplicated, self.applied.copy(),
+                              self.residual.copy())  # fmt: skip
 
+    def summary(self, queue: int, configured: float) -> dict[str, Any]:
+        applied = np.fromiter(self.applied, float)
+        residual = np.fromiter(self.residual, float)
+        p50, p99 = np.percentile(residual, [50, 99]) if len(residual) else (None, None)
         return {
             "received": self.received,
             "sent": self.sent,
@@ -58,10 +63,10 @@ class DirectionStats:
             "loss_rate": self.dropped / self.received if self.received else 0.0,
             "queue": queue,
             "configured_delay_s": configured,
-            "applied_delay_mean_s": float(np.mean(self.applied)) if self.applied else None,
-            "applied_delay_last_s": self.applied[-1] if self.applied else None,
-            "residual_p50_s": q(self.residual, 50),
-            "residual_p99_s": q(self.residual, 99),
+            "applied_delay_mean_s": float(applied.mean()) if len(applied) else None,
+            "applied_delay_last_s": float(applied[-1]) if len(applied) else None,
+            "residual_p50_s": None if p50 is None else float(p50),
+            "residual_p99_s": None if p99 is None else float(p99),
         }
 
 
@@ -228,21 +233,27 @@ class Proxy:
             return new
 
     def snapshot(self) -> dict[str, Any]:
-        """Current settings and statistics (JSON-serialisable)."""
+        """Current settings and statistics (JSON-serialisable).
+
+        Only copies are taken under the lock the data path shares (tens of µs); the
+        percentiles and the settings' dictionary are computed after it is released, so a
+        snapshot never holds back a release."""
         with self.cond:
             rel = self.clock() - self.start
-            queued = {d: sum(1 for e in self.heap if e[2] == d) for d in DIRECTIONS}
-            return {
-                "settings": cfgmod.to_dict(self.settings),
-                "t": rel,
-                "refused": self.refused,
-                "stats": {
-                    d: self.stats[d].summary(
-                        queued[d], float(getattr(self.settings, d).delay.nominal(np.array([rel]))[0])
-                    )
-                    for d in DIRECTIONS
-                },
-            }
+            queued = {d: 0 for d in DIRECTIONS}
+            for e in self.heap:
+                queued[e[2]] += 1
+            settings, refused = self.settings, self.refused
+            stats = {d: self.stats[d].copy() for d in DIRECTIONS}
+        return {
+            "settings": cfgmod.to_dict(settings),
+            "t": rel,
+            "refused": refused,
+            "stats": {
+                d: stats[d].summary(queued[d], float(getattr(settings, d).delay.nominal(np.array([rel]))[0]))
+                for d in DIRECTIONS
+            },
+        }
 
     def _on_query(self, query: zenoh.Query) -> None:
         with query:

@@ -11,6 +11,7 @@ from scipy import optimize, stats
 from netem import scenario
 from netem import settings as st
 from netem.engine import Impairer
+from netem.proxy import DirectionStats
 from teleop.channel import DelayParams, JitterParams, LinkParams, LossParams
 from teleop.config import ConfigError
 
@@ -236,3 +237,21 @@ def test_scenario_timeline_validates_and_expands_ramps() -> None:
     ):
         with pytest.raises(ConfigError, match=msg):
             scenario.compile_timeline(bad, base)
+
+
+def test_statistics_are_summarised_from_a_copy_taken_at_once() -> None:
+    """The proxy summarises a copy of a direction's statistics outside its lock: the
+    copy's summary is the statistics' at the time of the copy, whatever comes after."""
+    s = DirectionStats(received=10, sent=8, dropped=2)
+    s.applied.extend([0.1, 0.2, 0.3])
+    s.residual.extend(np.linspace(0.0, 1e-3, 101))
+    snap = s.copy()
+    s.applied.append(9.0)
+    s.residual.append(9.0)
+    s.sent += 1
+    got = snap.summary(queue=3, configured=0.1)
+    assert got["sent"] == 8 and got["loss_rate"] == 0.2 and got["queue"] == 3
+    assert got["applied_delay_mean_s"] == pytest.approx(0.2) and got["applied_delay_last_s"] == 0.3
+    assert got["residual_p50_s"] == pytest.approx(5e-4) and got["residual_p99_s"] == pytest.approx(9.9e-4)
+    empty = DirectionStats().summary(queue=0, configured=0.0)
+    assert empty["residual_p99_s"] is None and empty["applied_delay_mean_s"] is None
