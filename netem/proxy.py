@@ -32,7 +32,7 @@ from teleop import config as cfgmod
 from teleop.auth import Authenticator, AuthError, ReplayGuard, open_request
 from teleop.config import ConfigError
 from teleop.link import Keys
-from teleop.realtime import request_realtime
+from teleop.realtime import ThreadRaiser, request_realtime
 
 
 @dataclass
@@ -81,7 +81,10 @@ class Proxy:
         clock: Monotonic clock, s.
         auth: Checks the tags of control requests.
         rt_priority: ``SCHED_FIFO`` priority asked for the release thread (0: none; if the
-            OS refuses, ``rt_refused`` says why and it runs normally).
+            OS refuses, ``rt_refused`` says why and it runs normally). Once granted, the
+            threads that run the proxy's callbacks get it too (:class:`ThreadRaiser`):
+            they take the lock and the GIL the release thread needs, and one preempted by
+            an ordinary process while holding them would hold back every release.
     """
 
     def __init__(
@@ -100,6 +103,7 @@ class Proxy:
         self.refused = 0  # requests refused for a bad tag, a stale time or a replay
         self.rt_priority = rt_priority  # SCHED_FIFO priority of the release thread (0: normal scheduling)
         self.rt_refused: str | None = None
+        self.raiser = ThreadRaiser()  # the threads sharing the lock and GIL with the release thread
         self.keys = keys
         self.clock = clock
         self.start = clock()
@@ -144,6 +148,7 @@ class Proxy:
         eng, stats = self.engines[direction], self.stats[direction]
 
         def cb(sample: zenoh.Sample) -> None:
+            self.raiser()
             now = self.clock()
             data = sample.payload.to_bytes()
             with self.cond:
@@ -183,6 +188,8 @@ class Proxy:
         """
         if self.rt_priority:
             self.rt_refused = request_realtime(self.rt_priority)
+            if self.rt_refused is None:
+                self.raiser.enable(self.rt_priority)
         while True:
             with self.cond:
                 while self.running:
@@ -256,6 +263,7 @@ class Proxy:
         }
 
     def _on_query(self, query: zenoh.Query) -> None:
+        self.raiser()
         with query:
             try:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
@@ -272,6 +280,7 @@ class Proxy:
                 query.reply_err(json.dumps({"error": str(e)}).encode())
 
     def publish_telemetry(self) -> None:
+        self.raiser()
         snap = self.snapshot()
         msg = {"v": 1, "role": "netem", "session": self.keys.session, "netem": snap}
         self.tel.put(self.auth.seal("telemetry", msgpack.packb(msg)))
