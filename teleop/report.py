@@ -34,17 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import special
-
-
-@functools.cache
-def _stats() -> Any:
-    """``scipy.stats``, imported at its first use: ~0.4 s, which a grid of one
-    stabilizer (nothing to compare) does not wait for."""
-    from scipy import stats
-
-    return stats
-
+from scipy import special  # scipy.stats (~0.4 s to import) is imported where it is used, after a grid
 
 #: Metrics the report tabulates and tests: name → (label, unit, higher is better).
 REPORT_METRICS = {
@@ -190,9 +180,11 @@ def wilcoxon_p(a: np.ndarray, b: np.ndarray, alternative: str = "two-sided") -> 
     x, y = x[ok], y[ok]
     if x.size == 0 or not np.any(x != y):
         return None
+    from scipy import stats
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = _stats().wilcoxon(x, y, alternative=alternative)
+        r = stats.wilcoxon(x, y, alternative=alternative)
     return float(r.pvalue), int(x.size)
 
 
@@ -274,6 +266,8 @@ def _p(test: tuple[float | None, float | None]) -> str:
 def claims(t: Table) -> list[Claim]:
     """Evaluate the paper's five claims on ``t`` (thresholds in the evidence text); the
     Wilcoxon tests are one family, judged on their Holm-adjusted p (:func:`claim_tests`)."""
+    from scipy import stats
+
     out: list[Claim] = []
     res = "resistive"
     tests = claim_tests(t)
@@ -304,8 +298,8 @@ def claims(t: Table) -> list[Claim]:
             d = t.get(res, o, "drift_mean_m")
             assert d is not None
             by_delay = np.nanmean(d, axis=1)
-            lin = _stats().linregress(t.delays, by_delay)
-            rho = _stats().spearmanr(t.delays, by_delay).statistic
+            lin = stats.linregress(t.delays, by_delay)
+            rho = stats.spearmanr(t.delays, by_delay).statistic
             parts.append(
                 (
                     bool(lin.slope > 0 and lin.rvalue**2 > 0.8),
