@@ -9,6 +9,7 @@ thread publishes statistics. The proxy owns only queues and impairment state.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import json
@@ -48,8 +49,7 @@ class DirectionStats:
 
     def copy(self) -> DirectionStats:
         """A copy to summarise outside the proxy's lock (the deques copied, ~10 µs)."""
-        return DirectionStats(self.received, self.sent, self.dropped, self.duplicated, self.applied.copy(),
-                              self.residual.copy())  # fmt: skip
+        return dataclasses.replace(self, applied=self.applied.copy(), residual=self.residual.copy())
 
     def summary(self, queue: int, configured: float) -> dict[str, Any]:
         applied = np.fromiter(self.applied, float)
