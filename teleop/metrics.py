@@ -139,8 +139,8 @@ def _spearman_columns(a: np.ndarray, b: np.ndarray, out: np.ndarray, fa: np.ndar
     merged with its changed values sorted alone; the ranks are the same as a full sort
     gives. Where ``b`` equals ``a`` everywhere, the coefficient is 1 (NaN if constant)
     without ranking: the formula gives ``saa / sqrt(saa · saa)``, exactly 1 in binary
-    floating point. The other arguments are scratch of length ``n`` (``fa``, ``fb``: float32;
-    ``changed``: bool; ``pos``: int64; ``w*``: uint64; ``ra``, ``rb``: int64).
+    floating point. The other arguments are scratch of length ``n`` (``fa``, ``fb``:
+    float32; ``changed``: bool; ``pos``: int64; ``w*``: uint64; ``ra``, ``rb``: int64).
     """
     n = a.shape[0]
     ba, bb = fa.view(np.uint32), fb.view(np.uint32)

@@ -222,7 +222,7 @@ class _Recorder:
         self.to_chunk = np.array([(series.index(m), j) for j, m in enumerate(self.names)], np.int64).reshape(-1, 2)
         self.to_kept = np.array([(series.index(m), j) for j, m in enumerate(stored)], np.int64).reshape(-1, 2)
         self.chunk = np.zeros((shape[0], max(1, len(self.names)), CHUNK, shape[1]))
-        self.kept = np.zeros((shape[0], max(1, len(stored)), shape[1], n), dtype)
+        self.kept = np.zeros((shape[0], max(1, len(stored)), shape[1], n if stored else 1), dtype)  # unused if empty
         self.stored = stored
         self.done = 0
 
