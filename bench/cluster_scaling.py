@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.batches import LoopbackCluster
-from teleop.launch import command
-from teleop.recording import load
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
+from tbps_teleop.studies.batches import LoopbackCluster
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = """
@@ -39,16 +39,48 @@ sweep:
 
 
 def grid(out: Path, n: int, duration: float, extra: list[str]) -> float:
-    subprocess.run([*command(), "grid", "--n", str(n), "--duration", str(duration), "--no-figures", "--no-showcases",
-                    "--no-progress", "--out", str(out), *extra], check=True, cwd=ROOT, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            *command(),
+            "grid",
+            "--n",
+            str(n),
+            "--duration",
+            str(duration),
+            "--no-figures",
+            "--no-showcases",
+            "--no-progress",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+    )
     return float(json.loads((out / "run.json").read_text())["wall_grid_s"])
 
 
 def study(out: Path, scenario: Path, extra: list[str]) -> tuple[float, float, float]:
     t0 = time.perf_counter()
-    subprocess.run([*command(), "study", "--scenario", str(scenario), "--stabilizers", "tbps2,tdpa-cf",
-                    "--no-figures", "--no-progress", "--out", str(out), *extra], check=True, cwd=ROOT,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            *command(),
+            "study",
+            "--scenario",
+            str(scenario),
+            "--stabilizers",
+            "tbps2,tdpa-cf",
+            "--no-figures",
+            "--no-progress",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+    )
     wall = time.perf_counter() - t0
     late = np.concatenate([load(p)["lateness"] for p in (out / "runs").glob("*/leader.rec")])
     return wall, float(np.percentile(late, 99)), float(late.max())

@@ -20,12 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.launch import command
-from teleop.recording import load
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]  # fmt: skip
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 HOOK = """() => {
   const c = Object.values(window.__viserTestpoints.uplots).map(v => v.chart)
       .find(c => c.root.textContent.startsWith('Position'));
@@ -39,8 +45,9 @@ HOOK = """() => {
 
 
 def teleop(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([*command(), *args, "--quiet"], cwd=ROOT, text=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen(
+        [*command(), *args, "--quiet"], cwd=ROOT, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
 
 
 def cpu_seconds(pid: int) -> float:
@@ -70,19 +77,48 @@ def main() -> None:
     s = str(args.seconds + 10)
 
     # Leader loop without a dashboard.
-    f0 = teleop("follower", "--session", "b0", "--duration", s, "--listen", "tcp/127.0.0.1:18001",
-                "--connect", "tcp/127.0.0.1:18000")  # fmt: skip
-    l0 = teleop("leader", "--session", "b0", "--duration", s, "--listen", "tcp/127.0.0.1:18000",
-                "--record", str(tmp / "l0.rec"))  # fmt: skip
+    f0 = teleop(
+        "follower",
+        "--session",
+        "b0",
+        "--duration",
+        s,
+        "--listen",
+        "tcp/127.0.0.1:18001",
+        "--connect",
+        "tcp/127.0.0.1:18000",
+    )
+    l0 = teleop(
+        "leader", "--session", "b0", "--duration", s, "--listen", "tcp/127.0.0.1:18000", "--record", str(tmp / "l0.rec")
+    )
     l0.communicate()
     f0.communicate()
 
-    f1 = teleop("follower", "--session", "b1", "--duration", s, "--listen", "tcp/127.0.0.1:18011",
-                "--connect", "tcp/127.0.0.1:18010")  # fmt: skip
-    l1 = teleop("leader", "--session", "b1", "--duration", s, "--listen", "tcp/127.0.0.1:18010",
-                "--record", str(tmp / "l1.rec"))  # fmt: skip
-    dash = teleop("dashboard", "--session", "b1", "--port", "18080", "--connect", "tcp/127.0.0.1:18010",
-                  "--connect", "tcp/127.0.0.1:18011")  # fmt: skip
+    f1 = teleop(
+        "follower",
+        "--session",
+        "b1",
+        "--duration",
+        s,
+        "--listen",
+        "tcp/127.0.0.1:18011",
+        "--connect",
+        "tcp/127.0.0.1:18010",
+    )
+    l1 = teleop(
+        "leader", "--session", "b1", "--duration", s, "--listen", "tcp/127.0.0.1:18010", "--record", str(tmp / "l1.rec")
+    )
+    dash = teleop(
+        "dashboard",
+        "--session",
+        "b1",
+        "--port",
+        "18080",
+        "--connect",
+        "tcp/127.0.0.1:18010",
+        "--connect",
+        "tcp/127.0.0.1:18011",
+    )
     offset = time.time() - time.monotonic()
     time.sleep(4.0)  # start-up (imports, session, server)
     c_idle, t_idle = cpu_seconds(dash.pid), time.monotonic()
@@ -97,8 +133,11 @@ def main() -> None:
                 break
             except Exception:
                 time.sleep(0.2)
-        page.wait_for_function("() => window.__viserTestpoints && window.__viserTestpoints.uplots && "
-                               "Object.keys(window.__viserTestpoints.uplots).length >= 3", timeout=30_000)  # fmt: skip
+        page.wait_for_function(
+            "() => window.__viserTestpoints && window.__viserTestpoints.uplots && "
+            "Object.keys(window.__viserTestpoints.uplots).length >= 3",
+            timeout=30_000,
+        )
         page.get_by_role("tab", name="Motion", exact=True).first.click(force=True)
         time.sleep(3.0)
         page.evaluate(HOOK)
@@ -130,17 +169,37 @@ def main() -> None:
     print(f"| plot updates pushed by the server (its status tab) | {pushed} Hz |")
     print(f"| plot updates seen by the page's 2 ms poll | {len(drawn) / span:.1f} Hz |")
     print(f"| dashboard CPU, no page / one page | {cpu_idle:.1%} / {cpu:.0%} of a core |")
-    print(f"| leader p99 lateness without / with dashboard | {p99_lateness(tmp / 'l0.rec'):.2f} / "
-          f"{p99_lateness(tmp / 'l1.rec'):.2f} ms |")  # fmt: skip
+    print(
+        f"| leader p99 lateness without / with dashboard | {p99_lateness(tmp / 'l0.rec'):.2f} / "
+        f"{p99_lateness(tmp / 'l1.rec'):.2f} ms |"
+    )
 
     # Memory over a soak: telemetry at the full rate for soak-minutes, RSS every 10 s.
     mins = args.soak_minutes
     d = str(mins * 60 + 20)
-    f2 = teleop("follower", "--session", "b2", "--duration", d, "--listen", "tcp/127.0.0.1:18021",
-                "--connect", "tcp/127.0.0.1:18020")  # fmt: skip
+    f2 = teleop(
+        "follower",
+        "--session",
+        "b2",
+        "--duration",
+        d,
+        "--listen",
+        "tcp/127.0.0.1:18021",
+        "--connect",
+        "tcp/127.0.0.1:18020",
+    )
     l2 = teleop("leader", "--session", "b2", "--duration", d, "--listen", "tcp/127.0.0.1:18020")
-    dash = teleop("dashboard", "--session", "b2", "--port", "18081", "--connect", "tcp/127.0.0.1:18020",
-                  "--connect", "tcp/127.0.0.1:18021")  # fmt: skip
+    dash = teleop(
+        "dashboard",
+        "--session",
+        "b2",
+        "--port",
+        "18081",
+        "--connect",
+        "tcp/127.0.0.1:18020",
+        "--connect",
+        "tcp/127.0.0.1:18021",
+    )
     time.sleep(10)
     rss = []
     end = time.monotonic() + mins * 60
@@ -151,9 +210,11 @@ def main() -> None:
     dash.communicate()
     l2.terminate()
     f2.terminate()
-    print(f"\nDashboard RSS over {mins:g} min of telemetry (every 10 s, MiB): first {rss[0]:.1f}, "
-          f"max {max(rss):.1f}, last {rss[-1]:.1f}; growth after the first minute "
-          f"{rss[-1] - rss[min(6, len(rss) - 1)]:+.1f} MiB")  # fmt: skip
+    print(
+        f"\nDashboard RSS over {mins:g} min of telemetry (every 10 s, MiB): first {rss[0]:.1f}, "
+        f"max {max(rss):.1f}, last {rss[-1]:.1f}; growth after the first minute "
+        f"{rss[-1] - rss[min(6, len(rss) - 1)]:+.1f} MiB"
+    )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.launch import command
+from tbps_teleop.runtime.launch import command
 
 ROOT = Path(__file__).resolve().parents[1]
 STABS = ("tbps2", "tdpa-eng", "tdpa-ps")
@@ -42,8 +42,7 @@ METRICS = ("drift_mean_m", "tracking_error_mean_m", "tracking_error_p95_m", "spe
 
 
 def teleop(*args: str) -> str:
-    return subprocess.run(command(*args), cwd=ROOT, check=True, capture_output=True,
-                          text=True).stdout  # fmt: skip
+    return subprocess.run(command(*args), cwd=ROOT, check=True, capture_output=True, text=True).stdout
 
 
 def grid(ref: str, law: str, n: int, duration: float, tmp: Path) -> dict[str, dict[str, dict[str, float]]]:
@@ -51,8 +50,20 @@ def grid(ref: str, law: str, n: int, duration: float, tmp: Path) -> dict[str, di
     out = tmp / f"{ref}-{law}"
     sets = [f"stabilizer.options.drift_ref={ref}", *LAWS[law]]
     stabs = [s for s in STABS if law in laws(s)]
-    args = ["grid", "--out", str(out), "--stabilizers", ",".join(stabs), "--n", str(n), "--duration", str(duration),
-            "--no-figures", "--no-showcases", "--no-progress"]  # fmt: skip
+    args = [
+        "grid",
+        "--out",
+        str(out),
+        "--stabilizers",
+        ",".join(stabs),
+        "--n",
+        str(n),
+        "--duration",
+        str(duration),
+        "--no-figures",
+        "--no-showcases",
+        "--no-progress",
+    ]
     for s in sets:
         args += ["--set", s]
     teleop(*args)

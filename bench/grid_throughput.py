@@ -13,7 +13,7 @@ Measures, on this machine, in one run:
 4. the same shared code one trial at a time (``simulate`` with one configuration);
 5. a plain scalar loop of the same model (TBPS², operator admittance, spring-damper
    environment, the paper's delay, one trial at a time with Python floats), checked
-   to give the same metrics as :func:`teleop.sim.simulate` on a probe trial, and timed
+   to give the same metrics as :func:`tbps_teleop.core.sim.simulate` on a probe trial, and timed
    on a few trials.
 
     python bench/grid_throughput.py [--workers 2] [--scalar-trials 4] [--scalar-duration 10]
@@ -36,10 +36,10 @@ from collections import deque
 import numpy as np
 from scipy.stats import spearmanr
 
-from teleop import config
-from teleop.grid import GridSpec, run
-from teleop.metrics import spearman
-from teleop.sim import METRIC_RECORD, simulate
+from tbps_teleop.core import config
+from tbps_teleop.core.metrics import spearman
+from tbps_teleop.core.sim import METRIC_RECORD, simulate
+from tbps_teleop.studies.grid import GridSpec, run
 
 
 def scalar_trial(delay: float, be: float, duration: float) -> dict[str, float]:
@@ -223,9 +223,31 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:  # start-up: a four-trial grid, command to exit
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "teleop", "grid", "--env", "resistive", "--stabilizers", "tbps2",
-                        "--n", "2", "--duration", "0.01", "--no-figures", "--no-showcases", "--no-progress",
-                        "--workers", "1", "--out", tmp], check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "tbps_teleop",
+                "grid",
+                "--env",
+                "resistive",
+                "--stabilizers",
+                "tbps2",
+                "--n",
+                "2",
+                "--duration",
+                "0.01",
+                "--no-figures",
+                "--no-showcases",
+                "--no-progress",
+                "--workers",
+                "1",
+                "--out",
+                tmp,
+            ],
+            check=True,
+            capture_output=True,
+        )
         startup = time.perf_counter() - t0
 
     probe = config.from_dict(
@@ -270,7 +292,7 @@ def main() -> None:
         f"{scalar_wall:.1f} | {scalar_rate:,.0f} | 1× |"
     )
     print(
-        f"| `teleop.sim.simulate`, one trial per call (1 process) | {args.scalar_trials} × "
+        f"| `tbps_teleop.core.sim.simulate`, one trial per call (1 process) | {args.scalar_trials} × "
         f"{args.scalar_duration:g} s | {single_wall:.1f} | {single_rate:,.0f} | {single_rate / scalar_rate:.2f}× |"
     )
     print(
@@ -280,13 +302,19 @@ def main() -> None:
     print()
     print("| per core (1 process) | trials | wall, s | trial-steps/s | vs numpy lock-step |")
     print("|---|---:|---:|---:|---:|")
-    print(f"| plain numpy lock-step loop (TBPS²) | {len(cfgs)} × {args.lockstep_duration:g} s | {lock_wall:.1f} | "
-          f"{lock_rate:,.0f} | 1× |")  # fmt: skip
-    print(f"| `teleop grid` TBPS², 1 worker | {len(cfgs)} × {args.lockstep_duration:g} s | {one.wall_s:.1f} | "
-          f"{grid_rate:,.0f} | {grid_rate / lock_rate:.1f}× |")  # fmt: skip
+    print(
+        f"| plain numpy lock-step loop (TBPS²) | {len(cfgs)} × {args.lockstep_duration:g} s | {lock_wall:.1f} | "
+        f"{lock_rate:,.0f} | 1× |"
+    )
+    print(
+        f"| `teleop grid` TBPS², 1 worker | {len(cfgs)} × {args.lockstep_duration:g} s | {one.wall_s:.1f} | "
+        f"{grid_rate:,.0f} | {grid_rate / lock_rate:.1f}× |"
+    )
     print()
-    print(f"`teleop grid` start-up: a four-trial grid (10 ms of simulated time each), command to exit: "
-          f"{startup:.2f} s; the kernels' first load in a process (in both): {load:.2f} s")  # fmt: skip
+    print(
+        f"`teleop grid` start-up: a four-trial grid (10 ms of simulated time each), command to exit: "
+        f"{startup:.2f} s; the kernels' first load in a process (in both): {load:.2f} s"
+    )
 
 
 if __name__ == "__main__":

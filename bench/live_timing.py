@@ -32,18 +32,18 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.auth import Authenticator, load_key, open_telemetry
-from teleop.launch import command
-from teleop.link import DEFAULT_PORTS, zenoh_config
-from teleop.recording import load
+from tbps_teleop.runtime.auth import Authenticator, load_key, open_telemetry
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.link import DEFAULT_PORTS, zenoh_config
+from tbps_teleop.runtime.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
 
 BARE = r"""
 import sys, time, threading, json, zenoh, numpy as np
-from teleop.link import zenoh_config
-from teleop.wire import encode
-from teleop.stabilizers import L2F
+from tbps_teleop.runtime.link import zenoh_config
+from tbps_teleop.runtime.wire import encode
+from tbps_teleop.core.messages import L2F
 role, port, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 if role == "sub":
     conf = zenoh_config([f"tcp/127.0.0.1:{port}"], [])
@@ -73,8 +73,9 @@ else:
 
 
 def run(role: str, *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([*command(), role, *args], cwd=ROOT, text=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen(
+        [*command(), role, *args], cwd=ROOT, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
 
 
 def wait_usage(p: subprocess.Popen[str], started: float) -> float:
@@ -122,9 +123,15 @@ def demo(args: argparse.Namespace) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     procs: dict[str, subprocess.Popen[str]] = {}
     if args.scenario == "demo":
-        d = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port),
-                              "--duration", str(args.seconds + 30)], cwd=tree, env=env, text=True,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+        d = subprocess.Popen(
+            [*command(), "demo", "--session", session, "--port", str(port), "--duration", str(args.seconds + 30)],
+            cwd=tree,
+            env=env,
+            text=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            start_new_session=True,
+        )
         assert d.stdout is not None
         line = ""
         for line in d.stdout:
@@ -135,8 +142,14 @@ def demo(args: argparse.Namespace) -> None:
         net = ["--set", "l2f.delay.base=0.1", "--set", "f2l.delay.base=0.1"]
         s = ["--session", session, "--quiet", "--duration", str(args.seconds + 30)]
         for role, extra in (("leader", ["--link", "proxy"]), ("follower", ["--link", "proxy"]), ("netem", net)):
-            procs[role] = subprocess.Popen([*command(), role, *s, *extra], cwd=tree, env=env,
-                                           text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+            procs[role] = subprocess.Popen(
+                [*command(), role, *s, *extra],
+                cwd=tree,
+                env=env,
+                text=True,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+            )
         pids = {r: p.pid for r, p in procs.items()}
     lateness: dict[str, list[float]] = {"leader": [], "follower": []}
     rtt: list[float] = []
@@ -176,9 +189,17 @@ def demo(args: argparse.Namespace) -> None:
                 from playwright.sync_api import sync_playwright
 
                 pw = sync_playwright().start()
-                browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=[
-                    "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+                browser = pw.chromium.launch(
+                    executable_path="/usr/bin/chromium",
+                    args=[
+                        "--no-sandbox",
+                        "--disable-gpu",
+                        "--disable-background-networking",
+                        "--disable-component-update",
+                        "--disable-sync",
+                        "--no-first-run",
+                    ],
+                )
                 page = browser.new_page(viewport={"width": 1600, "height": 1000})
                 page.goto(f"http://127.0.0.1:{port}/", timeout=120_000)
                 page.get_by_text("Margins").first.wait_for(timeout=120_000)  # the first tab's first plot
@@ -220,12 +241,16 @@ def demo(args: argparse.Namespace) -> None:
     stats = netem.get("stats", {})
     res = [stats[d].get("residual_p99_s") for d in ("l2f", "f2l") if d in stats]
     if res and all(v is not None for v in res):
-        print(f"\nproxy release residual p99 (last 2000 per direction): "
-              f"l2f {res[0] * 1e3:.3f} ms, f2l {res[1] * 1e3:.3f} ms")  # fmt: skip
+        print(
+            f"\nproxy release residual p99 (last 2000 per direction): "
+            f"l2f {res[0] * 1e3:.3f} ms, f2l {res[1] * 1e3:.3f} ms"
+        )
     if args.scenario == "rtt" and rtt:
         x = np.array(rtt) * 1e3
-        print(f"round trip at 100 ms each way: median {np.median(x):.2f} ms, p99 {np.percentile(x, 99):.2f} ms, "
-              f"max {x.max():.2f} ms ({len(x)} samples)")  # fmt: skip
+        print(
+            f"round trip at 100 ms each way: median {np.median(x):.2f} ms, p99 {np.percentile(x, 99):.2f} ms, "
+            f"max {x.max():.2f} ms ({len(x)} samples)"
+        )
 
 
 def main() -> None:
@@ -245,23 +270,54 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|---:|")
 
     t0 = time.monotonic()
-    lead = run("leader", "--listen", "tcp/127.0.0.1:17700", "--duration", s, "--record", str(tmp / "idle.rec"),
-               "--session", "bench-idle")  # fmt: skip
+    lead = run(
+        "leader",
+        "--listen",
+        "tcp/127.0.0.1:17700",
+        "--duration",
+        s,
+        "--record",
+        str(tmp / "idle.rec"),
+        "--session",
+        "bench-idle",
+    )
     cpu = wait_usage(lead, t0)
     t = timing(tmp / "idle.rec")
-    print(f"| leader alone | leader | {t['ticks']} | {t['p50_ms']:.3f} | {t['p99_ms']:.3f} | {t['max_ms']:.2f} "
-          f"| {t['late']} | {cpu:.0%} |")  # fmt: skip
+    print(
+        f"| leader alone | leader | {t['ticks']} | {t['p50_ms']:.3f} | {t['p99_ms']:.3f} | {t['max_ms']:.2f} "
+        f"| {t['late']} | {cpu:.0%} |"
+    )
 
     t0 = time.monotonic()
-    fol = run("follower", "--listen", "tcp/127.0.0.1:17701", "--duration", s, "--record", str(tmp / "f.rec"),
-              "--session", "bench-pair")  # fmt: skip
-    lead = run("leader", "--connect", "tcp/127.0.0.1:17701", "--duration", s, "--record", str(tmp / "l.rec"),
-               "--session", "bench-pair")  # fmt: skip
+    fol = run(
+        "follower",
+        "--listen",
+        "tcp/127.0.0.1:17701",
+        "--duration",
+        s,
+        "--record",
+        str(tmp / "f.rec"),
+        "--session",
+        "bench-pair",
+    )
+    lead = run(
+        "leader",
+        "--connect",
+        "tcp/127.0.0.1:17701",
+        "--duration",
+        s,
+        "--record",
+        str(tmp / "l.rec"),
+        "--session",
+        "bench-pair",
+    )
     cpu_l, cpu_f = wait_usage(lead, t0), wait_usage(fol, t0)
     for name, rec, cpu in (("leader", "l.rec", cpu_l), ("follower", "f.rec", cpu_f)):
         t = timing(tmp / rec)
-        print(f"| leader + follower | {name} | {t['ticks']} | {t['p50_ms']:.3f} | {t['p99_ms']:.3f} | "
-              f"{t['max_ms']:.2f} | {t['late']} | {cpu:.0%} |")  # fmt: skip
+        print(
+            f"| leader + follower | {name} | {t['ticks']} | {t['p50_ms']:.3f} | {t['p99_ms']:.3f} | "
+            f"{t['max_ms']:.2f} | {t['late']} | {cpu:.0%} |"
+        )
 
     f = load(tmp / "f.rec")
     live = f["rx_latency"][1000:]
@@ -271,8 +327,9 @@ def main() -> None:
     live = live[np.concatenate([[True], np.diff(seq) != 0])]
 
     n = int(args.seconds * 1000)
-    sub = subprocess.Popen([sys.executable, "-c", BARE, "sub", "17702", str(n)], cwd=ROOT, text=True,
-                           stdout=subprocess.PIPE)  # fmt: skip
+    sub = subprocess.Popen(
+        [sys.executable, "-c", BARE, "sub", "17702", str(n)], cwd=ROOT, text=True, stdout=subprocess.PIPE
+    )
     assert sub.stdout is not None
     sub.stdout.readline()
     pub = subprocess.Popen([sys.executable, "-c", BARE, "pub", "17702", str(n)], cwd=ROOT)

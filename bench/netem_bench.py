@@ -23,14 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.launch import command
-from teleop.recording import load
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
 
 ROOT = Path(__file__).resolve().parents[1]
 
 BLAST = r"""
 import sys, time, json, threading, zenoh
-from teleop.link import zenoh_config
+from tbps_teleop.runtime.link import zenoh_config
 session, port_net, rate, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 conf = zenoh_config(["tcp/127.0.0.1:17950"], [f"tcp/127.0.0.1:{port_net}"])
 counts = {"l2f": 0, "f2l": 0}
@@ -65,13 +65,17 @@ with zenoh.open(conf) as z:
 
 
 def teleop(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(command(*args), cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen(command(*args), cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def netem_get(session: str, ep: str) -> dict:
-    r = subprocess.run([*command(), "netem", "get", "--session", session, "--connect", ep],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)  # fmt: skip
+    r = subprocess.run(
+        [*command(), "netem", "get", "--session", session, "--connect", ep],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     return json.loads(r.stdout)
 
 
@@ -88,10 +92,30 @@ def pair(tmp: Path, name: str, seconds: float, proxy: list[str] | None) -> tuple
     link = ["--link", "proxy"] if proxy is not None else []
     net = None
     if proxy is not None:
-        net = teleop("netem", "--session", name, "--listen", "tcp/127.0.0.1:17902", "--connect",
-                     "tcp/127.0.0.1:17900", "--connect", "tcp/127.0.0.1:17901", "--quiet", *proxy)  # fmt: skip
-    fol = teleop("follower", *s, *link, "--listen", "tcp/127.0.0.1:17901", "--connect", "tcp/127.0.0.1:17900",
-                 "--record", str(tmp / f"{name}.rec"))  # fmt: skip
+        net = teleop(
+            "netem",
+            "--session",
+            name,
+            "--listen",
+            "tcp/127.0.0.1:17902",
+            "--connect",
+            "tcp/127.0.0.1:17900",
+            "--connect",
+            "tcp/127.0.0.1:17901",
+            "--quiet",
+            *proxy,
+        )
+    fol = teleop(
+        "follower",
+        *s,
+        *link,
+        "--listen",
+        "tcp/127.0.0.1:17901",
+        "--connect",
+        "tcp/127.0.0.1:17900",
+        "--record",
+        str(tmp / f"{name}.rec"),
+    )
     lead = teleop("leader", *s, *link, "--listen", "tcp/127.0.0.1:17900")
     lead.communicate()
     fol.communicate()
@@ -126,23 +150,32 @@ def main() -> None:
         p50, p99 = one_way(rec)
         print(f"| {name} | {p50:.3f} | {p99:.3f} |")
 
-    net = teleop("netem", "--session", "blast", "--listen", "tcp/127.0.0.1:17951", "--connect",
-                 "tcp/127.0.0.1:17950", "--quiet")  # fmt: skip
+    net = teleop(
+        "netem", "--session", "blast", "--listen", "tcp/127.0.0.1:17951", "--connect", "tcp/127.0.0.1:17950", "--quiet"
+    )
     time.sleep(1.0)
-    b = subprocess.run([sys.executable, "-c", BLAST, "blast", "17951", str(args.rate), str(args.seconds)],
-                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    b = subprocess.run(
+        [sys.executable, "-c", BLAST, "blast", "17951", str(args.rate), str(args.seconds)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     res = json.loads(b.stdout.strip().splitlines()[-1])
     st = netem_get("blast", "tcp/127.0.0.1:17951")
     net.terminate()
     net.communicate()
     total_in = res["sent_per_dir"] * 2
     total_out = sum(res["received"].values())
-    print("\n| throughput, both directions | offered msg/s | delivered msg/s | delivered | queue at end | "
-          "latency p50 ms | p99 ms |")  # fmt: skip
+    print(
+        "\n| throughput, both directions | offered msg/s | delivered msg/s | delivered | queue at end | "
+        "latency p50 ms | p99 ms |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|")
-    print(f"| 100-byte messages | {total_in / args.seconds:,.0f} | {total_out / args.seconds:,.0f} | "
-          f"{total_out / total_in:.1%} | {st['stats']['l2f']['queue'] + st['stats']['f2l']['queue']} | "
-          f"{res['lat_p50'] * 1e3:.2f} | {res['lat_p99'] * 1e3:.2f} |")  # fmt: skip
+    print(
+        f"| 100-byte messages | {total_in / args.seconds:,.0f} | {total_out / args.seconds:,.0f} | "
+        f"{total_out / total_in:.1%} | {st['stats']['l2f']['queue'] + st['stats']['f2l']['queue']} | "
+        f"{res['lat_p50'] * 1e3:.2f} | {res['lat_p99'] * 1e3:.2f} |"
+    )
 
 
 if __name__ == "__main__":

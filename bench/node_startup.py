@@ -16,8 +16,8 @@ import time
 def main() -> None:
     t0 = time.perf_counter()
     np = importlib.import_module("numpy")
-    config = importlib.import_module("teleop.config")
-    node = importlib.import_module("teleop.node")
+    config = importlib.import_module("tbps_teleop.core.config")
+    node = importlib.import_module("tbps_teleop.core.node")
     cfg = config.from_dict({})
     lead, fol = node.LeaderNode(cfg), node.FollowerNode(cfg)
     for side in (lead, fol):

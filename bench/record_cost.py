@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tbps_teleop.leader.endpoint import FIELDS
 
-from leader.endpoint import FIELDS
-from teleop.recording import Recorder
+from tbps_teleop.runtime.recording import Recorder
 
 
 def row(k: int, dof: int) -> dict[str, object]:
@@ -52,8 +52,10 @@ def main() -> None:
         t0 = time.perf_counter()
         for k in range(a.n):
             r = rows[k % 256]
-            msg = {n: ([x if math.isfinite(x) else None for x in v.tolist()] if isinstance(v, np.ndarray)
-                       else v) for n, v in r.items()}  # fmt: skip
+            msg = {
+                n: ([x if math.isfinite(x) else None for x in v.tolist()] if isinstance(v, np.ndarray) else v)
+                for n, v in r.items()
+            }
             ns = time.time_ns()
             w.add_message(ch, ns, json.dumps(msg).encode(), ns, sequence=k)
         t_mcap = (time.perf_counter() - t0) / a.n

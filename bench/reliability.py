@@ -1,6 +1,6 @@
 """Every fault scenario through the real processes, as the table of docs/reliability.md.
 
-Runs each network fault of :data:`teleop.reliability.FAULTS` (proxy timelines) and a
+Runs each network fault of :data:`tbps_teleop.studies.reliability.FAULTS` (proxy timelines) and a
 SIGKILL + restart of the leader, the follower and the proxy, then prints one Markdown
 row per fault: time from the fault to each side's safe state, from the end of the
 outage (or the restart) to resumed teleoperation, the smallest margin, the largest
@@ -15,7 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from teleop.reliability import FAULTS, LIMITS, run_fault, run_kill
+from tbps_teleop.studies.reliability import FAULTS, LIMITS, run_fault, run_kill
 
 
 def ms(x: float | None) -> str:

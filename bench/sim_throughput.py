@@ -1,7 +1,7 @@
 """Throughput of the batched offline simulator, in trial-steps per second.
 
 A trial-step is one trial advanced by one leader tick (the paper's grid runs both
-sides at 1 kHz). Compares batch sizes of one call of :func:`teleop.sim.simulate`
+sides at 1 kHz). Compares batch sizes of one call of :func:`tbps_teleop.core.sim.simulate`
 recording only what the metrics need.
 
     python bench/sim_throughput.py [--duration 10] [--batches 1 16 64 256]
@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
-from teleop import config
-from teleop.sim import METRIC_RECORD as RECORD
-from teleop.sim import simulate
+from tbps_teleop.core import config
+from tbps_teleop.core.sim import METRIC_RECORD as RECORD
+from tbps_teleop.core.sim import simulate
 
 
 def run(stabilizer: str, batch: int, duration: float) -> float:

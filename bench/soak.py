@@ -28,19 +28,21 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from teleop.launch import command
-from teleop.recording import load
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
 
 CYCLE = [  # (name, netem settings update applied to both directions)
     ("100 ms", {"delay": {"kind": "constant", "base": 0.1, "jitter": {"dist": "none"}}, "loss": {"kind": "none"}}),
     ("jitter 10 ms ρ 0.8", {"delay": {"jitter": {"dist": "normal", "scale": 0.01, "corr": 0.8}}}),
     ("loss 20 %", {"delay": {"jitter": {"dist": "none"}}, "loss": {"kind": "bernoulli", "p": 0.2}}),
     ("GE bursts", {"loss": {"kind": "gilbert_elliott", "p": 0.02, "r": 0.2, "loss_bad": 1.0, "loss_good": 0.0}}),
-    ("reorder", {"loss": {"kind": "none"}, "order": "timestamp",
-                 "delay": {"jitter": {"dist": "uniform", "scale": 0.02}}}),
+    (
+        "reorder",
+        {"loss": {"kind": "none"}, "order": "timestamp", "delay": {"jitter": {"dist": "uniform", "scale": 0.02}}},
+    ),
     ("duplicate 30 %", {"order": "fifo", "delay": {"jitter": {"dist": "none"}}, "duplicate": 0.3}),
     ("delay 400 ms", {"duplicate": 0.0, "delay": {"base": 0.4}}),
-]  # fmt: skip
+]
 
 
 def free_port() -> int:
@@ -88,14 +90,45 @@ def main() -> None:
     s = ["--session", "soak"]
     dur = args.minutes * 60
     specs = {
-        "netem": ["netem", *s, "--connect", f"tcp/127.0.0.1:{pl}", "--connect", f"tcp/127.0.0.1:{pf}",
-                  "--scenario", str(out / "timeline.yaml"), "--quiet"],
-        "follower": ["follower", *s, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}",
-                     "--link", "proxy", "--record", str(out / "follower.rec"), "--quiet"],
-        "leader": ["leader", *s, "--listen", f"tcp/127.0.0.1:{pl}", "--link", "proxy",
-                   "--record", str(out / "leader.rec"), "--duration", str(dur), "--quiet"],
+        "netem": [
+            "netem",
+            *s,
+            "--connect",
+            f"tcp/127.0.0.1:{pl}",
+            "--connect",
+            f"tcp/127.0.0.1:{pf}",
+            "--scenario",
+            str(out / "timeline.yaml"),
+            "--quiet",
+        ],
+        "follower": [
+            "follower",
+            *s,
+            "--listen",
+            f"tcp/127.0.0.1:{pf}",
+            "--connect",
+            f"tcp/127.0.0.1:{pl}",
+            "--link",
+            "proxy",
+            "--record",
+            str(out / "follower.rec"),
+            "--quiet",
+        ],
+        "leader": [
+            "leader",
+            *s,
+            "--listen",
+            f"tcp/127.0.0.1:{pl}",
+            "--link",
+            "proxy",
+            "--record",
+            str(out / "leader.rec"),
+            "--duration",
+            str(dur),
+            "--quiet",
+        ],
         "dashboard": ["dashboard", *s, "--connect", f"tcp/127.0.0.1:{pl}", "--port", str(pd)],
-    }  # fmt: skip
+    }
     procs = {
         n: subprocess.Popen([*command(), *a], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         for n, a in specs.items()
@@ -128,9 +161,12 @@ def main() -> None:
         slope = float(np.polyfit(late[:, 0] / 3600, late[:, 1], 1)[0]) if len(late) > 2 else float("nan")
         wall = a[-1, 0] - a[0, 0] if len(a) > 1 else float("nan")
         summary["processes"][n] = {
-            "rss_start_mb": float(a[0, 1]), "rss_end_mb": float(a[-1, 1]), "rss_max_mb": float(a[:, 1].max()),
-            "rss_slope_mb_per_h": slope, "cpu_share": float((a[-1, 2] - a[0, 2]) / wall) if wall else None,
-        }  # fmt: skip
+            "rss_start_mb": float(a[0, 1]),
+            "rss_end_mb": float(a[-1, 1]),
+            "rss_max_mb": float(a[:, 1].max()),
+            "rss_slope_mb_per_h": slope,
+            "cpu_share": float((a[-1, 2] - a[0, 2]) / wall) if wall else None,
+        }
     for side, period in (("leader", 0.001), ("follower", 0.00125)):
         r = load(out / f"{side}.rec")
         k = np.round(r["t"] / period).astype(np.int64)

@@ -1,7 +1,7 @@
 """How punctually this machine wakes a 1 kHz loop that does no work: the floor under
 every lateness figure of the live processes.
 
-One thread paced by the live loops' own deadline scheduler (:class:`teleop.realtime.Rate`,
+One thread paced by the live loops' own deadline scheduler (:class:`tbps_teleop.runtime.realtime.Rate`,
 1 ms), with ``SCHED_FIFO`` at the loops' priority (50) where the OS grants it, and no
 work per tick: its lateness p50 / p99 / p99.9 / max, the ticks later than 1 ms and 5 ms,
 and the ticks the scheduler skipped (more than 20 periods behind). Run it on an idle
@@ -21,7 +21,7 @@ import threading
 
 import numpy as np
 
-from teleop.realtime import Rate, request_realtime
+from tbps_teleop.runtime.realtime import Rate, request_realtime
 
 
 def measure(seconds: float, priority: int) -> tuple[np.ndarray, int, str]:
@@ -55,8 +55,10 @@ def main() -> None:
     print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {sched}")
     print("| run | ticks | lateness p50 ms | p99 ms | p99.9 ms | max ms | > 1 ms | > 5 ms | skipped |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| 1 kHz, no work, {args.seconds:g} s | {len(ms)} | {p50:.3f} | {p99:.3f} | {p999:.3f} | {ms.max():.2f} | "
-          f"{int((ms > 1).sum())} | {int((ms > 5).sum())} | {skipped} |")  # fmt: skip
+    print(
+        f"| 1 kHz, no work, {args.seconds:g} s | {len(ms)} | {p50:.3f} | {p99:.3f} | {p999:.3f} | {ms.max():.2f} | "
+        f"{int((ms > 1).sum())} | {int((ms > 5).sum())} | {skipped} |"
+    )
 
 
 if __name__ == "__main__":

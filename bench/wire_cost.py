@@ -18,17 +18,18 @@ from pathlib import Path
 
 import numpy as np
 
-from teleop.auth import Authenticator
-from teleop.stabilizers import F2L, L2F
-from teleop.wire import Receiver, decode, encode, encode_body
+from tbps_teleop.core.messages import F2L, L2F
+from tbps_teleop.runtime.auth import Authenticator
+from tbps_teleop.runtime.wire import Receiver, decode, encode, encode_body
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def old_wire(rev: str) -> object:
-    """``teleop/wire.py`` of commit ``rev``, imported as a separate module."""
-    src = subprocess.run(["git", "show", f"{rev}:teleop/wire.py"], cwd=ROOT, check=True, capture_output=True,
-                         text=True).stdout  # fmt: skip
+    """``tbps_teleop/runtime/wire.py`` of commit ``rev``, imported as a separate module."""
+    src = subprocess.run(
+        ["git", "show", f"{rev}:tbps_teleop/runtime/wire.py"], cwd=ROOT, check=True, capture_output=True, text=True
+    ).stdout
     path = Path(tempfile.mkdtemp()) / "wire_v1.py"
     path.write_text(src)
     spec = importlib.util.spec_from_file_location("wire_v1", path)
@@ -70,14 +71,20 @@ def main() -> int:
     pk2 = [encode(auth, "l2f", 1, i, 1.0, 1e-3, sig2, echo) for i in range(a.n)]
     pk1 = [v1.encode("l2f", 1, i, 1.0, 1e-3, sig1, echo) for i in range(a.n)]  # type: ignore[attr-defined]
     rows = [
-        ("encode (l2f, 1 DoF)", per_call(lambda i: v1.encode("l2f", 1, i, 1.0, 1e-3, sig1, echo), a.n),  # type: ignore[attr-defined]
-         per_call(lambda i: encode(auth, "l2f", 1, i, 1.0, 1e-3, sig2, echo), a.n)),
+        (
+            "encode (l2f, 1 DoF)",
+            per_call(lambda i: v1.encode("l2f", 1, i, 1.0, 1e-3, sig1, echo), a.n),  # type: ignore[attr-defined]
+            per_call(lambda i: encode(auth, "l2f", 1, i, 1.0, 1e-3, sig2, echo), a.n),
+        ),
         ("  of which the tag", None, per_call(lambda i: auth.tag("l2f", body), a.n)),
-        ("decode + validate", per_call(lambda i: v1.decode(old, "l2f", 1), a.n),  # type: ignore[attr-defined]
-         per_call(lambda i: decode(body, "l2f", 1), a.n)),
+        (
+            "decode + validate",
+            per_call(lambda i: v1.decode(old, "l2f", 1), a.n),  # type: ignore[attr-defined]
+            per_call(lambda i: decode(body, "l2f", 1), a.n),
+        ),
         ("  tag check", None, per_call(lambda i: auth.open("l2f", pkt), a.n)),
         ("receiver offer (check, decode, rule)", None, None),
-    ]  # fmt: skip
+    ]
     r1 = v1.Receiver("l2f", 1)  # type: ignore[attr-defined]
     r2 = Receiver("l2f", 1, auth)
     t1 = per_call(lambda i: r1.offer(pk1[i], i * 1e-3), a.n)

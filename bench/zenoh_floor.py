@@ -126,8 +126,16 @@ def main() -> None:
     if args.role:
         role_main(args.role, args.variant, args.seconds, args.relay)
         return
-    cmd = [sys.executable, __file__, "--seconds", str(args.seconds), "--variant", args.variant,
-           *(["--relay"] if args.relay else []), "--role"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        __file__,
+        "--seconds",
+        str(args.seconds),
+        "--variant",
+        args.variant,
+        *(["--relay"] if args.relay else []),
+        "--role",
+    ]
     relay = subprocess.Popen([*cmd, "relay"], stdout=subprocess.PIPE, text=True) if args.relay else None
     time.sleep(0.7 if relay is not None else 0.0)
     echo = subprocess.Popen([*cmd, "echo"], stdout=subprocess.PIPE, text=True)
@@ -141,11 +149,15 @@ def main() -> None:
         out_relay, _ = relay.communicate(timeout=args.seconds + 30)
         _, cpu_relay, forwarded = out_relay.split()
         cpu_relay = f"{cpu_relay} ({forwarded} forwarded)"
-    print("| variant | publisher + subscriber (leader-like), % of a core | echo (follower-like) | relay "
-          "(proxy-like) | messages |")  # fmt: skip
+    print(
+        "| variant | publisher + subscriber (leader-like), % of a core | echo (follower-like) | relay "
+        "(proxy-like) | messages |"
+    )
     print("|---|---:|---:|---:|---:|")
-    print(f"| {args.variant}{' via a relay' if relay else ''} | {cpu_pub} | {cpu_echo} | {cpu_relay} | "
-          f"{msgs} received, {replies} replies |")  # fmt: skip
+    print(
+        f"| {args.variant}{' via a relay' if relay else ''} | {cpu_pub} | {cpu_echo} | {cpu_relay} | "
+        f"{msgs} received, {replies} replies |"
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The shipped scenarios, installed with the package (:func:`teleop.config.shipped`).
+"""The shipped scenarios, installed with the package (:func:`tbps_teleop.core.config.shipped`).
 
 ``sim.yaml`` (every key at its default), ``live.yaml`` (the live processes' defaults,
 which ``--config FILE`` is layered on), the paper's showcases (``case.yaml``,

@@ -33,15 +33,15 @@ import numpy as np
 import viser
 import viser.uplot as up
 import zenoh
+from tbps_teleop.dashboard.buffers import Store
+from tbps_teleop.dashboard.replay import Replay, recordings, stabilizer_of
 
-from dashboard.buffers import Store
-from dashboard.replay import Replay, recordings, stabilizer_of
-from teleop.args import entry_parser
-from teleop.auth import Authenticator, add_key_args, open_telemetry, seal_request, session_auth
-from teleop.config import ConfigError
-from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
-from teleop.signals import stop_on_signals
-from teleop.stabilizers import COLORS as STABILIZER_COLORS
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.core.stabilizers import COLORS as STABILIZER_COLORS
+from tbps_teleop.runtime.args import entry_parser
+from tbps_teleop.runtime.auth import Authenticator, add_key_args, open_telemetry, seal_request, session_auth
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.signals import stop_on_signals
 
 #: Environment variable holding the control token (alternative to ``--token-file``).
 ENV_TOKEN = "TELEOP_TOKEN"
@@ -62,31 +62,51 @@ PLOT_HEIGHT = 165
 #: a reference line at 0.
 TABS: dict[str, dict[str, list[tuple[str, str, str, str]]]] = {
     "Stabilizer": {
-        "Margins (J)": [("leader margin", "leader", "margin", "dof"), ("follower margin", "follower", "margin", "dof"),
-                        ("0", "", "", "zero")],
+        "Margins (J)": [
+            ("leader margin", "leader", "margin", "dof"),
+            ("follower margin", "follower", "margin", "dof"),
+            ("0", "", "", "zero"),
+        ],
         "Leader PC force f_Lc = α·v0 (N)": [("f_Lc", "leader", "f_lc", "dof"), ("0", "", "", "zero")],
         "Follower PC velocity v_Fc (m/s)": [("v_Fc", "follower", "v_fc", "dof"), ("0", "", "", "zero")],
     },
     "Energy & force": {
-        "Force (N)": [("f*", "leader", "f_star", "dof"), ("f1", "leader", "f1", "dof"), ("f0", "leader", "f0", "dof"),
-                      ("f3", "follower", "f3", "dof")],
+        "Force (N)": [
+            ("f*", "leader", "f_star", "dof"),
+            ("f1", "leader", "f1", "dof"),
+            ("f0", "leader", "f0", "dof"),
+            ("f3", "follower", "f3", "dof"),
+        ],
         "Leader energies over the window (J)": [
-            ("E1in", "leader", "e1_in", "window"), ("E1out", "leader", "e1_out", "window"),
-            ("E_Lc", "leader", "e_lc", "window"), ("Ê_hand", "leader", "e_hand", "window"),
+            ("E1in", "leader", "e1_in", "window"),
+            ("E1out", "leader", "e1_out", "window"),
+            ("E_Lc", "leader", "e_lc", "window"),
+            ("Ê_hand", "leader", "e_hand", "window"),
             ("E_ret rx", "leader", "e_ret_rx", "window"),
         ],
         "Follower energies over the window (J)": [
-            ("E2out", "follower", "e2_out", "window"), ("E_Fc", "follower", "e_fc", "window"),
+            ("E2out", "follower", "e2_out", "window"),
+            ("E_Fc", "follower", "e_fc", "window"),
             ("E_ret", "follower", "e_ret", "window"),
         ],
     },
     "Motion": {
-        "Position (m)": [("leader x0", "leader", "x0", "dof"), ("leader as received", "follower", "x0_rx", "dof"),
-                         ("follower", "follower", "xr", "dof"), ("desired x2", "follower", "x2", "dof")],
-        "Tracking (m)": [("true error x0,rx − x3", "follower", "tracking_error", "dof"),
-                         ("paper drift x2 − x3", "follower", "drift", "dof"), ("0", "", "", "zero")],
-        "Velocity (m/s)": [("v0", "leader", "v0", "dof"), ("v2", "follower", "v2", "dof"),
-                           ("v3", "follower", "v3", "dof")],
+        "Position (m)": [
+            ("leader x0", "leader", "x0", "dof"),
+            ("leader as received", "follower", "x0_rx", "dof"),
+            ("follower", "follower", "xr", "dof"),
+            ("desired x2", "follower", "x2", "dof"),
+        ],
+        "Tracking (m)": [
+            ("true error x0,rx − x3", "follower", "tracking_error", "dof"),
+            ("paper drift x2 − x3", "follower", "drift", "dof"),
+            ("0", "", "", "zero"),
+        ],
+        "Velocity (m/s)": [
+            ("v0", "leader", "v0", "dof"),
+            ("v2", "follower", "v2", "dof"),
+            ("v3", "follower", "v3", "dof"),
+        ],
     },
     "Network": {
         "One-way delay (ms)": [
@@ -98,7 +118,7 @@ TABS: dict[str, dict[str, list[tuple[str, str, str, str]]]] = {
         "Round trip (ms)": [("round trip", "leader", "rtt_ms", "dof")],
         "Loss (%)": [("l2f", "netem", "l2f_loss_pct", "dof"), ("f2l", "netem", "f2l_loss_pct", "dof")],
     },
-}  # fmt: skip
+}
 #: Every plot, title → series (the tabs flattened).
 PLOTS = {title: series for plots in TABS.values() for title, series in plots.items()}
 #: Suffix of the compared session's roles in the buffers (``leader:b``, ...).
@@ -112,14 +132,20 @@ def compare_specs(series: list[tuple[str, str, str, str]], names: tuple[str, str
     the second session's roles suffixed :data:`COMPARE`; one zero line."""
     out = []
     for suffix, name in zip(("", COMPARE), names, strict=True):
-        out += [(f"{name} {label}", f"{role}{suffix}", field, kind) for label, role, field, kind in series
-                if kind != "zero"]  # fmt: skip
+        out += [
+            (f"{name} {label}", f"{role}{suffix}", field, kind) for label, role, field, kind in series if kind != "zero"
+        ]
     return out + [s for s in series if s[3] == "zero"]
 
 
 #: Smallest y span drawn, per plot (units of the plot): millimetres stay visible as such.
-MIN_SPAN = {"Tracking (m)": 0.002, "Margins (J)": 0.01, "Follower PC velocity v_Fc (m/s)": 0.01,
-            "Leader PC force f_Lc = α·v0 (N)": 0.5, "Loss (%)": 1.0}  # fmt: skip
+MIN_SPAN = {
+    "Tracking (m)": 0.002,
+    "Margins (J)": 0.01,
+    "Follower PC velocity v_Fc (m/s)": 0.01,
+    "Leader PC force f_Lc = α·v0 (N)": 0.5,
+    "Loss (%)": 1.0,
+}
 
 
 #: The netem sliders of each direction: key → (label, min, max, step), in ms, Hz or %.
@@ -158,8 +184,14 @@ def netem_update(key: str, value: float, settings: dict[str, Any] | None, d: str
         return {"delay": {"base": value / 1e3}}
     if key == "jitter":
         dist = (((settings or {}).get(d) or {}).get("delay") or {}).get("jitter", {}).get("dist", "none")
-        return {"delay": {"jitter": {"dist": (dist if dist != "none" else "normal") if value > 0 else "none",
-                                     "scale": value / 1e3}}}  # fmt: skip
+        return {
+            "delay": {
+                "jitter": {
+                    "dist": (dist if dist != "none" else "normal") if value > 0 else "none",
+                    "scale": value / 1e3,
+                }
+            }
+        }
     if key == "amp":
         return {"delay": {"kind": "sine" if value > 0 else "constant", "amplitude": value / 1e3}}
     if key == "freq":
@@ -197,15 +229,23 @@ class Dashboard:
         rate: Plot update rate, Hz.
         auth: Signs the controls sent (gizmo target, netem requests).
         replay: One or two recorded sessions to play instead of live telemetry
-            (:mod:`dashboard.replay`); two are overlaid as in compare mode.
+            (:mod:`tbps_teleop.dashboard.replay`); two are overlaid as in compare mode.
         compare: A second session to overlay (``teleop demo --compare``): its plots share
             the axes, one colour per stabilizer, and the network controls reach both proxies.
     """
 
-    def __init__(self, session: zenoh.Session | None, keys: Keys, server: viser.ViserServer, token: str | None,
-                 rate: float = 25.0, auth: Authenticator | None = None,
-                 replay: list[dict[str, dict[str, Any]]] | None = None, compare: Keys | None = None,
-                 names: tuple[str, str] = ("A", "B")) -> None:  # fmt: skip
+    def __init__(
+        self,
+        session: zenoh.Session | None,
+        keys: Keys,
+        server: viser.ViserServer,
+        token: str | None,
+        rate: float = 25.0,
+        auth: Authenticator | None = None,
+        replay: list[dict[str, dict[str, Any]]] | None = None,
+        compare: Keys | None = None,
+        names: tuple[str, str] = ("A", "B"),
+    ) -> None:
         self.session, self.keys, self.server, self.token = session, keys, server, token
         self.auth = auth if auth is not None else Authenticator(keys.session)
         self.rate = rate
@@ -229,8 +269,9 @@ class Dashboard:
         self.compare = compare
         self.compared = compare is not None or (replay is not None and len(replay) == 2)
         self.names = names
-        self.sessions = [(keys, self.auth)] + ([(compare, Authenticator(compare.session, self.auth.key))]
-                                               if compare is not None else [])  # fmt: skip
+        self.sessions = [(keys, self.auth)] + (
+            [(compare, Authenticator(compare.session, self.auth.key))] if compare is not None else []
+        )
         self.telemetry_refused = 0  # telemetry messages whose tag failed (dropped)
         self.specs = {t: compare_specs(ss, names) if self.compared else ss for t, ss in PLOTS.items()}
         self._build_gui()
@@ -356,8 +397,9 @@ class Dashboard:
         if title in MIN_SPAN:  # see span_series
             ser.append(up.Series(label=" ", stroke="rgba(0,0,0,0)", width=0))
         empty = tuple(np.zeros(1) for _ in ser)
-        return self.server.gui.add_uplot(empty, tuple(ser), title=title, scales=self._x_scale(),
-                                         legend=up.Legend(live=False), height=PLOT_HEIGHT)  # fmt: skip
+        return self.server.gui.add_uplot(
+            empty, tuple(ser), title=title, scales=self._x_scale(), legend=up.Legend(live=False), height=PLOT_HEIGHT
+        )
 
     def _x_scale(self) -> dict[str, up.Scale]:
         """The plots' x axis: seconds before now, ``[−window, 0]`` fixed. (An x range that
@@ -417,11 +459,11 @@ class Dashboard:
                     state.unlocked = True
                     for h in controls:
                         h.disabled = False
-                    e.client.add_notification(title="Controls unlocked", body="", color="green",
-                                              auto_close_seconds=3.0)  # fmt: skip
+                    e.client.add_notification(title="Controls unlocked", body="", color="green", auto_close_seconds=3.0)
                 else:
-                    e.client.add_notification(title="Wrong token", body="Controls stay locked.", color="red",
-                                              auto_close_seconds=3.0)  # fmt: skip
+                    e.client.add_notification(
+                        title="Wrong token", body="Controls stay locked.", color="red", auto_close_seconds=3.0
+                    )
 
             unlock.on_click(on_unlock)
 
@@ -432,8 +474,9 @@ class Dashboard:
         st = self.clients.get(client.client_id)
         ok = st is not None and st.unlocked
         if not ok:
-            client.add_notification(title="Locked", body="Enter the token to change the system.", color="red",
-                                    auto_close_seconds=3.0)  # fmt: skip
+            client.add_notification(
+                title="Locked", body="Enter the token to change the system.", color="red", auto_close_seconds=3.0
+            )
         return ok
 
     def netem_settings(self) -> dict[str, Any] | None:
@@ -474,15 +517,23 @@ class Dashboard:
         replies = []
         for keys, auth in self.sessions:  # compare mode: both proxies get the same settings
             try:
-                replies += list(self.session.get(f"teleop/{keys.session}/netem/config",
-                                                 payload=seal_request(auth, "netem", {"update": update}),
-                                                 timeout=2.0))  # fmt: skip
+                replies += list(
+                    self.session.get(
+                        f"teleop/{keys.session}/netem/config",
+                        payload=seal_request(auth, "netem", {"update": update}),
+                        timeout=2.0,
+                    )
+                )
             except Exception as e:
                 client.add_notification(title="netem", body=str(e), color="red", auto_close_seconds=4.0)
                 return
         if not replies:
-            client.add_notification(title="No netem proxy", body="Is teleop netem running in this session?",
-                                    color="yellow", auto_close_seconds=4.0)  # fmt: skip
+            client.add_notification(
+                title="No netem proxy",
+                body="Is teleop netem running in this session?",
+                color="yellow",
+                auto_close_seconds=4.0,
+            )
         for r in replies:
             if r.err is not None:
                 body = json.loads(r.err.payload.to_bytes()).get("error", "refused")
@@ -540,21 +591,32 @@ class Dashboard:
         sc.add_box(
             "/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(self.follower_origin)
         )
-        self.wall = sc.add_box("/env_wall", color=(90, 90, 90), dimensions=(0.02, 0.8, 0.8),
-                               position=tuple(self.follower_origin), visible=False)  # fmt: skip
-        self.handle = sc.add_icosphere("/leader_handle", radius=0.12, color=(31, 119, 180),
-                                       position=tuple(self.leader_origin))  # fmt: skip
-        self.effector = sc.add_icosphere("/follower_effector", radius=0.12, color=(44, 160, 44),
-                                         position=tuple(self.follower_origin))  # fmt: skip
-        self.desired = sc.add_icosphere("/follower_desired", radius=0.08, color=(200, 200, 200), opacity=0.5,
-                                        position=tuple(self.follower_origin))  # fmt: skip
+        self.wall = sc.add_box(
+            "/env_wall",
+            color=(90, 90, 90),
+            dimensions=(0.02, 0.8, 0.8),
+            position=tuple(self.follower_origin),
+            visible=False,
+        )
+        self.handle = sc.add_icosphere(
+            "/leader_handle", radius=0.12, color=(31, 119, 180), position=tuple(self.leader_origin)
+        )
+        self.effector = sc.add_icosphere(
+            "/follower_effector", radius=0.12, color=(44, 160, 44), position=tuple(self.follower_origin)
+        )
+        self.desired = sc.add_icosphere(
+            "/follower_desired", radius=0.08, color=(200, 200, 200), opacity=0.5, position=tuple(self.follower_origin)
+        )
         self.trail_n = 60
-        self.trail = sc.add_line_segments("/follower_trail", np.zeros((self.trail_n, 2, 3)),
-                                          colors=(44, 160, 44), thickness=0.01)  # fmt: skip
-        self.received = sc.add_icosphere("/leader_as_received", radius=0.08, color=(31, 119, 180), opacity=0.4,
-                                         position=tuple(self.follower_origin))  # fmt: skip
-        self.gizmo = sc.add_transform_controls("/gizmo", scale=0.5, position=tuple(self.leader_origin),
-                                               disable_rotations=True)  # fmt: skip
+        self.trail = sc.add_line_segments(
+            "/follower_trail", np.zeros((self.trail_n, 2, 3)), colors=(44, 160, 44), thickness=0.01
+        )
+        self.received = sc.add_icosphere(
+            "/leader_as_received", radius=0.08, color=(31, 119, 180), opacity=0.4, position=tuple(self.follower_origin)
+        )
+        self.gizmo = sc.add_transform_controls(
+            "/gizmo", scale=0.5, position=tuple(self.leader_origin), disable_rotations=True
+        )
         self.scene_nodes = [self.handle, self.effector, self.desired, self.received, self.trail, self.gizmo]
 
         @self.gizmo.on_update
@@ -719,11 +781,15 @@ class Dashboard:
             p99 = f"{loop['lateness_p99_s'] * 1e3:.2f} ms" if "lateness_p99_s" in loop else ""
             counts = ("accepted", "lost", "stale", "duplicate", "malformed")
             lk = " / ".join(str(link.get(c, "")) for c in counts) if link else ""
-            lines.append(f"| {role} | {'yes' if self.alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
-                         f"| {m.get('ticks', '')} | {p99} | {lk} |")  # fmt: skip
-        lines.append(f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
-                     f"session `{self.keys.session}`, telemetry refused (bad tag): "
-                     f"{self.telemetry_refused}")  # fmt: skip
+            lines.append(
+                f"| {role} | {'yes' if self.alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
+                f"| {m.get('ticks', '')} | {p99} | {lk} |"
+            )
+        lines.append(
+            f"\nDashboard update rate: **{self.update_hz:.1f} Hz**, window {self.window:g} s, "
+            f"session `{self.keys.session}`, telemetry refused (bad tag): "
+            f"{self.telemetry_refused}"
+        )
         if self.player is not None:
             p = self.player
             state = "playing" if p.playing and p.cursor < p.duration else "paused"
@@ -735,16 +801,21 @@ class Dashboard:
         _, v = self.series(spec[1], spec[2], spec[3], start)
         v = v[np.isfinite(v)]
         if len(v):
-            self.stats_md.content = (f"**{label}** over {self.window:g} s: min {v.min():.4g}, max {v.max():.4g}, "
-                                     f"mean {v.mean():.4g}, RMS {math.sqrt(float(np.mean(v * v))):.4g}")  # fmt: skip
+            self.stats_md.content = (
+                f"**{label}** over {self.window:g} s: min {v.min():.4g}, max {v.max():.4g}, "
+                f"mean {v.mean():.4g}, RMS {math.sqrt(float(np.mean(v * v))):.4g}"
+            )
         # Alerts: a negative margin, drift above the threshold (at most one per 5 s each).
         _, lf = self.role_window("leader", start)
         _, ff = self.role_window("follower", start)
         if "margin" in lf and len(lf["margin"]) and np.nanmin(lf["margin"][-10:]) < -1e-9:
             self._alert("margin", "Leader margin negative", "The leader invariant went below zero.")
         if "drift" in ff and len(ff["drift"]) and np.nanmax(np.abs(ff["drift"][-1])) > self.drift_alert:
-            self._alert("drift", "Drift above threshold",
-                        f"|Δx| = {np.nanmax(np.abs(ff['drift'][-1])):.3f} m > {self.drift_alert:g} m")  # fmt: skip
+            self._alert(
+                "drift",
+                "Drift above threshold",
+                f"|Δx| = {np.nanmax(np.abs(ff['drift'][-1])):.3f} m > {self.drift_alert:g} m",
+            )
 
     def _alert(self, key: str, title: str, body: str) -> None:
         now = time.monotonic()
@@ -762,7 +833,7 @@ class Dashboard:
 
 
 def stabilizer_color(name: str) -> str:
-    """The plot colour of a stabilizer, as in the study figures (:data:`teleop.stabilizers.COLORS`)."""
+    """The plot colour of a stabilizer, as in the study figures (:data:`tbps_teleop.core.stabilizers.COLORS`)."""
     return STABILIZER_COLORS.get(name, "#17becf")
 
 
@@ -804,17 +875,25 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--session", default="default", help="session name")
     p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: public, needs a control token)")
     p.add_argument("--port", type=int, default=8080, help="HTTP port (0: any free port)")
-    p.add_argument("--token-file", metavar="FILE",
-                   help=f"file holding the token that controls need when bound publicly (or ${ENV_TOKEN})")  # fmt: skip
+    p.add_argument(
+        "--token-file",
+        metavar="FILE",
+        help=f"file holding the token that controls need when bound publicly (or ${ENV_TOKEN})",
+    )
     p.add_argument("--rate", type=float, default=25.0, help="plot update rate, Hz (20-30)")
     add_zenoh_args(p, listen=False)
     add_key_args(p)
-    p.add_argument("--compare", metavar="SESSION",
-                   help="overlay a second session (teleop demo --compare); controls reach both")  # fmt: skip
+    p.add_argument(
+        "--compare", metavar="SESSION", help="overlay a second session (teleop demo --compare); controls reach both"
+    )
     p.add_argument("--names", metavar="A,B", help="legend names of the two sessions (default: their stabilizers)")
-    p.add_argument("--replay", nargs="+", metavar="PATH",
-                   help="play recordings instead of live telemetry (no Zenoh): --record files, or a directory "
-                   "with leader.rec / follower.rec; two directories are overlaid to compare")  # fmt: skip
+    p.add_argument(
+        "--replay",
+        nargs="+",
+        metavar="PATH",
+        help="play recordings instead of live telemetry (no Zenoh): --record files, or a directory "
+        "with leader.rec / follower.rec; two directories are overlaid to compare",
+    )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
@@ -825,8 +904,10 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     public = args.host not in ("127.0.0.1", "localhost", "::1")
     token = load_token(args.token_file)
     if public and not token:
-        raise ConfigError(f"--host {args.host} is public: give a control token (--token-file FILE or ${ENV_TOKEN}) "
-                          "so that only you can change the system")  # fmt: skip
+        raise ConfigError(
+            f"--host {args.host} is public: give a control token (--token-file FILE or ${ENV_TOKEN}) "
+            "so that only you can change the system"
+        )
     if not 1.0 <= args.rate <= 60.0:
         raise ConfigError(f"--rate {args.rate}: must be in [1, 60] Hz")
     keys = Keys(args.session)
@@ -854,9 +935,17 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             names = (args.session, args.compare or "")
         if len(names) != 2:
             raise ConfigError(f"--names {args.names}: give two names, A,B")
-        dash = Dashboard(session, keys, server, token if public else None, rate=args.rate, auth=auth,
-                         replay=replay, compare=Keys(args.compare) if args.compare else None,
-                         names=names)  # type: ignore[arg-type]  # fmt: skip
+        dash = Dashboard(
+            session,
+            keys,
+            server,
+            token if public else None,
+            rate=args.rate,
+            auth=auth,
+            replay=replay,
+            compare=Keys(args.compare) if args.compare else None,
+            names=names,
+        )  # type: ignore[arg-type]
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf

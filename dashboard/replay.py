@@ -18,10 +18,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from tbps_teleop.dashboard.buffers import Store
 
-from dashboard.buffers import Store
-from teleop.config import ConfigError
-from teleop.recording import sessions
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.runtime.recording import sessions
 
 #: Samples per second fed to the buffers (the live telemetry rate).
 RATE = 100.0
@@ -32,7 +32,7 @@ HISTORY = 60.0
 
 
 def recordings(paths: Sequence[str]) -> list[dict[str, dict[str, Any]]]:
-    """The sessions named by ``paths`` (:func:`teleop.recording.sessions`): at most two
+    """The sessions named by ``paths`` (:func:`tbps_teleop.runtime.recording.sessions`): at most two
     (two to compare).
 
     Raises:
@@ -88,8 +88,13 @@ class Replay:
         names = [k for k, v in r.items() if isinstance(v, np.ndarray) and k not in ("t", "wall")]
         t = np.asarray(r["wall"][::every], float) - t0
         cfg = r["meta"].get("config", {})
-        meta = {"role": role, "stabilizer": cfg.get("stabilizer", {}).get("name", ""), "replay": True,
-                "dt": float(np.median(np.diff(r["t"]))), "dof": int(cfg.get("dof", 1))}  # fmt: skip
+        meta = {
+            "role": role,
+            "stabilizer": cfg.get("stabilizer", {}).get("name", ""),
+            "replay": True,
+            "dt": float(np.median(np.diff(r["t"]))),
+            "dof": int(cfg.get("dof", 1)),
+        }
         if role == "follower":
             meta["environment"] = cfg.get("follower", {}).get("environment", {})
         self.roles[role] = (t, {k: np.asarray(r[k][::every], float) for k in names}, meta)

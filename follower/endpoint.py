@@ -1,21 +1,21 @@
 """The follower's tick on the wire: leader packets in, packets out.
 
-:class:`FollowerEndpoint` wraps a one-trial :class:`teleop.node.FollowerNode` (robot +
+:class:`FollowerEndpoint` wraps a one-trial :class:`tbps_teleop.core.node.FollowerNode` (robot +
 environment and the follower half, the tick the simulator runs too): it feeds the node
 the freshest leader packet and encodes the node's message. The process
-(:mod:`follower.main`) adds the clock and Zenoh.
+(:mod:`tbps_teleop.follower.main`) adds the clock and Zenoh.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from teleop.auth import Authenticator
-from teleop.config import Config, to_dict
-from teleop.device_link import zenoh_device
-from teleop.node import FOLLOWER_SERIES, FollowerNode
-from teleop.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
-from teleop.wire import Packet
+from tbps_teleop.core.config import Config, to_dict
+from tbps_teleop.core.node import FOLLOWER_SERIES, FollowerNode
+from tbps_teleop.runtime.auth import Authenticator
+from tbps_teleop.runtime.device_link import zenoh_device
+from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
+from tbps_teleop.runtime.wire import Packet
 
 #: Recorded fields, (name, one value per DoF): the runtime's, then the node's.
 FIELDS = (*RUNTIME_FIELDS, *node_fields(FOLLOWER_SERIES))
@@ -24,7 +24,7 @@ FIELDS = (*RUNTIME_FIELDS, *node_fields(FOLLOWER_SERIES))
 class FollowerEndpoint(Endpoint):
     """Follower side of one teleoperation session on the wire.
 
-    The safe state, link-up reset and budgets are the node's (:class:`teleop.node.FollowerNode`).
+    The safe state, link-up reset and budgets are the node's (:class:`tbps_teleop.core.node.FollowerNode`).
 
     Args:
         cfg: The scenario; uses ``dof``, ``stabilizer``, ``follower`` and ``live``.

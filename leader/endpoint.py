@@ -1,10 +1,10 @@
 """The leader's tick on the wire: gizmo targets and scripted force in, packets out.
 
-:class:`LeaderEndpoint` wraps a one-trial :class:`teleop.node.LeaderNode` (operator
+:class:`LeaderEndpoint` wraps a one-trial :class:`tbps_teleop.core.node.LeaderNode` (operator
 hand + device model and the leader half, the tick the simulator runs too): it decodes
 nothing itself (the runtime's receiver does), feeds the node the freshest follower
 packet and the exogenous force, and encodes the node's message. The process
-(:mod:`leader.main`) adds the clock and Zenoh.
+(:mod:`tbps_teleop.leader.main`) adds the clock and Zenoh.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import math
 import msgpack
 import numpy as np
 
-from teleop.auth import Authenticator, ReplayGuard, open_request
-from teleop.config import Config
-from teleop.device_link import zenoh_device
-from teleop.link import Keys
-from teleop.node import LEADER_SERIES, LeaderNode
-from teleop.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
-from teleop.wire import Packet
+from tbps_teleop.core.config import Config
+from tbps_teleop.core.node import LEADER_SERIES, LeaderNode
+from tbps_teleop.runtime.auth import Authenticator, ReplayGuard, open_request
+from tbps_teleop.runtime.device_link import zenoh_device
+from tbps_teleop.runtime.link import Keys
+from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
+from tbps_teleop.runtime.wire import Packet
 
 #: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
 FIELDS = (*RUNTIME_FIELDS, ("rtt", False), *node_fields(LEADER_SERIES))
@@ -37,7 +37,7 @@ FORCE_BLOCK = 1000
 class LeaderEndpoint(Endpoint):
     """Leader side of one teleoperation session on the wire.
 
-    The safe state, gain ramp and budgets are the node's (:class:`teleop.node.LeaderNode`).
+    The safe state, gain ramp and budgets are the node's (:class:`tbps_teleop.core.node.LeaderNode`).
 
     Args:
         cfg: The scenario; uses ``dof``, ``stabilizer``, ``leader`` and ``live``.
@@ -64,7 +64,7 @@ class LeaderEndpoint(Endpoint):
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,
-        "ts": s since the epoch}`` (msgpack; :mod:`teleop.auth`).
+        "ts": s since the epoch}`` (msgpack; :mod:`tbps_teleop.runtime.auth`).
 
         While enabled the exogenous force is a virtual spring ``f* = k·(x_target − x0)``
         on the first three axes (others zero) instead of the scripted profile. Messages

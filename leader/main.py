@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import sys
 
-from leader.endpoint import FIELDS, LeaderEndpoint
-from teleop.process import role_entry
+from tbps_teleop.leader.endpoint import FIELDS, LeaderEndpoint
+
+from tbps_teleop.runtime.process import role_entry
 
 build_parser, main = role_entry("leader", LeaderEndpoint, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.special  # noqa: F401  # loaded now: a lazy first import would stall the proxy ~0.4 s mid-run
 
-from teleop.channel import JitterParams, LinkParams
+from tbps_teleop.core.channel import JitterParams, LinkParams
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class Decision:
 
 
 class JitterProcess:
-    """Sequential version of :class:`teleop.channel.JitterParams`: a stationary AR(1)
+    """Sequential version of :class:`tbps_teleop.core.channel.JitterParams`: a stationary AR(1)
     Gaussian ``z`` with lag-1 correlation ``corr`` mapped to the configured marginal."""
 
     def __init__(self, params: JitterParams, rng: np.random.Generator) -> None:

@@ -18,14 +18,15 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from netem import scenario as scen
-from netem import settings as st
-from netem.proxy import Proxy, open_log
-from teleop.args import entry_parser
-from teleop.auth import add_key_args, seal_request, session_auth
-from teleop.config import ConfigError
-from teleop.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
-from teleop.signals import stop_on_signals
+from tbps_teleop.netem import scenario as scen
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.proxy import Proxy, open_log
+
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.runtime.args import entry_parser
+from tbps_teleop.runtime.auth import add_key_args, seal_request, session_auth
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.signals import stop_on_signals
 
 
 def _zenoh_args(p: argparse.ArgumentParser) -> None:
@@ -44,8 +45,12 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--log", metavar="FILE", help="decision log, one JSON line per message")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--realtime", choices=("auto", "off"), default="auto",
-                   help="ask for SCHED_FIFO (priority 40) for the release thread, as live.realtime does")  # fmt: skip
+    p.add_argument(
+        "--realtime",
+        choices=("auto", "off"),
+        default="auto",
+        help="ask for SCHED_FIFO (priority 40) for the release thread, as live.realtime does",
+    )
     p.set_defaults(func=cmd_run)
     sub = p.add_subparsers(dest="netem_command")
     s = sub.add_parser("set", help="change the running proxy's settings")
@@ -84,10 +89,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         gc.collect()
         gc.freeze()  # start-up objects are long-lived: no full-collection pauses in the release thread
         if not args.quiet:
-            print(f"teleop netem: session {args.session!r}, listening {listen} connecting {connect}",
-                  file=sys.stderr, flush=True)  # fmt: skip
-        runner = threading.Thread(target=scen.run, args=(steps, proxy.apply, proxy.start, proxy.clock, stop),
-                                  daemon=True)  # fmt: skip
+            print(
+                f"teleop netem: session {args.session!r}, listening {listen} connecting {connect}",
+                file=sys.stderr,
+                flush=True,
+            )
+        runner = threading.Thread(
+            target=scen.run, args=(steps, proxy.apply, proxy.start, proxy.clock, stop), daemon=True
+        )
         runner.start()
         end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
         while not stop.wait(0.1):
@@ -96,8 +105,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                 break
         if not args.quiet:
             rt = "SCHED_FIFO 40" if proxy.rt_priority and proxy.rt_refused is None else f"normal ({proxy.rt_refused})"
-            print(f"teleop netem: release thread scheduling {rt}; stopped, {json.dumps(proxy.snapshot()['stats'])}",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"teleop netem: release thread scheduling {rt}; stopped, {json.dumps(proxy.snapshot()['stats'])}",
+                file=sys.stderr,
+                flush=True,
+            )
     finally:
         stop.set()
         if proxy is not None:
@@ -131,7 +143,7 @@ def _update_from_args(args: argparse.Namespace) -> dict[str, Any]:
             if loss is not None:
                 put(d, ("loss", "kind"), "bernoulli")
                 put(d, ("loss", "p"), loss)
-    from teleop import config as cfgmod
+    from tbps_teleop.core import config as cfgmod
 
     for item in args.set:
         key, value = cfgmod.parse_set(item)

@@ -25,15 +25,15 @@ from typing import Any, TextIO
 import msgpack
 import numpy as np
 import zenoh
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.engine import Decision, Impairer
+from tbps_teleop.netem.settings import DIRECTIONS, NetemSettings
 
-from netem import settings as st
-from netem.engine import Decision, Impairer
-from netem.settings import DIRECTIONS, NetemSettings
-from teleop import config as cfgmod
-from teleop.auth import Authenticator, AuthError, ReplayGuard, open_request
-from teleop.config import ConfigError
-from teleop.link import Keys
-from teleop.realtime import ThreadRaiser, request_realtime
+from tbps_teleop.core import config as cfgmod
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.runtime.auth import Authenticator, AuthError, ReplayGuard, open_request
+from tbps_teleop.runtime.link import Keys
+from tbps_teleop.runtime.realtime import ThreadRaiser, request_realtime
 
 
 @dataclass
@@ -172,9 +172,15 @@ class Proxy:
 
     def _log(self, direction: str, dec: Decision) -> None:
         assert self.log is not None
-        row = {"dir": direction, "i": dec.index, "arrival": round(dec.arrival - self.start, 9),
-               "delay": None if math.isnan(dec.delay) else round(dec.delay, 9), "dropped": dec.dropped,
-               "duplicated": dec.duplicated, "releases": [round(r - self.start, 9) for r in dec.releases]}  # fmt: skip
+        row = {
+            "dir": direction,
+            "i": dec.index,
+            "arrival": round(dec.arrival - self.start, 9),
+            "delay": None if math.isnan(dec.delay) else round(dec.delay, 9),
+            "dropped": dec.dropped,
+            "duplicated": dec.duplicated,
+            "releases": [round(r - self.start, 9) for r in dec.releases],
+        }
         self.log.write(json.dumps(row) + "\n")
 
     def _release_loop(self) -> None:
@@ -206,8 +212,17 @@ class Proxy:
                     if self.engines[direction].in_outage(due):  # a blackout that began while queued
                         self.stats[direction].dropped += 1
                         if self.log is not None:
-                            self.log.write(json.dumps({"dir": direction, "i": index, "dropped": True,
-                                                       "at_release": round(due - self.start, 9)}) + "\n")  # fmt: skip
+                            self.log.write(
+                                json.dumps(
+                                    {
+                                        "dir": direction,
+                                        "i": index,
+                                        "dropped": True,
+                                        "at_release": round(due - self.start, 9),
+                                    }
+                                )
+                                + "\n"
+                            )
                         continue
                     batch.append((due, direction, data))
             for due, direction, data in batch:

@@ -18,10 +18,11 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from netem import settings as st
-from netem.settings import NetemSettings
-from teleop import config as cfgmod
-from teleop.config import ConfigError
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.settings import NetemSettings
+
+from tbps_teleop.core import config as cfgmod
+from tbps_teleop.core.config import ConfigError
 
 RAMP_RATE = 20.0  # Hz
 
@@ -79,7 +80,7 @@ def compile_timeline(data: Any, base: NetemSettings, where: str = "scenario") ->
                 current = st.merge(current, ev["set"])
                 steps.append(Step(float(at), ev["set"]))
             elif "blackout" in ev:
-                from netem.proxy import blackout_args
+                from tbps_teleop.netem.proxy import blackout_args
 
                 blackout_args(ev["blackout"])
                 steps.append(Step(float(at), {"blackout": {**ev["blackout"], "start": float(at)}}))

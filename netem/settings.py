@@ -19,16 +19,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from teleop import config as cfgmod
-from teleop.channel import DelayParams, LinkParams, LossParams
-from teleop.config import ConfigError
+from tbps_teleop.core import config as cfgmod
+from tbps_teleop.core.channel import DelayParams, LinkParams, LossParams
+from tbps_teleop.core.config import ConfigError
 
 DIRECTIONS = ("l2f", "f2l")
 
 
 @dataclass(frozen=True)
 class NetemLink(LinkParams):
-    """A direction of the proxy: :class:`teleop.channel.LinkParams` plus a rate limit.
+    """A direction of the proxy: :class:`tbps_teleop.core.channel.LinkParams` plus a rate limit.
 
     Attributes:
         order: Defaults to ``fifo`` here (a real TCP link never reorders).

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from teleop.launch import free_port, spawn
-from teleop.recording import load
+from tbps_teleop.runtime.launch import free_port, spawn
+from tbps_teleop.runtime.recording import load
 
 from .conftest import ROOT
 

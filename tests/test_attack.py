@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from teleop.auth import Authenticator, load_key, open_telemetry, seal_request, write_key_file
-from teleop.launch import spawn
-from teleop.link import Keys, zenoh_config
-from teleop.wire import encode, new_run
+from tbps_teleop.runtime.auth import Authenticator, load_key, open_telemetry, seal_request, write_key_file
+from tbps_teleop.runtime.launch import spawn
+from tbps_teleop.runtime.link import Keys, zenoh_config
+from tbps_teleop.runtime.wire import encode, new_run
 
 from .live import finish, free_port, poll, rows, start, stop
 
@@ -78,14 +78,25 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
     lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
     common = ["--session", "inj", "--key-file", str(key_file), "--duration", "14"]
     lead = start("leader", *common, "--listen", f"tcp/127.0.0.1:{pl}", "--record", str(lrec))
-    fol = start("follower", *common, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}",
-                "--record", str(frec))  # fmt: skip
+    fol = start(
+        "follower",
+        *common,
+        "--listen",
+        f"tcp/127.0.0.1:{pf}",
+        "--connect",
+        f"tcp/127.0.0.1:{pl}",
+        "--record",
+        str(frec),
+    )
     net = start("netem", *common, "--listen", f"tcp/127.0.0.1:{pn}", "--connect", f"tcp/127.0.0.1:{pl}")
     conf = zenoh_config((), [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)])
     with zenoh.open(conf) as z:
         tel = Telemetry(z, keys, real)
-        poll(lambda: (r := rows(lrec)) is not None and len(r["t"]) > 1000 and r["gain"][-500:].min() == 1.0,
-             30, "teleoperation to run")  # fmt: skip
+        poll(
+            lambda: (r := rows(lrec)) is not None and len(r["t"]) > 1000 and r["gain"][-500:].min() == 1.0,
+            30,
+            "teleoperation to run",
+        )
         poll(lambda: tel.link("leader") and tel.link("follower"), 10, "telemetry")
 
         def netem(auth: Authenticator, update: dict[str, Any] | None) -> tuple[bool, str]:
@@ -113,9 +124,22 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
             body = msgpack.packb({"v": 1, "role": "leader", "stabilizer": "none", "dt": 0.5, "samples": {}})
             fake_tel.put(forger.seal("telemetry", body))
 
-        status = spawn(["status", "--session", "inj", "--key-file", str(key_file), "--connect",
-                        f"tcp/127.0.0.1:{pl}", "--json", "--interval", "0.5"], stdout=subprocess.PIPE,
-                       text=True)  # fmt: skip
+        status = spawn(
+            [
+                "status",
+                "--session",
+                "inj",
+                "--key-file",
+                str(key_file),
+                "--connect",
+                f"tcp/127.0.0.1:{pl}",
+                "--json",
+                "--interval",
+                "0.5",
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         reports: list[dict[str, Any]] = []
 
         def read_reports() -> None:
@@ -127,8 +151,10 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
         poll(lambda: reports and "leader" in reports[-1]["processes"], 60, "teleop status reporting")
         t_forged = time.monotonic()
         send = attack_packets(z, keys, forger, new_run())
-        flood(2.0, lambda i: (send(i), forge_target(i) if i % 10 == 0 else None,
-                              forge_telemetry() if i % 10 == 0 else None))  # fmt: skip
+        flood(
+            2.0,
+            lambda i: (send(i), forge_target(i) if i % 10 == 0 else None, forge_telemetry() if i % 10 == 0 else None),
+        )
         t_tel = time.time()
         # A captured genuine request, replayed, is refused too.
         req = seal_request(real, "netem", {})
@@ -182,8 +208,19 @@ def test_a_peer_whose_clock_ran_an_hour_ahead_is_taken_back_after_it_restarts(tm
     keys = Keys("clk")
     pl = free_port()
     lrec = tmp_path / "l.rec"
-    lead = start("leader", "--session", "clk", "--key-file", str(key_file), "--listen", f"tcp/127.0.0.1:{pl}",
-                 "--record", str(lrec), "--duration", "8")  # fmt: skip
+    lead = start(
+        "leader",
+        "--session",
+        "clk",
+        "--key-file",
+        str(key_file),
+        "--listen",
+        f"tcp/127.0.0.1:{pl}",
+        "--record",
+        str(lrec),
+        "--duration",
+        "8",
+    )
     gap = 0.2  # s between the last packet of the first run and the first of the restarted one
     with zenoh.open(zenoh_config((), [f"tcp/127.0.0.1:{pl}"])) as z:
         pub = z.declare_publisher(keys.rx("f2l"))

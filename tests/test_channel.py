@@ -6,14 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from teleop.channel import (
-    NEVER,
-    DelayParams,
-    JitterParams,
-    LinkParams,
-    LossParams,
-    freshest_index,
-)
+from tbps_teleop.core.channel import NEVER, DelayParams, JitterParams, LinkParams, LossParams, freshest_index
 
 MS = 1_000_000  # ns
 
@@ -106,8 +99,9 @@ def test_correlated_jitter_keeps_spread_and_autocorrelation(dist: str) -> None:
 def test_duplicates_and_outages() -> None:
     link = LinkParams(delay=DelayParams(kind="constant", base=0.01), duplicate=0.2, outages=((1.0, 0.5),))
     a = link.arrivals(send_times(5000), np.random.default_rng(6))
-    dup = a[:, 1] != NEVER
-    assert binom_ok(int(dup.sum()), 5000, 0.2, z=5) or dup[(a[:, 0] != NEVER)].mean() > 0.15
+    first, dup = a[:, 0] != NEVER, a[:, 1] != NEVER
+    assert not (dup & ~first).any()  # a copy only of a message that arrives
+    assert binom_ok(int(dup.sum()), int(first.sum()), 0.2)  # 0.2 of the arrived ones
     arrived = a[a != NEVER]
     assert not ((arrived >= 1000 * MS) & (arrived < 1500 * MS)).any()
 
@@ -122,4 +116,5 @@ def test_same_seed_same_decisions_other_seed_differs() -> None:
     a1 = link.arrivals(t, np.random.default_rng([9, 0]))
     a2 = link.arrivals(t, np.random.default_rng([9, 0]))
     a3 = link.arrivals(t, np.random.default_rng([10, 0]))
-    assert (a1 == a2).all() and not (a1 == a3).all()
+    assert (a1 == a2).all()
+    assert (a1[:, 0] != a3[:, 0]).mean() > 0.9  # normal jitter: nearly every arrival moves

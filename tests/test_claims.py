@@ -1,4 +1,4 @@
-"""The paper's five claims (``shared/docs/stabilizers.md``, last section) on reduced
+"""The paper's five claims (``docs/algorithms.md``, "The paper's five claims") on reduced
 grids and shorter trials: each asserts the direction and a margin."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr, wilcoxon
 
-from teleop import config
-from teleop.sim import METRIC_RECORD as RECORD
-from teleop.sim import simulate
+from tbps_teleop.core import config
+from tbps_teleop.core.sim import METRIC_RECORD as RECORD
+from tbps_teleop.core.sim import simulate
 
 DELAYS = (0.05, 0.15, 0.3)
 RESISTIVE = (0.0, 45.0, 90.0)

@@ -7,17 +7,32 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
-from teleop import config
-from teleop.metrics import METRICS
+from tbps_teleop.core import config
+from tbps_teleop.core.metrics import METRICS
 
 from .conftest import ROOT, run_teleop
 
 
 def test_sim_json_prints_one_object_with_the_metrics(tmp_path: Path) -> None:
     out = tmp_path / "run.npz"
-    r = run_teleop("sim", "--stabilizer", "tbps2", "--delay", "0.2", "--be", "12", "--duration", "3",
-                   "--force", "square", "--out", str(out), "--json")  # fmt: skip
+    r = run_teleop(
+        "sim",
+        "--stabilizer",
+        "tbps2",
+        "--delay",
+        "0.2",
+        "--be",
+        "12",
+        "--duration",
+        "3",
+        "--force",
+        "square",
+        "--out",
+        str(out),
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1
@@ -48,14 +63,18 @@ def test_sim_is_deterministic_with_jitter_and_loss() -> None:
     assert a.returncode == 0, a.stderr
     assert a.stdout == b.stdout
     c = run_teleop(*args, "--seed", "1")
-    assert json.loads(c.stdout)["drift_mean_m"] != json.loads(a.stdout)["drift_mean_m"] or (
-        json.loads(c.stdout)["spearman_f"] != json.loads(a.stdout)["spearman_f"]
-    )
+    ra, rc = json.loads(a.stdout), json.loads(c.stdout)
+    for metric in ("drift_mean_m", "tracking_error_mean_m", "tracking_error_max_m", "max_abs_f0_n", "max_abs_x3_m"):
+        assert ra[metric] != rc[metric], metric  # another seed, another network: every one moves
 
 
 def test_human_readable_output() -> None:
     r = run_teleop("sim", "--duration", "1")
-    assert r.returncode == 0 and "drift_mean_m" in r.stdout and "{" not in r.stdout
+    assert r.returncode == 0 and "{" not in r.stdout
+    row = json.loads(run_teleop("sim", "--duration", "1", "--json").stdout)
+    shown = dict(line.split(None, 1) for line in r.stdout.splitlines() if line.strip())
+    for metric in ("tracking_error_mean_m", "max_abs_x3_m", "final_abs_v3_mps"):
+        assert float(shown[metric]) == pytest.approx(row[metric], rel=1e-5), metric
 
 
 @pytest.mark.parametrize(
@@ -116,25 +135,51 @@ def test_shipped_sim_config_is_the_defaults() -> None:
 
 @pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_config_loads(path: Path) -> None:
+    """Each shipped scenario validates, and every value it sets is the loaded one."""
     if path.name.startswith("study-"):  # a `teleop study` scenario, not a trial configuration
-        from teleop.study import load_study
+        from tbps_teleop.studies.study import load_study
 
         assert load_study(path).conditions  # every condition of its sweep validates
-    else:
-        config.load(path)
+        return
+    loaded = config.to_dict(config.load(path))
+
+    def check(given: object, got: object, key: str) -> None:
+        if isinstance(given, dict):
+            assert isinstance(got, dict), key
+            for k, v in given.items():
+                check(v, got[k], f"{key}.{k}" if key else k)
+        elif isinstance(given, list):
+            assert list(got) == given or [list(g) for g in got] == given, key  # type: ignore[arg-type]
+        else:
+            assert got == given, f"{path.name}: {key} is {got!r}, the file says {given!r}"
+
+    check(yaml.safe_load(path.read_text()) or {}, loaded, "")
 
 
 def test_version_and_every_subcommand_has_a_description_and_shows_its_defaults() -> None:
-    from teleop.args import HelpFormatter, version_string
-    from teleop.cli import build_parser
+    from tbps_teleop.cli import build_parser
+    from tbps_teleop.runtime.args import HelpFormatter, version_string
 
     r = run_teleop("--version")
     assert r.returncode == 0 and r.stdout.strip() == version_string() and version_string().startswith("tbps-teleop ")
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     names = set(sub.choices)  # type: ignore[union-attr]
-    assert {"sim", "grid", "experiment", "report", "study", "export", "leader", "follower", "netem", "dashboard",
-            "demo", "status", "keygen"} <= names  # fmt: skip
+    assert {
+        "sim",
+        "grid",
+        "experiment",
+        "report",
+        "study",
+        "export",
+        "leader",
+        "follower",
+        "netem",
+        "dashboard",
+        "demo",
+        "status",
+        "keygen",
+    } <= names
     for name, p in sub.choices.items():  # type: ignore[union-attr]
         assert p.description and len(p.description) > 20, name
         assert issubclass(p.formatter_class, HelpFormatter), name

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import zenoh
 
-from teleop.auth import Authenticator, seal_request
-from teleop.launch import command
-from teleop.link import zenoh_config
+from tbps_teleop.runtime.auth import Authenticator, seal_request
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.link import zenoh_config
 
 from .conftest import ROOT
 from .live import finish, free_port, poll, rows, start, stop
@@ -27,8 +27,14 @@ pytestmark = [
     pytest.mark.live,
     pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian chromium (.ci/run installs it)"),
 ]
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]  # fmt: skip
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 UPLOTS = "() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(v => v.chart)"
 
 
@@ -113,7 +119,7 @@ def open_page(browser: Any, url: str, viewport: dict[str, int] | None = None) ->
 
 def show_tab(page: Any, tab: str) -> None:
     """Open the plots panel's tab ``tab`` (its plots mount when shown)."""
-    from dashboard.app import TABS
+    from tbps_teleop.dashboard.app import TABS
 
     page.get_by_role("tab", name=tab, exact=True).first.click(force=True)
     first = next(iter(TABS[tab]))
@@ -158,8 +164,9 @@ def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any
     show_tab(page, "Energy & force")
     title = "Leader energies over the window"
     first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 60, "leader energies")
-    later = poll(lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 60,
-                 "new samples")  # fmt: skip
+    later = poll(
+        lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 60, "new samples"
+    )
     hand = np.array(later["series"]["Ê_hand"])
     # What flowed in the window: from 0 at its start (the first drawn point is at most one
     # decimation step, 50 ms, later), never decreasing.
@@ -183,11 +190,12 @@ def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any
 
 
 @pytest.mark.parametrize("size", [(1600, 1000), (1280, 800)], ids=["1600x1000", "1280x800"])
-def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Session, browser: Any,
-                                                                 size: tuple[int, int]) -> None:  # fmt: skip
+def test_every_plot_is_visible_and_readable_at_both_window_sizes(
+    session: Session, browser: Any, size: tuple[int, int]
+) -> None:
     """Each tab of the plots panel shows all its plots inside the window, each at least
     400 × 120 px; the tracking plot keeps a millimetre-scale span."""
-    from dashboard.app import MIN_SPAN, TABS
+    from tbps_teleop.dashboard.app import MIN_SPAN, TABS
 
     w, h = size
     page = open_page(browser, session.dashboard(), viewport={"width": w, "height": h})
@@ -215,7 +223,7 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(session: Sessio
         if not ((p := plot(page, "Tracking")) and len(p["x"]) > 50):
             return None
         y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
-                                      return [c.scales.y.min, c.scales.y.max]; }}""")  # fmt: skip
+                                      return [c.scales.y.min, c.scales.y.max]; }}""")
         return y[1] - y[0] if y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12 else None
 
     poll(span, 60, "the tracking plot drawn over at least its minimum span")
@@ -234,7 +242,7 @@ def test_plots_show_the_window_after_tab_switches_and_a_window_change(session: S
     """A plot updated while its tab was hidden shows the last ``window`` seconds as soon as
     its tab is shown again (its x scale is ``[−window, 0]``, over its data), and the
     window dropdown changes every plot's range."""
-    from dashboard.app import TABS
+    from tbps_teleop.dashboard.app import TABS
 
     page = open_page(browser, session.dashboard())
     poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
@@ -299,11 +307,17 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
     rtt = poll(rtt_after, 60, "round trip after the change")
     assert 0.300 <= rtt < 0.300 + 0.010  # transport and processing on top: ~2 ms idle, more when loaded
     show_tab(page, "Network")
-    net = poll(lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p, 60,
-               "the page's round-trip plot (ms)")  # fmt: skip
+    net = poll(
+        lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p,
+        60,
+        "the page's round-trip plot (ms)",
+    )
     assert net["series"]["round trip"][-1] < 320
-    delay = poll(lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p, 60,
-                 "configured delay (ms)")  # fmt: skip
+    delay = poll(
+        lambda: (p := plot(page, "One-way delay")) and p["series"]["l2f configured"][-1] == 150 and p,
+        60,
+        "configured delay (ms)",
+    )
     measured = np.array(delay["series"]["l2f measured"][-20:])
     assert abs(float(np.median(measured)) - 150) < 5  # the follower's measured one-way delay follows
 
@@ -359,19 +373,32 @@ def test_csv_download_contains_the_window(session: Session, browser: Any) -> Non
 def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any, tmp_path: Path) -> None:
     port = free_port()
     conn = [a for ep in session.eps for a in ("--connect", ep)]
-    cmd = [*command(), "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session",
-           session.name, *conn]  # fmt: skip
+    cmd = [*command(), "dashboard", "--host", "0.0.0.0", "--port", str(port), "--session", session.name, *conn]
     env = {k: v for k, v in os.environ.items() if k != "TELEOP_TOKEN"}
     bad = subprocess.run(cmd, capture_output=True, text=True, timeout=30, cwd=ROOT, env=env)
     assert bad.returncode == 2 and "--token-file" in bad.stderr
     token = tmp_path / "token"
     token.write_text("s3cret\n")  # from a file, never the command line (visible in ps)
-    session.procs.append(start("dashboard", "--host", "0.0.0.0", "--port", str(port), "--token-file", str(token),
-                               "--session", session.name, *conn))  # fmt: skip
+    session.procs.append(
+        start(
+            "dashboard",
+            "--host",
+            "0.0.0.0",
+            "--port",
+            str(port),
+            "--token-file",
+            str(token),
+            "--session",
+            session.name,
+            *conn,
+        )
+    )
     page = open_page(browser, f"http://127.0.0.1:{port}/")
     poll(lambda: page.get_by_text("Unlock controls").count() > 0, 60, "unlock button")
-    slider = page.locator("xpath=//label[normalize-space()='l2f delay (ms)']/ancestor::div"
-                          "[contains(@class,'mantine-Flex-root')][1]//*[@role='slider']")  # fmt: skip
+    slider = page.locator(
+        "xpath=//label[normalize-space()='l2f delay (ms)']/ancestor::div"
+        "[contains(@class,'mantine-Flex-root')][1]//*[@role='slider']"
+    )
     assert slider.first.get_attribute("aria-disabled") == "true"  # read-only viewing stays open
     assert len(plot(page, "Margins")["x"]) >= 1
     field(page, "Token").fill("wrong")
@@ -390,7 +417,7 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     Zenoh: the plots fill, pausing holds them, and moving the time slider redraws the
     window that ends at the chosen time (the newest drawn x0 is the recorded sample there).
     Two directories are overlaid, one per stabilizer."""
-    from teleop.recording import load
+    from tbps_teleop.runtime.recording import load
 
     procs = []
     for run, stab in (("a", "tbps2"), ("b", "tdpa-cf")):  # two recorded sessions, at once
@@ -398,12 +425,19 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         port = free_port()
         s = ["--session", f"rep{run}{os.getpid()}", "--duration", "6", "--stabilizer", stab]
         d, ep = tmp_path / run, f"tcp/127.0.0.1:{port}"
-        procs += [start("leader", *s, "--listen", ep, "--record", str(d / "leader.rec")),
-                  start("follower", *s, "--connect", ep, "--record", str(d / "follower.rec"))]  # fmt: skip
+        procs += [
+            start("leader", *s, "--listen", ep, "--record", str(d / "leader.rec")),
+            start("follower", *s, "--connect", ep, "--record", str(d / "follower.rec")),
+        ]
     for p in procs:
         assert finish(p)[0] == 0
-    bad = subprocess.run([*command(), "dashboard", "--replay", str(tmp_path / "none.rec")], capture_output=True,
-                         text=True, timeout=30, cwd=ROOT)  # fmt: skip
+    bad = subprocess.run(
+        [*command(), "dashboard", "--replay", str(tmp_path / "none.rec")],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=ROOT,
+    )
     assert bad.returncode == 2 and "none.rec" in bad.stderr
     web = free_port()
     dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"))
@@ -425,8 +459,13 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         held = plot(page, "Position")
         if os.environ.get("TELEOP_SCREENSHOTS"):
             page.screenshot(path=str(ROOT / "docs" / "dashboard-replay.png"))
-        time.sleep(1.0)
-        assert plot(page, "Position")["series"]["leader x0"] == held["series"]["leader x0"]  # paused: held
+        # Paused, the window moves only with the slider: to 3 s and back redraws exactly the
+        # window ending at 2 s again (playing, it would have moved on).
+        set_number(page, "Time (s)", 3)
+        poll(lambda: plot(page, "Position")["series"]["leader x0"][-1] != want, 60, "the window ending at 3 s")
+        set_number(page, "Time (s)", 2)
+        poll(lambda: plot(page, "Position")["series"]["leader x0"] == held["series"]["leader x0"], 60, "held at 2 s")
+        assert not box.is_checked()
     finally:
         stop(dash)
     web = free_port()
@@ -439,11 +478,10 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         stop(dash)
 
 
-def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(tmp_path: Path,
-                                                                                browser: Any) -> None:  # fmt: skip
+def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(tmp_path: Path, browser: Any) -> None:
     """``teleop demo --compare tbps2,tdpa-cf``: two pairs, two proxies; each plot shows both
     stabilizers (one colour each), and a network control changes both proxies."""
-    from teleop.auth import load_key, write_key_file
+    from tbps_teleop.runtime.auth import load_key, write_key_file
 
     key_file = write_key_file(tmp_path / "cmp.key")
     # Seven processes and a browser on two cores: the pairs run at 500 / 400 Hz here so that
@@ -453,18 +491,43 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
     port = free_port()
     name = f"cmp{os.getpid()}"
     base = 27000 + (os.getpid() % 1000) * 20  # not the standard 7447: a user's own demo may hold it
-    demo = subprocess.Popen([*command(), "demo", "--compare", "tbps2,tdpa-cf", "--session", name, "--port", str(port),
-                             "--key-file", str(key_file), "--config", str(scenario), "--zenoh-port", str(base)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    demo = subprocess.Popen(
+        [
+            *command(),
+            "demo",
+            "--compare",
+            "tbps2,tdpa-cf",
+            "--session",
+            name,
+            "--port",
+            str(port),
+            "--key-file",
+            str(key_file),
+            "--config",
+            str(scenario),
+            "--zenoh-port",
+            str(base),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     eps = [f"tcp/127.0.0.1:{base + d}" for d in (0, 1, 2, 10, 11, 12)]
     try:
         page = open_page(browser, f"http://127.0.0.1:{port}/")
-        margins = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50
-                       and max(p["series"]["tdpa-cf leader margin"]) > 0 and p, 120,
-                       "both pairs plotted (seven processes start on two cores)")  # fmt: skip
+        margins = poll(
+            lambda: (
+                (p := plot(page, "Margins"))
+                and len(p["x"]) > 50
+                and max(p["series"]["tdpa-cf leader margin"]) > 0
+                and p
+            ),
+            120,
+            "both pairs plotted (seven processes start on two cores)",
+        )
         assert max(margins["series"]["tbps2 leader margin"]) > 0
         colors = page.evaluate(f"""() => ({UPLOTS})().find(c => c.root.textContent.startsWith("Margins"))
-                                         .series.slice(1).map(s => [s.label, s._stroke || s.stroke()])""")  # fmt: skip
+                                         .series.slice(1).map(s => [s.label, s._stroke || s.stroke()])""")
         stroke = {label: c for label, c in colors}
         assert stroke["tbps2 leader margin"] == stroke["tbps2 follower margin"] != stroke["tdpa-cf leader margin"]
         if os.environ.get("TELEOP_SCREENSHOTS"):

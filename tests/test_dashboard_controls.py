@@ -5,10 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from tbps_teleop.dashboard.app import NETEM_SLIDERS, netem_controls, netem_update
+from tbps_teleop.netem import settings as st
 
-from dashboard.app import NETEM_SLIDERS, netem_controls, netem_update
-from netem import settings as st
-from teleop import config as cfgmod
+from tbps_teleop.core import config as cfgmod
 
 
 def running(*sets: str) -> dict[str, Any]:
@@ -16,21 +16,36 @@ def running(*sets: str) -> dict[str, Any]:
 
 
 def test_sliders_show_the_running_settings_in_their_units() -> None:
-    s = running("l2f.delay.kind=sine", "l2f.delay.base=0.1", "l2f.delay.amplitude=0.02", "l2f.delay.frequency=0.5",
-                "l2f.delay.jitter.dist=uniform", "l2f.delay.jitter.scale=0.003", "l2f.loss.kind=bernoulli",
-                "l2f.loss.p=0.05")  # fmt: skip
+    s = running(
+        "l2f.delay.kind=sine",
+        "l2f.delay.base=0.1",
+        "l2f.delay.amplitude=0.02",
+        "l2f.delay.frequency=0.5",
+        "l2f.delay.jitter.dist=uniform",
+        "l2f.delay.jitter.scale=0.003",
+        "l2f.loss.kind=bernoulli",
+        "l2f.loss.p=0.05",
+    )
     got = netem_controls(s, "l2f")
     assert got == pytest.approx({"delay": 100, "amp": 20, "freq": 0.5, "jitter": 3, "loss": 5})
     assert set(got) == set(NETEM_SLIDERS)
-    assert netem_controls(s, "f2l") == pytest.approx({"delay": 0, "amp": 0, "freq": 1 / (2 * 3.141592653589793),
-                                                      "jitter": 0, "loss": 0})  # fmt: skip
+    assert netem_controls(s, "f2l") == pytest.approx(
+        {"delay": 0, "amp": 0, "freq": 1 / (2 * 3.141592653589793), "jitter": 0, "loss": 0}
+    )
     assert netem_controls(None, "l2f")["delay"] == 0  # no statistics yet
 
 
 def test_a_slider_changes_only_what_it_shows() -> None:
-    s = running("l2f.delay.kind=sine", "l2f.delay.base=0.1", "l2f.delay.amplitude=0.02",
-                "l2f.delay.jitter.dist=pareto", "l2f.delay.jitter.scale=0.003", "l2f.loss.kind=gilbert_elliott",
-                "l2f.loss.p=0.05", "l2f.loss.r=0.5")  # fmt: skip
+    s = running(
+        "l2f.delay.kind=sine",
+        "l2f.delay.base=0.1",
+        "l2f.delay.amplitude=0.02",
+        "l2f.delay.jitter.dist=pareto",
+        "l2f.delay.jitter.scale=0.003",
+        "l2f.loss.kind=gilbert_elliott",
+        "l2f.loss.p=0.05",
+        "l2f.loss.r=0.5",
+    )
     current = st.build(s)
     for key, value in (("delay", 150.0), ("jitter", 4.0), ("amp", 0.0), ("freq", 1.0), ("loss", 10.0)):
         new = cfgmod.to_dict(st.merge(current, {"l2f": netem_update(key, value, s, "l2f")}))["l2f"]
@@ -54,9 +69,8 @@ def test_a_late_batch_keeps_the_ring_times_increasing_and_a_cumulative_series_ri
     before batch 1's last ones. The window's times stay strictly increasing, so what the
     plots interpolate from a non-decreasing energy stays non-decreasing."""
     import numpy as np
-
-    from dashboard.app import _interp
-    from dashboard.buffers import Store
+    from tbps_teleop.dashboard.app import _interp
+    from tbps_teleop.dashboard.buffers import Store
 
     store = Store(seconds=10.0)
     t = np.arange(1, 51) * 1e-3  # sender's nominal clock, s

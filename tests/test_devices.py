@@ -10,11 +10,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from teleop.auth import Authenticator
-from teleop.device_link import ZenohDevice, decode, encode
-from teleop.launch import command
-from teleop.link import Keys
-from teleop.recording import load
+from tbps_teleop.runtime.auth import Authenticator
+from tbps_teleop.runtime.device_link import ZenohDevice, decode, encode
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.link import Keys
+from tbps_teleop.runtime.recording import load
 
 from .conftest import ROOT
 from .live import finish, free_port, start
@@ -30,12 +30,14 @@ def test_device_messages_are_checked_before_use() -> None:
     assert x.tolist() == [[0.1, 0.2]] and v.tolist() == [[1.0, 2.0]] and dev.received == 1
     body = msgpack.packb({"run": 2, "seq": 9, "x": [9, 9], "v": [9, 9]})
     forged = Authenticator("d", bytes(32)).seal("device/leader/state", body)
-    for bad in (good,  # a replay: not newer than the last of its run
-                forged,  # another key
-                encode(auth, "follower", "state", {"run": 1, "seq": 6, "x": [0, 0], "f": [0, 0]}),  # another purpose
-                encode(auth, "leader", "state", {"run": 1, "seq": 7, "x": [0.0], "v": [0.0]}),  # wrong size
-                encode(auth, "leader", "state", {"run": 1, "seq": 8, "x": [float("nan"), 0], "v": [0, 0]}),
-                b"\x00" * 10_000):  # fmt: skip
+    for bad in (
+        good,  # a replay: not newer than the last of its run
+        forged,  # another key
+        encode(auth, "follower", "state", {"run": 1, "seq": 6, "x": [0, 0], "f": [0, 0]}),  # another purpose
+        encode(auth, "leader", "state", {"run": 1, "seq": 7, "x": [0.0], "v": [0.0]}),  # wrong size
+        encode(auth, "leader", "state", {"run": 1, "seq": 8, "x": [float("nan"), 0], "v": [0, 0]}),
+        b"\x00" * 10_000,
+    ):
         dev.on_state(bad)
     assert dev.refused == 6 and dev.read()[0].tolist() == [[0.1, 0.2]]
     dev.clock = lambda: 1e12  # long after the last state: the handle counts as lost
@@ -53,9 +55,15 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     lrec, frec, lhand, frobot = (tmp_path / n for n in ("leader.rec", "follower.rec", "hand.rec", "robot.rec"))
     lead = start("leader", "--listen", ep, "--record", str(lrec), "--set", "leader.device.kind=zenoh", *common)
     fol = start("follower", "--connect", ep, "--record", str(frec), "--set", "follower.device.kind=zenoh", *common)
-    drivers = [subprocess.Popen([*command(), "device", role, "--connect", ep, "--record", str(rec), "--session",
-                                 "dev", "--duration", "5"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
-               for role, rec in (("leader", lhand), ("follower", frobot))]  # fmt: skip
+    drivers = [
+        subprocess.Popen(
+            [*command(), "device", role, "--connect", ep, "--record", str(rec), "--session", "dev", "--duration", "5"],
+            cwd=ROOT,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for role, rec in (("leader", lhand), ("follower", frobot))
+    ]
     errs = {}
     for name, p in (("leader", lead), ("follower", fol), ("hand", drivers[0]), ("robot", drivers[1])):
         code, errs[name] = finish(p, 60)

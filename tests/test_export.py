@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from teleop.launch import command
-from teleop.recording import Recorder, columns, epoch, load, peer_clock, to_dataframe
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import Recorder, columns, epoch, load, peer_clock, to_dataframe
 
 from .conftest import ROOT
 
@@ -26,8 +26,15 @@ def write_rec(path: Path, role: str, n: int = 50, clock: bool = True, offset_fro
     rec = Recorder(path, fields, meta)
     for k in range(n):
         off = 1000.0 if k >= offset_from else math.nan
-        rec.append_row({"t": k * 1e-3, "wall": 100.5 + k * 1e-3, "fresh": float(k % 2), "clock_offset": off,
-                        "x0": [k * 0.1, math.nan if k == 3 else -k * 0.1]})  # fmt: skip
+        rec.append_row(
+            {
+                "t": k * 1e-3,
+                "wall": 100.5 + k * 1e-3,
+                "fresh": float(k % 2),
+                "clock_offset": off,
+                "x0": [k * 0.1, math.nan if k == 3 else -k * 0.1],
+            }
+        )
     rec.close()
     return load(path)
 
@@ -63,8 +70,13 @@ def test_mcap_has_one_message_per_tick_on_typed_channels(tmp_path: Path) -> None
     write_rec(run / "leader.rec", "leader")
     write_rec(run / "follower.rec", "follower", n=40)
     out = tmp_path / "run.mcap"
-    r = subprocess.run([*command(), "export", str(run), "--to", "mcap", "--out", str(out)], capture_output=True,
-                       text=True, cwd=ROOT, timeout=60)  # fmt: skip
+    r = subprocess.run(
+        [*command(), "export", str(run), "--to", "mcap", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     schemas, msgs = read_mcap(out)
     assert set(schemas) == {"teleop.leader.tick", "teleop.leader.meta", "teleop.follower.tick", "teleop.follower.meta"}
@@ -74,8 +86,12 @@ def test_mcap_has_one_message_per_tick_on_typed_channels(tmp_path: Path) -> None
     by_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {}
     for topic, t, m in msgs:
         by_topic.setdefault(topic, []).append((t, m))
-    assert {k: len(v) for k, v in by_topic.items()} == {"/leader/tick": 50, "/leader/meta": 1, "/follower/tick": 40,
-                                                          "/follower/meta": 1}  # fmt: skip
+    assert {k: len(v) for k, v in by_topic.items()} == {
+        "/leader/tick": 50,
+        "/leader/meta": 1,
+        "/follower/tick": 40,
+        "/follower/meta": 1,
+    }
     ticks = by_topic["/leader/tick"]
     times = np.array([t for t, _ in ticks])
     assert (np.diff(times) > 0).all() and times[0] == round((1_700_000_000.0 + 0.5) * 1e9)
@@ -85,8 +101,13 @@ def test_mcap_has_one_message_per_tick_on_typed_channels(tmp_path: Path) -> None
 
 def test_csv_export_round_trips(tmp_path: Path) -> None:
     rec = write_rec(tmp_path / "follower.rec", "follower")
-    r = subprocess.run([*command(), "export", str(tmp_path / "follower.rec"), "--to", "csv", "--out",
-                        str(tmp_path / "csv")], capture_output=True, text=True, cwd=ROOT, timeout=60)  # fmt: skip
+    r = subprocess.run(
+        [*command(), "export", str(tmp_path / "follower.rec"), "--to", "csv", "--out", str(tmp_path / "csv")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     lines = (tmp_path / "csv" / "follower.csv").read_text().splitlines()
     head = lines[0].split(",")
@@ -123,8 +144,13 @@ def test_a_live_run_exports_one_message_per_tick_with_epoch_times(tmp_path: Path
 
     L, F = pair(tmp_path, 2.0, session="exp")
     out = tmp_path / "live.mcap"
-    r = subprocess.run([*command(), "export", str(tmp_path), "--to", "mcap", "--out", str(out)], capture_output=True,
-                       text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [*command(), "export", str(tmp_path), "--to", "mcap", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     _, msgs = read_mcap(out)
     lt = np.array([t for topic, t, _ in msgs if topic == "/leader/tick"])

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.reliability import FAULTS, LIMITS, fault_config, run_fault
+from tbps_teleop.studies.reliability import FAULTS, LIMITS, fault_config, run_fault
 
 TIMEOUT = fault_config()["live"]["timeout"]
 
@@ -38,7 +38,7 @@ def test_fault_keeps_invariants_bounds_safe_state_and_resumes(fault, tmp_path: P
 def test_sigkill_leaves_a_recording_that_loads_up_to_its_last_flush(tmp_path: Path) -> None:
     import time
 
-    from teleop.recording import load
+    from tbps_teleop.runtime.recording import load
 
     from .live import free_port, poll, rows, start
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from teleop import report
-from teleop.grid import STABILIZERS
-from teleop.launch import command
-from teleop.metrics import METRICS
+from tbps_teleop.core.metrics import METRICS
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.studies import report
+from tbps_teleop.studies.grid import STABILIZERS
 
 N, DURATION = 3, 5.0
 

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from teleop.auth import MAX_TELEMETRY, TAG, Authenticator, open_telemetry
-from teleop.launch import command
-from teleop.link import zenoh_config
-from teleop.recording import load
+from tbps_teleop.runtime.auth import MAX_TELEMETRY, TAG, Authenticator, open_telemetry
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.link import zenoh_config
+from tbps_teleop.runtime.recording import load
 
 from .conftest import ROOT
 from .live import free_port, poll, rows
@@ -30,9 +30,13 @@ from .live import free_port, poll, rows
 def spawn(role: str, *args: str) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(
-        [*command(), role, *args], cwd=ROOT, env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [*command(), role, *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def link_stats(stderr: str) -> dict[str, object]:
@@ -76,8 +80,15 @@ def hostile_payloads(real: bytes, direction: str) -> list[bytes]:
         bad = list(obj)
         bad[index] = value
         out.append(auth.seal(direction, msgpack.packb(bad)))
-    for value in ([1.0, 2.0, 3.0], [float("nan")] * len(obj[7]), [float("inf")] * len(obj[7]), ["a"], 5.0,
-                  [-1.0] * len(obj[7]), [0.0] * 1_000_000):  # fmt: skip
+    for value in (
+        [1.0, 2.0, 3.0],
+        [float("nan")] * len(obj[7]),
+        [float("inf")] * len(obj[7]),
+        ["a"],
+        5.0,
+        [-1.0] * len(obj[7]),
+        [0.0] * 1_000_000,
+    ):
         bad = list(obj)  # wrong DoF, NaN, ±inf, wrong type, negative energy, huge array
         bad[7] = value
         out.append(auth.seal(direction, msgpack.packb(bad)))
@@ -95,8 +106,9 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     pl, pf = free_port(), free_port()
     s = ["--session", "hostile"]
     lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
-    fol = spawn("follower", *s, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}",
-                "--record", str(frec))  # fmt: skip
+    fol = spawn(
+        "follower", *s, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}", "--record", str(frec)
+    )
     lead = spawn("leader", *s, "--listen", f"tcp/127.0.0.1:{pl}", "--record", str(lrec))
     sess = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{pl}", f"tcp/127.0.0.1:{pf}"]))
     captured: dict[str, bytes] = {}
@@ -118,9 +130,13 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
                 if i % 4 == 3:
                     time.sleep(0.002)  # pacing (below RX_RING per tick), not synchronisation
             pubs[d].put(captured[d])  # a replay of a real packet: stale or duplicate
-        for junk in (b"", b"\x00\xff", msgpack.packb({"x": [1, 2], "k": 10, "enabled": True}),
-                     msgpack.packb({"x": [float("nan")] * 3, "k": 10, "enabled": True}),
-                     msgpack.packb({"x": [0, 0, 0], "k": 1e9, "enabled": True})):  # fmt: skip
+        for junk in (
+            b"",
+            b"\x00\xff",
+            msgpack.packb({"x": [1, 2], "k": 10, "enabled": True}),
+            msgpack.packb({"x": [float("nan")] * 3, "k": 10, "enabled": True}),
+            msgpack.packb({"x": [0, 0, 0], "k": 1e9, "enabled": True}),
+        ):
             target.put(junk)
         # Flood: replays of the latest real packets on both inputs at 50× the 1 kHz rate
         # (50,000 packets/s per key, paced in 10 ms slots), for 2 s.
@@ -179,9 +195,11 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     before = (L["wall"] < t_flood) & (L["wall"] > L["wall"][0] + 0.5)
     p99_before = float(np.percentile(L["lateness"][before], 99))
     late = L["lateness"][during]
-    print(f"flood {flood_rate:,.0f} msg/s, skipped ticks {n_skipped}, leader lateness p99 {p99 * 1e3:.2f} ms during it "
-          f"({p99_before * 1e3:.2f} ms before), max {late.max() * 1e3:.1f} ms, >2 ms: {(late > 0.002).sum()}, "
-          f"stats {stats}")  # fmt: skip
+    print(
+        f"flood {flood_rate:,.0f} msg/s, skipped ticks {n_skipped}, leader lateness p99 {p99 * 1e3:.2f} ms during it "
+        f"({p99_before * 1e3:.2f} ms before), max {late.max() * 1e3:.1f} ms, >2 ms: {(late > 0.002).sum()}, "
+        f"stats {stats}"
+    )
     # No stall: with the flooding peer on the same 2 cores the loop runs up to its catch-up
     # window late (live.max_catchup = 20 ticks, ~20 ms) and keeps going; measured numbers
     # are in docs/reliability.md.
@@ -208,7 +226,14 @@ def test_telemetry_is_read_only_with_the_sessions_tag() -> None:
 
 
 def test_a_stored_session_key_is_used_when_none_is_given(tmp_path: Path) -> None:
-    from teleop.auth import ENV_KEY, ENV_KEY_DIR, generate_key, load_key, session_key_path, store_session_key
+    from tbps_teleop.runtime.auth import (
+        ENV_KEY,
+        ENV_KEY_DIR,
+        generate_key,
+        load_key,
+        session_key_path,
+        store_session_key,
+    )
 
     env = {ENV_KEY_DIR: str(tmp_path / "keys")}
     assert load_key(environ=env, session="lab") is None

@@ -1,4 +1,4 @@
-"""Property tests: every invariant of ``shared/docs/stabilizers.md`` at every tick.
+"""Property tests: every invariant of ``docs/algorithms.md`` at every tick.
 
 Random time-varying delays (0–0.5 s plus correlated jitter), loss (Bernoulli and
 Gilbert–Elliott), duplication, reordering (``timestamp`` order) or FIFO, both rates
@@ -15,10 +15,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from teleop import config
-from teleop.sim import SimResult, simulate
-from teleop.stabilizers import CHANNEL_FAMILY, REGISTRY, get
-from teleop.stabilizers.base import DriftOptions
+from tbps_teleop.core import config
+from tbps_teleop.core.sim import SimResult, simulate
+from tbps_teleop.core.stabilizers import CHANNEL_FAMILY, REGISTRY, get
+from tbps_teleop.core.stabilizers.base import DriftOptions
 
 PERIODS = [(1e-3, 1e-3), (1e-3, 1.25e-3), (1.25e-3, 1e-3), (1e-3, 2e-3), (0.8e-3, 1e-3)]
 
@@ -93,11 +93,14 @@ def build(
             "leader": {"period": dtl, "force": {"kind": sc["force"], "start": 0.2}},
             "follower": {
                 "period": dtf,
-                "environment": {"kind": sc["env_kind"], "damping": t["follower"]["environment"]["damping"],
-                                "position": 0.05},
+                "environment": {
+                    "kind": sc["env_kind"],
+                    "damping": t["follower"]["environment"]["damping"],
+                    "position": 0.05,
+                },
             },
             "channel": t["channel"],
-        }  # fmt: skip
+        }
         out.append(config.from_dict(tree))
     return out
 
@@ -147,9 +150,12 @@ def check_invariants(name: str, res: SimResult) -> None:
 
     # Follower invariants.
     budgets = {
-        "tdpa": F["e_in_rx"], "tdpa-cf": F["e_in_rx"], "tdpa-ps": F["e_in_rx"],
-        "tdpa-eng": F["e_in_rx"] + F["e_lc_rx"], "tbps2": F["e_in_rx"] + F["e_hand_rx"],
-    }  # fmt: skip
+        "tdpa": F["e_in_rx"],
+        "tdpa-cf": F["e_in_rx"],
+        "tdpa-ps": F["e_in_rx"],
+        "tdpa-eng": F["e_in_rx"] + F["e_lc_rx"],
+        "tbps2": F["e_in_rx"] + F["e_hand_rx"],
+    }
     if name in budgets:
         b = budgets[name]
         inv = b - F["e2_out"] + F["e_fc"]
@@ -201,15 +207,26 @@ def test_assistive_extreme_tbps2_holds_and_stays_bounded() -> None:
     """B_e = −150, 0.5 s delay, lossy, reordering: the TBPS² leader invariant holds and
     the hand stays bounded (the operator port cannot be driven by the environment)."""
     sc = {
-        "dof": 3, "periods": (1e-3, 1.25e-3), "env_kind": "spring_damper", "force": "impulse",
-        "trials": [{
-            "seed": 7, "follower": {"environment": {"damping": -150.0}},
-            "channel": {d: {"delay": {"kind": "paper", "base": 0.5,
-                                      "jitter": {"dist": "normal", "scale": 0.02}},
-                            "loss": {"kind": "bernoulli", "p": 0.3}, "duplicate": 0.2, "order": "timestamp"}
-                        for d in ("l2f", "f2l")},
-        }],
-    }  # fmt: skip
+        "dof": 3,
+        "periods": (1e-3, 1.25e-3),
+        "env_kind": "spring_damper",
+        "force": "impulse",
+        "trials": [
+            {
+                "seed": 7,
+                "follower": {"environment": {"damping": -150.0}},
+                "channel": {
+                    d: {
+                        "delay": {"kind": "paper", "base": 0.5, "jitter": {"dist": "normal", "scale": 0.02}},
+                        "loss": {"kind": "bernoulli", "p": 0.3},
+                        "duplicate": 0.2,
+                        "order": "timestamp",
+                    }
+                    for d in ("l2f", "f2l")
+                },
+            }
+        ],
+    }
     res = simulate(build("tbps2", sc, duration=10.0))
     check_invariants("tbps2", res)
     assert np.abs(res.leader["x0"]).max() < 5.0
@@ -219,14 +236,19 @@ def test_device_limits_bound_commands_and_the_margin_tells_the_truth() -> None:
     """f_max / v_max saturate what is rendered and commanded; the PC energies count what
     was actually rendered, so the leader margin equals the true port energy identity
     Σ f0·v0·ΔT + Ê_hand (TBPS²) at every tick, even while the limit binds."""
-    from teleop import config
-    from teleop.sim import simulate
+    from tbps_teleop.core import config
+    from tbps_teleop.core.sim import simulate
 
     cfg = config.load(
         None,
-        ["duration=5", "channel.l2f.delay.base=0.2", "channel.f2l.delay.base=0.2",
-         "stabilizer.options.f_max=60", "stabilizer.options.v_max=0.8"],
-    )  # fmt: skip
+        [
+            "duration=5",
+            "channel.l2f.delay.base=0.2",
+            "channel.f2l.delay.base=0.2",
+            "stabilizer.options.f_max=60",
+            "stabilizer.options.v_max=0.8",
+        ],
+    )
     free = simulate([config.load(None, ["duration=5", "channel.l2f.delay.base=0.2", "channel.f2l.delay.base=0.2"])])
     res = simulate([cfg])
     L, F = res.leader, res.follower

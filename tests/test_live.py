@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from teleop import config
-from teleop.auth import session_key_path
-from teleop.launch import command
-from teleop.sim import Schedule, replay
+from tbps_teleop.core import config
+from tbps_teleop.core.sim import Schedule, replay
+from tbps_teleop.runtime.auth import session_key_path
+from tbps_teleop.runtime.launch import command
 
 from .live import finish, free_port, last_before, poll, rows, start, stop
 
@@ -96,7 +96,7 @@ def window_metrics(
         "drift_mean_m": float(np.abs(x2[wf] - x3[wf]).mean()),
         "spearman_v": float(spearmanr(v2[wf], v3[wf]).statistic),
         "spearman_f": float(spearmanr(f1[wl], f0[wl]).statistic),
-    }  # fmt: skip
+    }
 
 
 def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
@@ -107,7 +107,7 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
 
     So the live processes run the simulator's nodes and nothing else: start-up gain
     ramp, link-up reset, budgets and safe state included. What separates a live run
-    from :func:`teleop.sim.simulate` with the same delay is only the schedule (tick
+    from :func:`tbps_teleop.core.sim.simulate` with the same delay is only the schedule (tick
     lateness, the phase between the two loops, transport), which depends on the load
     of the machine and is measured by ``bench/live_timing.py``, not asserted here."""
     seconds = 5.0
@@ -149,8 +149,11 @@ def test_kill_and_restart_a_side_resumes_without_restarting_the_other(tmp_path: 
         poll(lambda: (r := rows(srec)) is not None and r["wall"][-1] > t_kill + 1.0, 20, "survivor rows")
         v2 = start(victim, *connect, "--session", "k")
         t_restart = time.monotonic()
-        poll(lambda: (r := rows(srec)) is not None and r["wall"][-1] > t_restart
-             and r["fresh"][-300:].all(), 30, "resume")  # fmt: skip
+        poll(
+            lambda: (r := rows(srec)) is not None and r["wall"][-1] > t_restart and r["fresh"][-300:].all(),
+            30,
+            "resume",
+        )
         t_resumed = time.monotonic()
         stop(v2)
     finally:
@@ -187,11 +190,20 @@ def test_sigterm_flushes_the_recording_and_exits_0(tmp_path: Path) -> None:
     assert np.all(np.diff(R["t"]) > 0)
 
 
+def listening(port: int) -> bool:
+    """Whether something accepts TCP connections on 127.0.0.1:``port``."""
+    import socket
+
+    with socket.socket() as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def test_port_in_use_exits_2_naming_the_endpoint(tmp_path: Path) -> None:
     port = free_port()
     first = start("leader", "--listen", f"tcp/127.0.0.1:{port}", "--session", "p")
     try:
-        poll(lambda: first.poll() is None and time.sleep(0.5) is None, 10, "first leader")
+        poll(lambda: first.poll() is None and listening(port), 30, "first leader listening")
         code, err = finish(start("leader", "--listen", f"tcp/127.0.0.1:{port}", "--session", "p"), 30)
         assert code == 2 and "zenoh" in err and "Traceback" not in err
     finally:
@@ -203,8 +215,9 @@ def test_status_reports_both_sides_live(tmp_path: Path) -> None:
     fol = start("follower", "--listen", f"tcp/127.0.0.1:{port}", "--session", "st", "--duration", "8")
     lead = start("leader", "--connect", f"tcp/127.0.0.1:{port}", "--session", "st", "--duration", "8")
     try:
-        out = run_status("--session", "st", "--connect", f"tcp/127.0.0.1:{port}", "--json",
-                         "--count", "3", "--interval", "0.5")  # fmt: skip
+        out = run_status(
+            "--session", "st", "--connect", f"tcp/127.0.0.1:{port}", "--json", "--count", "3", "--interval", "0.5"
+        )
     finally:
         for p in (lead, fol):
             stop(p)
@@ -220,8 +233,7 @@ def test_status_reports_both_sides_live(tmp_path: Path) -> None:
 
 
 def run_status(*args: str) -> str:
-    r = subprocess.run([*command(), "status", *args], capture_output=True, text=True,
-                       timeout=60)  # fmt: skip
+    r = subprocess.run([*command(), "status", *args], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     return r.stdout
 
@@ -230,16 +242,19 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
     port = free_port()
     session = f"demo{port}"
     base = 26000 + (port % 500) * 10  # --zenoh-port moves the demo off the standard 7447..7449
-    p = subprocess.Popen([*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    p = subprocess.Popen(
+        [*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert p.stdout is not None
         lines = [p.stdout.readline() for _ in range(3)]
         assert f"http://127.0.0.1:{port}/" in lines[1]
         pids = {kv.split("=")[0]: int(kv.split("=")[1]) for kv in lines[2].split("pids ")[1].split()}
         assert set(pids) == {"leader", "follower", "netem", "dashboard"}
-        out = run_status("--session", session, "--json", "--count", "6", "--interval", "0.5",
-                         "--zenoh-port", str(base))  # fmt: skip
+        out = run_status("--session", session, "--json", "--count", "6", "--interval", "0.5", "--zenoh-port", str(base))
         report = json.loads(out.splitlines()[-1])
         seen = report["processes"]
         assert all(seen.get(r, {}).get("alive") for r in ("leader", "follower", "netem", "dashboard")), seen
@@ -249,8 +264,9 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         assert seen["leader"]["period_s"] == 1e-3 and seen["leader"]["stabilizer"] == "tbps2", seen
         assert report["telemetry_refused"] == 0
         # Without --session: the sessions seen on the mesh, and the endpoints tried.
-        listing = json.loads(run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port",
-                                        str(base)).splitlines()[-1])  # fmt: skip
+        listing = json.loads(
+            run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port", str(base)).splitlines()[-1]
+        )
         assert listing["sessions"][session] == ["dashboard", "follower", "leader", "netem"]
         assert listing["endpoints"] == [f"tcp/127.0.0.1:{base + i}" for i in range(3)]
         text = run_status("--count", "1", "--interval", "0.3", "--zenoh-port", str(base + 5))

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.launch import command
-from teleop.recording import load
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
 
 from .conftest import ROOT
 from .live import free_port
@@ -19,8 +19,18 @@ pytestmark = pytest.mark.live
 
 
 def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> None:
-    cmd = [*command(), "demo", "--duration", "62", "--record", str(tmp_path),
-           "--port", str(free_port()), "--session", "track"]  # fmt: skip
+    cmd = [
+        *command(),
+        "demo",
+        "--duration",
+        "62",
+        "--record",
+        str(tmp_path),
+        "--port",
+        str(free_port()),
+        "--session",
+        "track",
+    ]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     url_line = next(line for line in done.stdout.splitlines() if "dashboard at" in line)

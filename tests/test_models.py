@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.models import (
+from tbps_teleop.core.models import (
     Environment,
     EnvironmentParams,
     ForceProfile,

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 from scipy import optimize, stats
+from tbps_teleop.netem import scenario
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.engine import Impairer
+from tbps_teleop.netem.proxy import DirectionStats
 
-from netem import scenario
-from netem import settings as st
-from netem.engine import Impairer
-from netem.proxy import DirectionStats
-from teleop.channel import DelayParams, JitterParams, LinkParams, LossParams
-from teleop.config import ConfigError
+from tbps_teleop.core.channel import DelayParams, JitterParams, LinkParams, LossParams
+from tbps_teleop.core.config import ConfigError
 
 DT = 1e-3  # arrivals at 1 kHz
 
@@ -102,7 +102,7 @@ def test_batch_and_sequential_jitter_share_one_marginal(tmp_path) -> None:
 
 
 def test_table_jitter_without_a_usable_file_is_a_config_error(tmp_path) -> None:
-    from teleop import config
+    from tbps_teleop.core import config
 
     with pytest.raises(ConfigError, match="needs a path"):
         config.load(None, ["channel.l2f.delay.jitter.dist=table"])
@@ -112,8 +112,11 @@ def test_table_jitter_without_a_usable_file_is_a_config_error(tmp_path) -> None:
 
 
 def test_sinusoidal_delay_recovered_by_least_squares() -> None:
-    link = LinkParams(delay=DelayParams("sine", base=0.1, amplitude=0.02, frequency=0.5, phase=0.3,
-                                        jitter=JitterParams("normal", 0.001)))  # fmt: skip
+    link = LinkParams(
+        delay=DelayParams(
+            "sine", base=0.1, amplitude=0.02, frequency=0.5, phase=0.3, jitter=JitterParams("normal", 0.001)
+        )
+    )
     decs = run(link, n=20_000)
     t = np.array([d.arrival for d in decs])
     d = delays(decs)
@@ -140,8 +143,7 @@ def test_bernoulli_loss_within_binomial_bounds() -> None:
 
 def test_gilbert_elliott_loss_rate_and_burst_lengths() -> None:
     p, r, lb, lg = 0.01, 0.2, 1.0, 0.0
-    decs = run(LinkParams(delay=DelayParams("constant"), loss=LossParams("gilbert_elliott", p, r, lb, lg)),
-               n=100_000)  # fmt: skip
+    decs = run(LinkParams(delay=DelayParams("constant"), loss=LossParams("gilbert_elliott", p, r, lb, lg)), n=100_000)
     lost = np.array([d.dropped for d in decs])
     assert lost.mean() == pytest.approx((p * lb + r * lg) / (p + r), abs=0.01)
     edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
@@ -180,7 +182,8 @@ def test_identical_seeds_identical_decisions() -> None:
         duplicate=0.1,
     )
     a, b, c = run(link, 5000, seed=7), run(link, 5000, seed=7), run(link, 5000, seed=8)
-    assert a == b and a != c
+    assert a == b
+    assert sum(x != y for x, y in zip(a, c, strict=True)) > 0.9 * len(a)  # jitter: nearly every one moves
 
 
 def test_duplicates_rate_limit_and_outages() -> None:
@@ -207,8 +210,12 @@ def test_live_blackout() -> None:
 def test_settings_refuse_bad_values_and_keep_partial_defaults() -> None:
     s = st.build({"l2f": {"delay": {"base": 0.1}}})
     assert s.l2f.delay.kind == "constant" and s.l2f.order == "fifo" and s.f2l.delay.base == 0.0
-    cases = (({"l2f": {"loss": {"p": 1.5}}}, "l2f.loss.p"), ({"l2f": {"dealy": {}}}, "l2f.dealy"),
-             ({"f2l": {"rate": -1}}, "f2l.rate"), ({"l2f": {"outages": [[-1, 2]]}}, "l2f.outages"))  # fmt: skip
+    cases = (
+        ({"l2f": {"loss": {"p": 1.5}}}, "l2f.loss.p"),
+        ({"l2f": {"dealy": {}}}, "l2f.dealy"),
+        ({"f2l": {"rate": -1}}, "f2l.rate"),
+        ({"l2f": {"outages": [[-1, 2]]}}, "l2f.outages"),
+    )
     for bad, key in cases:
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             st.merge(s, bad)
@@ -217,13 +224,15 @@ def test_settings_refuse_bad_values_and_keep_partial_defaults() -> None:
 def test_scenario_timeline_validates_and_expands_ramps() -> None:
     base = st.NetemSettings()
     steps = scenario.compile_timeline(
-        {"events": [
-            {"at": 1.0, "set": {"l2f": {"delay": {"base": 0.2}}}},
-            {"at": 2.0, "blackout": {"duration": 0.5}},
-            {"at": 3.0, "ramp": {"key": "f2l.delay.jitter.scale", "to": 0.02, "duration": 1.0}},
-        ]},
+        {
+            "events": [
+                {"at": 1.0, "set": {"l2f": {"delay": {"base": 0.2}}}},
+                {"at": 2.0, "blackout": {"duration": 0.5}},
+                {"at": 3.0, "ramp": {"key": "f2l.delay.jitter.scale", "to": 0.02, "duration": 1.0}},
+            ]
+        },
         base,
-    )  # fmt: skip
+    )
     assert steps[0].at == 1.0 and "blackout" in steps[1].update
     ramp = [s for s in steps if s.at >= 3.0]
     assert len(ramp) == 20 and ramp[-1].update["f2l"]["delay"]["jitter"]["scale"] == pytest.approx(0.02)

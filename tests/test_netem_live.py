@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.launch import command
+from tbps_teleop.runtime.launch import command
 
 from .conftest import ROOT
 from .live import finish, free_port, poll, rows, start, stop
@@ -27,8 +27,7 @@ def mesh() -> tuple[list[str], list[str], list[str], str]:
 
 
 def netem_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*command(), "netem", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)  # fmt: skip
+    return subprocess.run([*command(), "netem", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
 
 
 def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_path: Path) -> None:
@@ -39,8 +38,11 @@ def test_constant_100ms_each_way_gives_200ms_round_trip_and_live_changes(tmp_pat
     fol = start("follower", *fol_ep, *s, "--link", "proxy")
     lead = start("leader", *lead_ep, *s, "--link", "proxy", "--record", str(rec))
     try:
-        poll(lambda: (r := rows(rec)) is not None and r["fresh"][-2000:].all() and len(r["t"]) > 4000, 30,
-             "2 s of teleoperation through the proxy")  # fmt: skip
+        poll(
+            lambda: (r := rows(rec)) is not None and r["fresh"][-2000:].all() and len(r["t"]) > 4000,
+            30,
+            "2 s of teleoperation through the proxy",
+        )
         # A bad setting is refused with a reason and the old one stays.
         bad = netem_cli("set", "--session", "rtt", "--connect", ep, "--set", "l2f.loss.p=3")
         assert bad.returncode == 2 and "l2f.loss.p" in bad.stderr
@@ -96,8 +98,17 @@ def test_restarting_the_proxy_sends_both_sides_to_safe_state_and_they_resume(tmp
         poll(lambda: (r := rows(lrec)) is not None and r["wall"][-1] > t_kill + 1.0, 20, "rows without proxy")
         net2 = start("netem", *net_ep, *s)
         t_restart = time.monotonic()
-        poll(lambda: (r := rows(lrec)) is not None and r["wall"][-1] > t_restart and r["fresh"][-500:].all()
-             and (f := rows(frec)) is not None and f["fresh"][-400:].all(), 30, "resume")  # fmt: skip
+        poll(
+            lambda: (
+                (r := rows(lrec)) is not None
+                and r["wall"][-1] > t_restart
+                and r["fresh"][-500:].all()
+                and (f := rows(frec)) is not None
+                and f["fresh"][-400:].all()
+            ),
+            30,
+            "resume",
+        )
         t_resumed = time.monotonic()
     finally:
         for p in (lead, fol, net2):
@@ -116,8 +127,10 @@ def test_restarting_the_proxy_sends_both_sides_to_safe_state_and_they_resume(tmp
 
 def test_scenario_and_decision_log(tmp_path: Path) -> None:
     scen = tmp_path / "s.yaml"
-    scen.write_text("events:\n  - {at: 1.0, set: {l2f: {delay: {base: 0.05}}}}\n"
-                    "  - {at: 2.0, blackout: {duration: 0.5, direction: l2f}}\n")  # fmt: skip
+    scen.write_text(
+        "events:\n  - {at: 1.0, set: {l2f: {delay: {base: 0.05}}}}\n"
+        "  - {at: 2.0, blackout: {duration: 0.5, direction: l2f}}\n"
+    )
     log = tmp_path / "d.jsonl"
     lead_ep, _fol_ep, net_ep, _ = mesh()
     s = ["--session", "sc"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from .conftest import ROOT
 
@@ -20,7 +21,7 @@ def test_ci_runs_the_readme_test_command_verbatim() -> None:
 
 
 def test_every_stabilizer_is_documented() -> None:
-    from teleop.stabilizers import REGISTRY
+    from tbps_teleop.core.stabilizers import REGISTRY
 
     algos = (ROOT / "docs" / "algorithms.md").read_text()
     readme = (ROOT / "README.md").read_text()
@@ -28,12 +29,39 @@ def test_every_stabilizer_is_documented() -> None:
         assert f"`{name}`" in algos and f"`{name}`" in readme, name
 
 
-def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels() -> None:
+def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels(tmp_path: Path) -> None:
     """A kernel inlines code from other files, and numba checks only its own: every file
-    with a kernel must be in the cache's digest, or an edit could run stale code."""
-    from teleop.stabilizers.base import KERNEL_MODULES
+    with a kernel is in the core, and the cache's digest changes with any core file,
+    edited or added."""
+    import shutil
 
-    pkg = ROOT / "teleop"
-    with_kernels = {p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py") if "\n@kernel" in p.read_text()}
-    covered = {f"stabilizers/{p.name}" for p in (pkg / "stabilizers").glob("*.py")} | set(KERNEL_MODULES)
-    assert with_kernels and with_kernels <= covered, sorted(with_kernels - covered)
+    from tbps_teleop.core.compiler import cache_dir
+
+    pkg = ROOT / "tbps_teleop"
+    with_kernels = {p for p in pkg.rglob("*.py") if "\n@kernel" in p.read_text()}
+    assert with_kernels and all(p.is_relative_to(pkg / "core") for p in with_kernels), sorted(with_kernels)
+    core = shutil.copytree(pkg / "core", tmp_path / "core", ignore=shutil.ignore_patterns("__pycache__"))
+    before = cache_dir(core)
+    assert cache_dir(pkg / "core") == before  # path and contents, not where the tree lies
+    (core / "stabilizers" / "tbps2.py").write_text((core / "stabilizers" / "tbps2.py").read_text() + "\n")
+    edited = cache_dir(core)
+    (core / "new_kernels.py").write_text("")
+    assert len({before, edited, cache_dir(core)}) == 3
+
+
+def test_the_readme_table_lists_every_module_in_its_folder() -> None:
+    """Each package folder has a row of "What is here", and the row names each of its
+    modules (``name.py``, or ``name/`` for a sub-package); no row names a missing one."""
+    text = (ROOT / "README.md").read_text()
+    table = text[text.index("## What is here") :].split("\n\n", 2)[1]
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^\| `([\w/]+/)`[^|]*\|[^|]*\|(.*)\|$", table, re.M)}
+    layers = ("core", "core/stabilizers", "runtime", "studies", "tools", "commands")
+    folders = [*(f"tbps_teleop/{f}/" for f in layers), "leader/", "follower/", "netem/", "dashboard/"]
+    for folder in folders:
+        assert folder in rows, f"README: no row for {folder}"
+        here = {p.name for p in (ROOT / folder).glob("*.py") if p.name != "__init__.py"}
+        here |= {f"{p.name}/" for p in (ROOT / folder).iterdir() if (p / "__init__.py").exists()}
+        named = set(re.findall(r"`(\w+\.py|\w+/)`", rows[folder]))
+        assert here - named == set(), f"README row {folder} leaves out {sorted(here - named)}"
+        stale = {n for n in named - here if n.endswith(".py") and not (ROOT / "tbps_teleop" / n).exists()}
+        assert not stale, f"README row {folder} names missing modules {sorted(stale)}"

@@ -1,5 +1,5 @@
-"""Statistics and claim evaluation of :mod:`teleop.report` on synthetic tables, and
-the integer-key Spearman of :mod:`teleop.metrics` against scipy."""
+"""Statistics and claim evaluation of :mod:`tbps_teleop.studies.report` on synthetic tables, and
+the integer-key Spearman of :mod:`tbps_teleop.core.metrics` against scipy."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from teleop import config, report
-from teleop.metrics import spearman, tracking_stats
-from teleop.sim import METRIC_RECORD, simulate
+from tbps_teleop.core import config
+from tbps_teleop.core.metrics import spearman, tracking_stats
+from tbps_teleop.core.sim import METRIC_RECORD, simulate
+from tbps_teleop.studies import report
 
 DELAYS = np.linspace(0.0, 0.3, 4)
 BES = np.linspace(0.0, 90.0, 4)

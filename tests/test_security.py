@@ -19,16 +19,57 @@ def openssl(*args: str, cwd: Path) -> None:
 
 
 def make_ca(d: Path, name: str) -> None:
-    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.pem",
-            "-days", "2", "-subj", f"/CN={name}", cwd=d)  # fmt: skip
+    openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        f"{name}.key",
+        "-out",
+        f"{name}.pem",
+        "-days",
+        "2",
+        "-subj",
+        f"/CN={name}",
+        cwd=d,
+    )
 
 
 def make_leader_cert(d: Path, ca: str) -> None:
-    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "leader.key", "-out", "leader.csr",
-            "-subj", "/CN=leader", cwd=d)  # fmt: skip
+    openssl(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "leader.key",
+        "-out",
+        "leader.csr",
+        "-subj",
+        "/CN=leader",
+        cwd=d,
+    )
     (d / "san.cnf").write_text("subjectAltName=IP:127.0.0.1\n")
-    openssl("x509", "-req", "-in", "leader.csr", "-CA", f"{ca}.pem", "-CAkey", f"{ca}.key", "-CAcreateserial",
-            "-out", "leader.pem", "-days", "2", "-extfile", "san.cnf", cwd=d)  # fmt: skip
+    openssl(
+        "x509",
+        "-req",
+        "-in",
+        "leader.csr",
+        "-CA",
+        f"{ca}.pem",
+        "-CAkey",
+        f"{ca}.key",
+        "-CAcreateserial",
+        "-out",
+        "leader.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "san.cnf",
+        cwd=d,
+    )
 
 
 def json5(path: Path, body: str) -> Path:
@@ -65,16 +106,18 @@ def test_tls_link_works_and_a_peer_with_the_wrong_ca_cannot_join(tmp_path: Path,
     lrec, good, bad = tmp_path / "l.rec", tmp_path / "good.rec", tmp_path / "bad.rec"
     k = ("--key-file", str(key_file))  # a zenoh file whose follower listens on every interface needs one
     lead = start("leader", "--session", "tls", "--zenoh-config", str(lead_conf), "--record", str(lrec), *k)
-    intruder = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("other-ca")),
-                     "--record", str(bad), *k)  # fmt: skip
+    intruder = start(
+        "follower", "--session", "tls", "--zenoh-config", str(follower_conf("other-ca")), "--record", str(bad), *k
+    )
     try:
         # The intruder never gets a packet through the TLS handshake ...
         poll(lambda: (r := rows(bad)) is not None and len(r["t"]) > 3000, 30, "intruder running 3 s")
         assert not (rows(bad)["fresh"] > 0).any()  # type: ignore[index]
         assert not (rows(lrec)["fresh"] > 0).any()  # type: ignore[index]
         # ... while the follower with the right CA connects and teleoperates.
-        fol = start("follower", "--session", "tls", "--zenoh-config", str(follower_conf("ca")), "--record", str(good),
-                    *k)  # fmt: skip
+        fol = start(
+            "follower", "--session", "tls", "--zenoh-config", str(follower_conf("ca")), "--record", str(good), *k
+        )
         try:
             poll(lambda: (r := rows(good)) is not None and r["fresh"].sum() > 500, 30, "TLS follower fresh")
             poll(lambda: (r := rows(lrec)) is not None and r["fresh"].sum() > 500, 30, "leader fresh over TLS")
@@ -93,12 +136,30 @@ def test_two_sessions_on_one_machine_never_see_each_other(tmp_path: Path) -> Non
     recs = {n: tmp_path / f"{n}.rec" for n in ("l1", "f1", "l2", "f2")}
     procs = [
         start("leader", "--session", "one", "--listen", f"tcp/127.0.0.1:{p1}", "--record", str(recs["l1"])),
-        start("follower", "--session", "one", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["f1"]),
-              "--set", "follower.environment.damping=30"),
-        start("leader", "--session", "two", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["l2"]),
-              "--set", "leader.force.amplitude=20"),
+        start(
+            "follower",
+            "--session",
+            "one",
+            "--connect",
+            f"tcp/127.0.0.1:{p1}",
+            "--record",
+            str(recs["f1"]),
+            "--set",
+            "follower.environment.damping=30",
+        ),
+        start(
+            "leader",
+            "--session",
+            "two",
+            "--connect",
+            f"tcp/127.0.0.1:{p1}",
+            "--record",
+            str(recs["l2"]),
+            "--set",
+            "leader.force.amplitude=20",
+        ),
         start("follower", "--session", "two", "--connect", f"tcp/127.0.0.1:{p1}", "--record", str(recs["f2"])),
-    ]  # fmt: skip
+    ]
     try:
         for n in recs:
             poll(lambda n=n: (r := rows(recs[n])) is not None and r["fresh"].sum() > 1500, 40, f"{n} fresh")
@@ -176,8 +237,9 @@ def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path
     recs = {n: tmp_path / f"{n}.rec" for n in ("leader", "intruder", "viewer", "follower")}
     s = ["--session", "acl", "--key-file", str(key_file)]
     lead = start("leader", *s, "--zenoh-config", str(lead_conf), "--record", str(recs["leader"]))
-    intruder = start("follower", *s, "--zenoh-config", str(peer_conf("follower", "guess")),
-                     "--record", str(recs["intruder"]))  # fmt: skip
+    intruder = start(
+        "follower", *s, "--zenoh-config", str(peer_conf("follower", "guess")), "--record", str(recs["intruder"])
+    )
     viewer = start(
         "follower", *s, "--zenoh-config", str(peer_conf("viewer", "v-pass")), "--record", str(recs["viewer"])
     )
@@ -186,8 +248,9 @@ def test_user_password_and_acl_keep_intruders_and_viewers_from_steering(tmp_path
         poll(lambda: (r := rows(recs["intruder"])) is not None and len(r["t"]) > 2000, 30, "intruder running")
         assert not (rows(recs["intruder"])["fresh"] > 0).any()  # type: ignore[index]  # never joined
         assert not (rows(recs["leader"])["fresh"] > 0).any()  # type: ignore[index]  # nobody steered it
-        fol = start("follower", *s, "--zenoh-config", str(peer_conf("follower", "f-pass")),
-                    "--record", str(recs["follower"]))  # fmt: skip
+        fol = start(
+            "follower", *s, "--zenoh-config", str(peer_conf("follower", "f-pass")), "--record", str(recs["follower"])
+        )
         try:
             poll(lambda: (r := rows(recs["leader"])) is not None and r["fresh"].sum() > 500, 30, "follower steers")
         finally:

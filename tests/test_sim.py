@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleop import config
-from teleop.sim import simulate
+from tbps_teleop.core import config
+from tbps_teleop.core.sim import simulate
 
 from .conftest import ROOT
 
@@ -25,12 +25,20 @@ def test_multirate_tick_counts_and_times() -> None:
 def test_a_trial_gives_the_same_result_alone_or_in_a_batch() -> None:
     base = {"duration": 2.0, "stabilizer": {"name": "tdpa-ps"}, "dof": 2}
     trials = [
-        cfg(**base, seed=s, follower={"environment": {"damping": be}},
-            channel={"l2f": {"delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
-                             "loss": {"kind": "bernoulli", "p": 0.1}},
-                     "f2l": {"delay": {"base": d}}})
+        cfg(
+            **base,
+            seed=s,
+            follower={"environment": {"damping": be}},
+            channel={
+                "l2f": {
+                    "delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
+                    "loss": {"kind": "bernoulli", "p": 0.1},
+                },
+                "f2l": {"delay": {"base": d}},
+            },
+        )
         for s, be, d in ((1, 10.0, 0.1), (2, 60.0, 0.25), (3, -20.0, 0.0))
-    ]  # fmt: skip
+    ]
     batch = simulate(trials)
     for i, t in enumerate(trials):
         alone = simulate([t])
@@ -43,15 +51,25 @@ def test_a_trial_gives_the_same_result_alone_or_in_a_batch() -> None:
 @pytest.mark.parametrize("stabilizer", ["tbps2", "tdpa-ps", "none"])
 def test_metrics_folded_in_the_loop_equal_the_recording_reducer(stabilizer: str) -> None:
     """The event loop folds the reductions tick by tick; a live run's recordings are
-    reduced chunk by chunk (:func:`teleop.metrics.recording_metrics`). Both must give the
+    reduced chunk by chunk (:func:`tbps_teleop.core.metrics.recording_metrics`). Both must give the
     same metrics from the same series (the drift's sum is grouped differently: 1e-12)."""
-    from teleop.metrics import recording_metrics
+    from tbps_teleop.core.metrics import recording_metrics
 
     base = {"duration": 3.0, "stabilizer": {"name": stabilizer}, "dof": 2, "follower": {"period": 1.25e-3}}
-    trials = [cfg(**base, seed=s, channel={"l2f": {"delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
-                                                   "loss": {"kind": "bernoulli", "p": 0.1}},
-                                           "f2l": {"delay": {"base": d}}})
-              for s, d in ((1, 0.05), (2, 0.2))]  # fmt: skip
+    trials = [
+        cfg(
+            **base,
+            seed=s,
+            channel={
+                "l2f": {
+                    "delay": {"base": d, "jitter": {"dist": "normal", "scale": 0.01}},
+                    "loss": {"kind": "bernoulli", "p": 0.1},
+                },
+                "f2l": {"delay": {"base": d}},
+            },
+        )
+        for s, d in ((1, 0.05), (2, 0.2))
+    ]
     res = simulate(trials)
     for i, got in enumerate(res.metrics()):
         lrec = {k: v[:, i] for k, v in res.leader.items()}
@@ -73,9 +91,14 @@ def test_zero_delay_follower_sees_the_same_tick_and_leader_the_previous() -> Non
 
 
 def test_constant_delay_is_the_age_of_the_held_message() -> None:
-    c = cfg(duration=2.0, follower={"period": 1.25e-3},
-            channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}},
-                     "f2l": {"delay": {"kind": "constant", "base": 0.05}}})  # fmt: skip
+    c = cfg(
+        duration=2.0,
+        follower={"period": 1.25e-3},
+        channel={
+            "l2f": {"delay": {"kind": "constant", "base": 0.1}},
+            "f2l": {"delay": {"kind": "constant", "base": 0.05}},
+        },
+    )
     res = simulate([c])
     age_f = res.follower["rx_age"][:, 0, 0]
     age_l = res.leader["rx_age"][:, 0, 0]
@@ -104,8 +127,11 @@ def test_float32_recording_and_selection() -> None:
 
 def test_true_tracking_error_is_the_held_leader_position_minus_the_follower() -> None:
     """``tracking_error`` = x0 in the packet in use − x3 at the tick's start; metrics agree."""
-    c = cfg(duration=3.0, follower={"period": 1.25e-3},
-            channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}}, "f2l": {"delay": {"base": 0.1}}})  # fmt: skip
+    c = cfg(
+        duration=3.0,
+        follower={"period": 1.25e-3},
+        channel={"l2f": {"delay": {"kind": "constant", "base": 0.1}}, "f2l": {"delay": {"base": 0.1}}},
+    )
     res = simulate([c])
     F, L = res.follower, res.leader
     held = np.searchsorted(res.leader_t, res.follower_t - 0.1 + 1e-9, side="right") - 1

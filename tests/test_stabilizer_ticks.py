@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from teleop.stabilizers import F2L, L2F, REGISTRY, base, get, kernels
-from teleop.stabilizers.base import DriftOptions
-from teleop.stabilizers.tdpa_cf import CFOptions
+from tbps_teleop.core.messages import F2L, L2F
+from tbps_teleop.core.stabilizers import REGISTRY, base, get, kernels
+from tbps_teleop.core.stabilizers.base import DriftOptions
+from tbps_teleop.core.stabilizers.tdpa_cf import CFOptions
 
 DT = 1e-3
 

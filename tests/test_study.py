@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from teleop.launch import command
-from teleop.recording import load
-from teleop.study import load_scenario, recording_metrics
+from tbps_teleop.runtime.launch import command
+from tbps_teleop.runtime.recording import load
+from tbps_teleop.studies.study import load_scenario, recording_metrics
 
 from .conftest import ROOT
 
@@ -113,20 +113,34 @@ sweep:
 @pytest.mark.live
 def test_a_live_sweep_on_two_dask_workers_reports_per_event_metrics(tmp_path: Path) -> None:
     """2 settings × 2 stabilizers × 1 repeat, one trio per Dask worker at a time."""
-    from teleop.batches import LoopbackCluster
+    from tbps_teleop.studies.batches import LoopbackCluster
 
     scn = tmp_path / "sweep.yaml"
     scn.write_text(SWEEP)
     out = tmp_path / "out"
     with LoopbackCluster(2, log_dir=tmp_path) as cluster:
-        r = teleop("study", "--scenario", str(scn), "--stabilizers", "tbps2,tdpa-cf", "--scheduler", cluster.address,
-                   "--out", str(out), timeout=600)  # fmt: skip
+        r = teleop(
+            "study",
+            "--scenario",
+            str(scn),
+            "--stabilizers",
+            "tbps2,tdpa-cf",
+            "--scheduler",
+            cluster.address,
+            "--out",
+            str(out),
+            timeout=600,
+        )
     assert r.returncode == 0, r.stderr
     data = json.loads((out / "results.json").read_text())
     runs = data["trials"]
     assert len(runs) == 4 and data["args"]["sweep"] == {"events.0.blackout.duration": [0.2, 0.6]}
     assert sorted((t["values"]["events.0.blackout.duration"], t["stabilizer"]) for t in runs) == [
-        (0.2, "tbps2"), (0.2, "tdpa-cf"), (0.6, "tbps2"), (0.6, "tdpa-cf")]  # fmt: skip
+        (0.2, "tbps2"),
+        (0.2, "tdpa-cf"),
+        (0.6, "tbps2"),
+        (0.6, "tdpa-cf"),
+    ]
     for t in runs:
         ev = t["events"][0]
         assert ev["end_s"] - ev["start_s"] == pytest.approx(t["values"]["events.0.blackout.duration"])
@@ -149,9 +163,23 @@ def test_a_killed_study_resumes_and_runs_only_the_rest(tmp_path: Path) -> None:
     scn = tmp_path / "faults.yaml"
     scn.write_text(SCENARIO)
     out = tmp_path / "out"
-    run = subprocess.Popen([*command(), "study", "--scenario", str(scn), "--stabilizers", "tbps2,tdpa-cf,tdpa-ps",
-                            "--out", str(out), "--no-figures"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    run = subprocess.Popen(
+        [
+            *command(),
+            "study",
+            "--scenario",
+            str(scn),
+            "--stabilizers",
+            "tbps2,tdpa-cf,tdpa-ps",
+            "--out",
+            str(out),
+            "--no-figures",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     poll(lambda: list((out / "partial").glob("job-*.pkl")), 120, "a first run kept")
     os.killpg(run.pid, signal.SIGKILL)  # the study and its trio, at once
     run.wait()

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.auth import write_key_file
+from tbps_teleop.runtime.auth import write_key_file
 
 from .live import finish, rows, start
 from .test_live import check_live_invariants
@@ -57,14 +57,30 @@ def test_leader_and_follower_in_two_namespaces(netns_pair: tuple[str, str, str],
     lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
     key = write_key_file(tmp_path / "two.key")
     # Beyond loopback a process refuses to run without a session key.
-    code, err = finish(start("leader", "--listen", f"tcp/{leader_ip}:7447", "--session", "two",
-                             prefix=("ip", "netns", "exec", ns_a)), 60)  # fmt: skip
+    code, err = finish(
+        start("leader", "--listen", f"tcp/{leader_ip}:7447", "--session", "two", prefix=("ip", "netns", "exec", ns_a)),
+        60,
+    )
     assert code == 2 and "teleop keygen" in err, err
     common = ["--session", "two", "--duration", "3", "--key-file", str(key)]
-    lead = start("leader", "--listen", f"tcp/{leader_ip}:7447", "--record", str(lrec), *common,
-                 prefix=("ip", "netns", "exec", ns_a))  # fmt: skip
-    fol = start("follower", "--connect", f"tcp/{leader_ip}:7447", "--record", str(frec), *common,
-                prefix=("ip", "netns", "exec", ns_b))  # fmt: skip
+    lead = start(
+        "leader",
+        "--listen",
+        f"tcp/{leader_ip}:7447",
+        "--record",
+        str(lrec),
+        *common,
+        prefix=("ip", "netns", "exec", ns_a),
+    )
+    fol = start(
+        "follower",
+        "--connect",
+        f"tcp/{leader_ip}:7447",
+        "--record",
+        str(frec),
+        *common,
+        prefix=("ip", "netns", "exec", ns_b),
+    )
     for p in (lead, fol):
         code, err = finish(p, 60)
         assert code == 0, err
@@ -77,22 +93,37 @@ def test_leader_and_follower_in_two_namespaces(netns_pair: tuple[str, str, str],
 
 
 @pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare (time namespaces)")
-def test_clocks_of_two_machines_are_estimated_and_recordings_align(netns_pair: tuple[str, str, str],
-                                                                   tmp_path: Path) -> None:  # fmt: skip
+def test_clocks_of_two_machines_are_estimated_and_recordings_align(
+    netns_pair: tuple[str, str, str], tmp_path: Path
+) -> None:
     """The follower runs in its own time namespace, its monotonic clock 1000 s ahead (two
     machines' clocks never agree): each side's estimate of the other's clock is within
     2 ms of the truth, and the recordings align on one clock through it and by epoch."""
-    from teleop.export import log_times
-    from teleop.recording import epoch, load
+    from tbps_teleop.runtime.recording import epoch, load
+    from tbps_teleop.studies.export import log_times
 
     ns_a, ns_b, leader_ip = netns_pair
     lrec, frec = tmp_path / "leader.rec", tmp_path / "follower.rec"
     key = write_key_file(tmp_path / "two.key")
     common = ["--session", "clk", "--duration", "4", "--key-file", str(key)]
-    lead = start("leader", "--listen", f"tcp/{leader_ip}:7447", "--record", str(lrec), *common,
-                 prefix=("ip", "netns", "exec", ns_a))  # fmt: skip
-    fol = start("follower", "--connect", f"tcp/{leader_ip}:7447", "--record", str(frec), *common,
-                prefix=("ip", "netns", "exec", ns_b, "unshare", "--time", "--monotonic", "1000"))  # fmt: skip
+    lead = start(
+        "leader",
+        "--listen",
+        f"tcp/{leader_ip}:7447",
+        "--record",
+        str(lrec),
+        *common,
+        prefix=("ip", "netns", "exec", ns_a),
+    )
+    fol = start(
+        "follower",
+        "--connect",
+        f"tcp/{leader_ip}:7447",
+        "--record",
+        str(frec),
+        *common,
+        prefix=("ip", "netns", "exec", ns_b, "unshare", "--time", "--monotonic", "1000"),
+    )
     for p in (lead, fol):
         code, err = finish(p, 60)
         assert code == 0, err

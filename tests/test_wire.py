@@ -12,13 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teleop import config
-from teleop.auth import Authenticator
-from teleop.node import RXE, RXEIN, FollowerNode, LeaderNode
-from teleop.realtime import Rate
-from teleop.recording import Recorder, load
-from teleop.stabilizers import F2L, L2F
-from teleop.wire import MAX_SEQ_JUMP, MalformedPacket, Receiver, decode, encode, encode_body, new_run
+from tbps_teleop.core import config
+from tbps_teleop.core.messages import F2L, L2F
+from tbps_teleop.core.node import RXE, RXEIN, FollowerNode, LeaderNode
+from tbps_teleop.runtime.auth import Authenticator
+from tbps_teleop.runtime.realtime import Rate
+from tbps_teleop.runtime.recording import Recorder, load
+from tbps_teleop.runtime.wire import MAX_SEQ_JUMP, MalformedPacket, Receiver, decode, encode, encode_body, new_run
 
 AUTH = Authenticator("s", bytes(range(32)))
 
@@ -105,17 +105,33 @@ def test_decoder_never_raises_anything_else(data: bytes) -> None:
         decode(data, "l2f", 2)
 
 
-@settings(max_examples=200, deadline=None)
-@given(
-    st.lists(
-        st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=3)),
-        max_size=12,
+ANY_ITEM = st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=3))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(ANY_ITEM, st.floats(-1.0, 1e6)), max_size=12), st.data())
+def test_decoder_refuses_any_signal_array_cleanly(signals: list[object], data: st.DataObject) -> None:
+    """A packet whose signal array is anything: accepted exactly when it holds 5 × 2 finite
+    numbers with non-negative energies (rows 1-3), and then decoded to those numbers."""
+    if data.draw(st.booleans()):  # half the examples: a valid array with one item drawn
+        signals = [0.5, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.25, 0.25]
+        signals[data.draw(st.integers(0, 9))] = data.draw(st.one_of(ANY_ITEM, st.floats(0.0, 1e6)))
+    obj = msgpack.unpackb(body(1))
+    obj[7] = signals
+    numbers = all(type(x) in (int, float) for x in signals)
+    valid = (
+        len(signals) == 10
+        and numbers
+        and all(math.isfinite(x) for x in signals)  # type: ignore[arg-type]
+        and min(signals[2:8]) >= 0  # type: ignore[type-var]
     )
-)
-def test_decoder_refuses_any_array_cleanly(items: list[object]) -> None:
-    with contextlib.suppress(MalformedPacket):
-        p = decode(msgpack.packb(items), "l2f", 2)
-        assert all(np.isfinite(a).all() for a in p.signals)
+    try:
+        p = decode(msgpack.packb(obj), "l2f", 2)
+    except MalformedPacket:
+        assert not valid, signals
+    else:
+        assert valid, signals
+        assert np.array_equal(np.concatenate(p.signals), np.array(signals, dtype=float))
 
 
 def test_receiver_keeps_the_freshest_and_counts() -> None:
@@ -245,7 +261,7 @@ def test_thread_raiser_raises_each_calling_thread_once_enabled() -> None:
     import os
     import threading
 
-    from teleop.realtime import ThreadRaiser, request_realtime
+    from tbps_teleop.runtime.realtime import ThreadRaiser, request_realtime
 
     raiser = ThreadRaiser()
     seen: dict[str, int] = {}

@@ -1,0 +1,25 @@
+"""``teleop keygen``: a new session key file."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add(sub: argparse._SubParsersAction) -> None:
+    """Register ``teleop keygen`` on the subcommand parsers ``sub``."""
+    p = sub.add_parser(
+        "keygen",
+        help="write a new session key file (hex, mode 0600)",
+        description="Write a new random 32-byte session key to FILE (hex, readable by its owner only). Copy it to "
+        "every machine of the session and give it to each process with --key-file FILE or TELEOP_KEY_FILE.",
+    )
+    p.add_argument("file", metavar="FILE", help="key file to create (refused if it exists)")
+    p.set_defaults(func=cmd_keygen)
+
+
+def cmd_keygen(args: argparse.Namespace) -> int:
+    from tbps_teleop.runtime.auth import write_key_file
+
+    path = write_key_file(args.file)
+    print(f"teleop keygen: wrote {path}; give it to every process of the session with --key-file {path}")
+    return 0

@@ -1,0 +1,147 @@
+"""The devices at each end, as the nodes see them every tick; the simulated ones.
+
+Leader (:class:`LeaderDevice`): the haptic device the operator holds. Each tick the
+node reads the handle's position x0 (m) and velocity v0 (m/s), runs the leader half,
+and renders the force f0 (N, positive along +x; the force the device applies to the
+hand). Follower (:class:`FollowerDevice`): the robot in its environment. Each tick
+the node reads the robot's position (m) and the measured environment force f3 (N, the
+force the environment applies to the robot), runs the follower half, and commands the
+velocity v3 (m/s).
+
+All arrays are ``(batch, dof)``; the simulator runs batches of trials through the same
+nodes as the live processes run one. :class:`SimulatedHand` (operator hand + device
+model, :mod:`tbps_teleop.core.models`) and :class:`SimulatedRobot` (robot + environment) are the
+defaults; ``leader.device`` / ``follower.device`` in the configuration choose a driver
+process instead (the Zenoh device protocol, ``docs/devices.md``).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from tbps_teleop.core.models import (
+    Environment,
+    OperatorParams,
+    OperatorState,
+    RobotState,
+    env_force_batch,
+    env_step_batch,
+    hand_batch,
+)
+
+Array = np.ndarray
+
+
+class LeaderDevice(Protocol):
+    """A haptic device: position and velocity in, force out, every tick."""
+
+    def read(self) -> tuple[Array, Array]:
+        """The handle's position (m) and velocity (m/s) at this tick, ``(batch, dof)`` each."""
+        ...
+
+    def render(self, f0: Array, f_star: Array) -> Array:
+        """Render ``f0`` (N) for the coming tick; ``f_star`` is the exogenous operator
+        force of a scripted run (N; a real device ignores it). Returns the handle's
+        position after the tick as far as known (m; a real device: the last read)."""
+        ...
+
+
+class FollowerDevice(Protocol):
+    """A robot in its environment: velocity in, position and force out, every tick."""
+
+    def read(self) -> tuple[Array, Array]:
+        """The robot's position (m) and the measured environment force f3 (N) at this
+        tick, ``(batch, dof)`` each."""
+        ...
+
+    def command(self, v3: Array) -> Array:
+        """Command velocity ``v3`` (m/s) for the coming tick; returns the robot's position
+        after it as far as known (m)."""
+        ...
+
+
+class SimulatedHand:
+    """The operator's hand on a haptic device (:func:`tbps_teleop.core.models.hand_element`):
+    mass–damper–spring driven by the exogenous force f* and the rendered force f0,
+    semi-implicit Euler with period ``dt``."""
+
+    def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float) -> None:
+        self.params, self.dt, self.shape = params, float(dt), shape
+        self._s = np.zeros((2, shape[0] * shape[1]))  # position, velocity
+
+    def warm_up(self) -> None:
+        """Load (or compile) the hand's kernel now, on no element (before a live loop starts)."""
+        e, p = np.zeros(0), self.params
+        hand_batch(p.mass, p.damping, p.stiffness, e, e, e, e, self.dt, np.zeros((2, 0)))
+
+    @property
+    def state(self) -> OperatorState:
+        """Hand position (m) and velocity (m/s) now."""
+        return OperatorState(self._s[0].reshape(self.shape), self._s[1].reshape(self.shape))
+
+    @property
+    def x(self) -> Array:
+        """Hand position now, m."""
+        return self._s[0].reshape(self.shape)
+
+    def read(self) -> tuple[Array, Array]:
+        return self._s[0].reshape(self.shape), self._s[1].reshape(self.shape)
+
+    def render(self, f0: Array, f_star: Array) -> Array:
+        out = np.empty_like(self._s)
+        p = self.params
+        hand_batch(
+            p.mass,
+            p.damping,
+            p.stiffness,
+            self._s[0],
+            self._s[1],
+            _flat(f_star, self.shape),
+            _flat(f0, self.shape),
+            self.dt,
+            out,
+        )
+        self._s = out
+        return out[0].reshape(self.shape)
+
+
+class SimulatedRobot:
+    """The follower robot (a velocity-controlled point, :func:`tbps_teleop.core.models.env_step`)
+    in one environment per trial (:func:`tbps_teleop.core.models.env_force`)."""
+
+    def __init__(self, env: Environment, shape: tuple[int, int], dt: float) -> None:
+        self.env, self.dt, self.shape = env, float(dt), shape
+        self._p = np.ascontiguousarray(env.params(shape).reshape(4, -1))
+        self._s = np.zeros((4, shape[0] * shape[1]))  # RobotState order
+
+    def warm_up(self) -> None:
+        """Load (or compile) the robot's kernels now, on no element (before a live loop starts)."""
+        e = np.zeros((4, 0))
+        env_force_batch(self.env.code, e, e, self.dt, np.zeros(0))
+        env_step_batch(self.env.code, self.env.yield_tau, e, np.zeros(0), self.dt, np.zeros((4, 0)))
+
+    @property
+    def state(self) -> RobotState:
+        """Robot position, velocity, previous velocity and environment anchor now."""
+        return RobotState(*(a.reshape(self.shape) for a in self._s))
+
+    def read(self) -> tuple[Array, Array]:
+        f3 = np.empty(self._s.shape[1])
+        env_force_batch(self.env.code, self._p, self._s, self.dt, f3)
+        return self._s[0].reshape(self.shape), f3.reshape(self.shape)
+
+    def command(self, v3: Array) -> Array:
+        out = np.empty_like(self._s)
+        env_step_batch(self.env.code, self.env.yield_tau, self._s, _flat(v3, self.shape), self.dt, out)
+        self._s = out
+        return out[0].reshape(self.shape)
+
+
+def _flat(a: Array, shape: tuple[int, int]) -> Array:
+    """``a`` as a contiguous flat float64 array of ``shape``'s size (broadcast if needed)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a).reshape(-1)

@@ -1,0 +1,535 @@
+"""The two sides' ticks, batched over trials: everything a side does per tick, with no
+I/O, no clock and no wire format.
+
+:class:`LeaderNode` (operator hand + haptic device + leader half) and
+:class:`FollowerNode` (robot + environment + follower half) are driven by the offline
+simulator (:func:`tbps_teleop.core.sim.simulate`, a batch of trials on a simulated channel) and by
+the live processes (:mod:`leader`, :mod:`follower`, a batch of one on Zenoh) alike.
+Each tick a driver hands a node what its receiver holds:
+
+* :meth:`receive` when a newer peer message is held: its signals, the peer's run id and
+  which trials hold one at all. Cumulative energies become effective budgets
+  (:func:`leader_receive`, :func:`follower_receive`).
+* :meth:`tick` with the freshness of the held message (:func:`is_fresh`: it arrived
+  at most ``live.timeout`` s ago) and, for the leader, the exogenous force.
+
+A node owns the safe state, the leader's feedback gain ramp, the follower's link-up
+reset, the device limits (through the half's options) and the recorded row, whose
+names are :data:`LEADER_SERIES` / :data:`FOLLOWER_SERIES`. Arrays are ``(batch, dof)``;
+per-trial scalars in a row are ``(batch, 1)``.
+
+The per-trial work is compiled (:func:`leader_receive`, :func:`leader_tick`,
+:func:`follower_receive`, :func:`follower_tick`): the node classes call it for each
+trial of their batch, and the simulator's compiled event loop calls the very same
+functions for every trial and tick. A node's state is a few float64 matrices,
+``(batch, field, dof)`` with the fields named below, plus per-trial integers; a row
+is ``(series, dof)`` in series order (a per-trial scalar repeated over the DoF).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from tbps_teleop.core.compiler import Array, kernel
+from tbps_teleop.core.config import Config
+from tbps_teleop.core.devices import FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
+from tbps_teleop.core.messages import F2L, L2F
+from tbps_teleop.core.models import Environment
+from tbps_teleop.core.stabilizers import get
+from tbps_teleop.core.stabilizers.base import maximum, minimum
+from tbps_teleop.core.stabilizers.kernels import follower_element, follower_margin, leader_element
+
+#: Leader series of a node's row, in recording order.
+LEADER_SERIES = (
+    "fresh",
+    "gain",
+    "rx_age",
+    "x0",
+    "v0",
+    "f_star",
+    "f1",
+    "f0",
+    "alpha",
+    "e1_in",
+    "e1_out",
+    "e_hand",
+    "e_lc",
+    "e_ret_rx",
+    "margin",
+)
+#: Follower series of a node's row, in recording order.
+FOLLOWER_SERIES = (
+    "fresh",
+    "rx_age",
+    "v2",
+    "v3",
+    "x2",
+    "x3",
+    "x0_rx",
+    "tracking_error",
+    "xr",
+    "f3",
+    "beta",
+    "v_fc",
+    "e2_out",
+    "e_fc",
+    "e_ret",
+    "e_in_rx",
+    "e_hand_rx",
+    "e_lc_rx",
+    "margin",
+)
+#: Series holding one value per trial (``(batch, 1)``), not one per DoF.
+SCALAR_SERIES = frozenset({"fresh", "gain", "rx_age"})
+
+#: Per-DoF leader state fields: the half's energies, the held message (force, effective
+#: ``E_ret``) and its budget (offset, last effective value), J / N.
+LEADER_STATE = ("e1_in", "e1_out", "e_hand", "e_lc", "rx_f", "rx_e_ret", "off_e_ret", "last_e_ret")
+#: Per-DoF follower state fields: the half's energies and positions, the held message
+#: (raw velocity and position, effective energies) and the budgets of its three energies.
+FOLLOWER_STATE = (
+    "e2_out",
+    "e_fc",
+    "e_ret",
+    "x2",
+    "x3",
+    "rx_v",
+    "rx_e_in",
+    "rx_e_hand",
+    "rx_e_lc",
+    "rx_x",
+    "off_e_in",
+    "off_e_hand",
+    "off_e_lc",
+    "last_e_in",
+    "last_e_hand",
+    "last_e_lc",
+)
+#: Per-trial follower integers: the budget's peer run (−1: none yet), whether a message
+#: is held, the held message's run, the run followed at the last tick (−1: stale).
+FOLLOWER_INTS = ("run", "have", "held_run", "linked")
+
+(E1IN, E1OUT, EHAND, ELC, RXF, RXE, OFFE, LASTE) = range(len(LEADER_STATE))
+(E2OUT, EFC, ERET, X2, X3, RXV, RXEIN, RXEHAND, RXELC, RXX, OFF0, OFF1, OFF2, LAST0, LAST1, LAST2) = range(
+    len(FOLLOWER_STATE)
+)
+I_RUN, I_HAVE, I_HELD, I_LINKED = range(len(FOLLOWER_INTS))
+(
+    R_FRESH,
+    R_GAIN,
+    R_RXAGE_L,
+    R_X0,
+    R_V0,
+    R_FSTAR,
+    R_F1,
+    R_F0,
+    R_ALPHA,
+    R_E1IN,
+    R_E1OUT,
+    R_EHAND,
+    R_ELC,
+    R_ERETRX,
+    R_MARGIN_L,
+) = range(len(LEADER_SERIES))
+(
+    R_FRESH_F,
+    R_RXAGE_F,
+    R_V2,
+    R_V3,
+    R_X2,
+    R_X3,
+    R_X0RX,
+    R_TERR,
+    R_XR,
+    R_F3,
+    R_BETA,
+    R_VFC,
+    R_E2OUT,
+    R_EFC,
+    R_ERET,
+    R_EINRX,
+    R_EHANDRX,
+    R_ELCRX,
+    R_MARGIN_F,
+) = range(len(FOLLOWER_SERIES))
+
+
+def is_fresh(since_arrival: float | np.ndarray, timeout: float) -> bool | np.ndarray:
+    """The receive rule's freshness: the held message arrived at most ``timeout`` s ago
+    (``since_arrival``: s, ``inf`` when none is held)."""
+    return since_arrival <= timeout
+
+
+#: What a received message's run id says (:func:`_run_event`).
+SAME_RUN, FIRST_RUN, NEW_RUN = 0, 1, 2
+
+
+@kernel
+def _run_event(held: int, run: int) -> int:
+    """:data:`SAME_RUN`, :data:`FIRST_RUN` (nothing held before, ``held < 0``) or
+    :data:`NEW_RUN` (the peer restarted) for a message of peer run ``run``."""
+    if run == held:
+        return SAME_RUN
+    return FIRST_RUN if held < 0 else NEW_RUN
+
+
+@kernel
+def _budget(st: Array, b: int, msgs: Array, slot: int, field: int, rx: int, off: int, last: int, event: int) -> None:
+    """One cumulative energy of a held message as an effective budget, per DoF of trial
+    ``b``: ``st[b, rx] = max(received + offset, last)``, where the offset restarts at
+    ``−received`` on a first run and at ``last`` on a new one (see :func:`leader_receive`)."""
+    for d in range(st.shape[2]):
+        if event == FIRST_RUN:
+            st[b, off, d] = -msgs[b, slot, field, d]
+        elif event == NEW_RUN:
+            st[b, off, d] = st[b, last, d]
+        eff = maximum(msgs[b, slot, field, d] + st[b, off, d], st[b, last, d])
+        st[b, last, d] = eff
+        st[b, rx, d] = eff
+
+
+@kernel
+def leader_receive(ls: Array, run_of: Array, b: int, msgs: Array, slot: int, run: int) -> None:
+    """Hold a newer follower message in trial ``b``: ``msgs[b, slot]`` (``(F2L fields,
+    dof)``: raw force, N, and cumulative ``e_ret``, J), from peer run ``run`` (≥ 0).
+
+    The cumulative energy becomes an effective budget: at the first message of a run
+    what the peer had already sent is not ours (``effective = received − received_first``);
+    after a peer restart what was received stays valid (``effective = last + received``);
+    an effective energy never decreases. So a restart of either side lets teleoperation
+    resume without resetting the other side's stabilizer, and every invariant keeps
+    holding with the effective values.
+    """
+    event = _run_event(run_of[b], run)
+    run_of[b] = run
+    _budget(ls, b, msgs, slot, 1, RXE, OFFE, LASTE, event)
+    for d in range(ls.shape[2]):
+        ls[b, RXF, d] = msgs[b, slot, 0, d]
+
+
+@kernel
+def leader_tick(
+    lp: Array, step_gain: float, ls: Array, gain: Array, b: int, fresh: bool, hand: Array, rows: Array
+) -> None:
+    """One leader tick of trial ``b``: the gain ramp, then the leader half per DoF.
+
+    Args:
+        lp: The half's constants (:func:`tbps_teleop.core.stabilizers.kernels.leader_params`).
+        step_gain: Gain change per tick, ``ΔT_L / live.ramp``.
+        ls: Leader state ``(batch, LEADER_STATE, dof)``, updated.
+        gain: Feedback gain per trial, updated: up by ``step_gain`` to 1 while the held
+            message is fresh, down to 0 while not.
+        fresh: Whether the held message is fresh.
+        hand: ``(batch, 2, dof)``: hand position (m) and velocity (m/s) read at this tick.
+        rows: ``(batch, LEADER_SERIES, dof)``; ``rows[b]`` is filled but for ``x0``,
+            ``f_star`` and ``rx_age``.
+
+    Every array is indexed, never sliced, so that the loop makes no array objects.
+    """
+    g = minimum(gain[b] + step_gain, 1.0) if fresh else maximum(gain[b] - step_gain, 0.0)
+    gain[b] = g
+    for d in range(ls.shape[2]):
+        f1 = ls[b, RXF, d] * g
+        v0 = hand[b, 1, d]
+        e1_in, e1_out, e_hand, e_lc, f0, _, alpha, margin = leader_element(
+            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RXE, d]
+        )
+        ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d] = e1_in, e1_out, e_hand, e_lc
+        rows[b, R_FRESH, d] = 1.0 if fresh else 0.0
+        rows[b, R_GAIN, d] = g
+        rows[b, R_V0, d] = v0
+        rows[b, R_F1, d] = f1
+        rows[b, R_F0, d] = f0
+        rows[b, R_ALPHA, d] = alpha
+        rows[b, R_E1IN, d], rows[b, R_E1OUT, d], rows[b, R_EHAND, d], rows[b, R_ELC, d] = e1_in, e1_out, e_hand, e_lc
+        rows[b, R_ERETRX, d] = ls[b, RXE, d]
+        rows[b, R_MARGIN_L, d] = margin
+
+
+@kernel
+def follower_receive(fs: Array, fi: Array, b: int, msgs: Array, slot: int, run: int) -> None:
+    """Hold a newer leader message in trial ``b``: ``msgs[b, slot]`` (``(L2F fields,
+    dof)``, raw energies), from peer run ``run`` (≥ 0); budgets as in :func:`leader_receive`."""
+    event = _run_event(fi[b, I_RUN], run)
+    fi[b, I_RUN] = run
+    for j in range(3):  # E1in, Ê_hand, E_Lc
+        _budget(fs, b, msgs, slot, 1 + j, RXEIN + j, OFF0 + j, LAST0 + j, event)
+    for d in range(fs.shape[2]):
+        fs[b, RXV, d] = msgs[b, slot, 0, d]
+        fs[b, RXX, d] = msgs[b, slot, 4, d]
+    fi[b, I_HAVE] = 1
+    if event != SAME_RUN:
+        fi[b, I_HELD] = run
+
+
+@kernel
+def follower_tick(fp: Array, fs: Array, fi: Array, b: int, fresh: bool, f3: Array, rows: Array) -> None:
+    """One follower tick of trial ``b``: link-up, the follower half per DoF, the safe state.
+
+    Args:
+        fp: The half's constants (:func:`tbps_teleop.core.stabilizers.kernels.follower_params`).
+        fs: Follower state ``(batch, FOLLOWER_STATE, dof)``, updated.
+        fi: Follower integers ``(batch, FOLLOWER_INTS)``, updated.
+        fresh: Whether the held message is fresh.
+        f3: Environment force measured at this tick, N, ``(batch, dof)``.
+        rows: ``(batch, FOLLOWER_SERIES, dof)``; ``rows[b]`` is filled but for ``xr`` and
+            ``rx_age``; the velocity to command is ``rows[b, v3]``.
+    """
+    held = fi[b, I_HELD]
+    if fresh and fi[b, I_LINKED] != held:  # link up: the reference starts at the leader's position
+        for d in range(fs.shape[2]):
+            fs[b, X2, d] = fs[b, RXX, d]
+    fi[b, I_LINKED] = held if fresh else -1
+    have = fi[b, I_HAVE] != 0
+    for d in range(fs.shape[2]):
+        x3_pre = fs[b, X3, d]
+        v2 = fs[b, RXV, d]
+        if fresh:
+            e2_out, e_fc, e_ret, x2, x3, v3, v_fc, beta, margin = follower_element(
+                fp,
+                fs[b, E2OUT, d],
+                fs[b, EFC, d],
+                fs[b, ERET, d],
+                fs[b, X2, d],
+                x3_pre,
+                f3[b, d],
+                v2,
+                fs[b, RXEIN, d],
+                fs[b, RXEHAND, d],
+                fs[b, RXELC, d],
+                fs[b, RXX, d],
+            )
+            fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], fs[b, X3, d] = e2_out, e_fc, e_ret, x2, x3
+        else:  # the safe state: zero velocity, the half not stepped (its energies stay exact)
+            v2 = v3 = v_fc = beta = 0.0
+            margin = follower_margin(
+                fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, RXEIN, d], fs[b, RXEHAND, d], fs[b, RXELC, d]
+            )
+        x_rx = fs[b, RXX, d] if have else math.nan
+        rows[b, R_FRESH_F, d] = 1.0 if fresh else 0.0
+        rows[b, R_V2, d], rows[b, R_V3, d] = v2, v3
+        rows[b, R_X2, d], rows[b, R_X3, d] = fs[b, X2, d], fs[b, X3, d]
+        rows[b, R_X0RX, d] = x_rx
+        rows[b, R_TERR, d] = x_rx - x3_pre
+        rows[b, R_F3, d], rows[b, R_BETA, d], rows[b, R_VFC, d] = f3[b, d], beta, v_fc
+        rows[b, R_E2OUT, d], rows[b, R_EFC, d], rows[b, R_ERET, d] = fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d]
+        rows[b, R_EINRX, d], rows[b, R_EHANDRX, d] = fs[b, RXEIN, d], fs[b, RXEHAND, d]
+        rows[b, R_ELCRX, d] = fs[b, RXELC, d]
+        rows[b, R_MARGIN_F, d] = margin
+
+
+@kernel
+def _leader_receive_all(ls: Array, run_of: Array, msg: Array, run: Array, have: Array) -> None:
+    for b in range(msg.shape[0]):
+        if have[b]:
+            leader_receive(ls, run_of, b, msg, 0, run[b])
+
+
+@kernel
+def _leader_tick_all(
+    lp: Array, step_gain: float, ls: Array, gain: Array, fresh: Array, hand: Array, rows: Array
+) -> None:
+    for b in range(ls.shape[0]):
+        leader_tick(lp, step_gain, ls, gain, b, fresh[b], hand, rows)
+
+
+@kernel
+def _follower_receive_all(fs: Array, fi: Array, msg: Array, run: Array, have: Array) -> None:
+    for b in range(msg.shape[0]):
+        if have[b]:
+            follower_receive(fs, fi, b, msg, 0, run[b])
+
+
+@kernel
+def _follower_tick_all(fp: Array, fs: Array, fi: Array, fresh: Array, f3: Array, rows: Array) -> None:
+    for b in range(f3.shape[0]):
+        follower_tick(fp, fs, fi, b, fresh[b], f3, rows)
+
+
+def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
+    return np.ones(batch, bool) if have is None else np.asarray(have, bool)
+
+
+def _batch_array(a: Array, shape: tuple[int, int]) -> Array:
+    a = np.asarray(a, dtype=np.float64)
+    return np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape))
+
+
+class Tick(NamedTuple):
+    """What one node tick produces: the message to send and the recorded row."""
+
+    msg: L2F | F2L
+    row: dict[str, Array]
+
+
+def _row_dict(rows: Array, names: tuple[str, ...]) -> dict[str, Array]:
+    """Rows ``(batch, series, dof)`` as named ``(batch, dof)`` views (per-trial scalars ``(batch, 1)``)."""
+    return {n: rows[:, j, :1] if n in SCALAR_SERIES else rows[:, j] for j, n in enumerate(names)}
+
+
+class LeaderNode:
+    """Leader side of a batch of trials: operator hand + device model and the leader half.
+
+    Safe state: while the held follower message is not fresh, the feedback force is
+    scaled by a gain that ramps to zero over ``live.ramp`` s; it ramps back up (from
+    zero at start-up) while messages are fresh. The half sees the scaled force, so its
+    energies are those of the force actually rendered.
+
+    Args:
+        cfg: The trials' common configuration; uses ``dof``, ``stabilizer``, ``leader``
+            (but for its force) and ``live``.
+        batch: Number of trials.
+        device: The haptic device (:mod:`tbps_teleop.core.devices`); default the simulated hand
+            (``leader.operator``).
+
+    Attributes:
+        state: ``(batch, LEADER_STATE, dof)`` float64 (:func:`leader_tick`).
+        run: Peer run of the held message per trial, −1: none yet.
+        gain: Feedback gain per trial.
+    """
+
+    def __init__(self, cfg: Config, batch: int = 1, device: LeaderDevice | None = None) -> None:
+        self.dof = cfg.dof
+        self.dt = cfg.leader.period
+        self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
+        shape = (batch, self.dof)
+        self.device: LeaderDevice = device if device is not None else SimulatedHand(cfg.leader.operator, shape, self.dt)
+        self.state = np.zeros((batch, len(LEADER_STATE), self.dof))
+        self.run = np.full(batch, -1, np.int64)
+        self.gain = np.zeros(batch)
+        self.step_gain = self.dt / cfg.live.ramp
+
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled ticks and the device's now, on no trial: a live
+        loop calls this before its clock starts, so that its first tick is not late."""
+        msgs = np.zeros((0, len(F2L._fields), self.dof))[:, None]
+        _leader_receive_all(self.state[:0], self.run[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
+        _leader_tick_all(
+            self.half.params,
+            self.step_gain,
+            self.state[:0],
+            self.gain[:0],
+            np.zeros(0, bool),
+            np.zeros((0, 2, self.dof)),
+            np.zeros((0, len(LEADER_SERIES), self.dof)),
+        )
+        warm = getattr(self.device, "warm_up", None)
+        if warm is not None:
+            warm()
+
+    def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
+        raw energies; ``run``: the peer's run id per trial (≥ 0); ``have``: which trials
+        hold one (``None``: all)."""
+        msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
+        _leader_receive_all(self.state, self.run, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
+
+    def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
+        """Advance one leader tick.
+
+        Args:
+            fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
+            all_fresh: ``fresh.all()`` (kept for drivers; the compiled tick does not need it).
+            f_star: Exogenous (operator intent) force at this tick, N, ``(batch, dof)``.
+            rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
+                (recorded only).
+        """
+        shape = (self.state.shape[0], self.dof)
+        x_pre, v0 = (_batch_array(a, shape) for a in self.device.read())
+        rows = np.empty((shape[0], len(LEADER_SERIES), self.dof))  # the row's views live on with it
+        hand = np.stack([x_pre, v0], axis=1)
+        _leader_tick_all(self.half.params, self.step_gain, self.state, self.gain, np.asarray(fresh, bool), hand, rows)
+        x0 = self.device.render(rows[:, R_F0].copy(), f_star)
+        rows[:, R_X0] = x0
+        rows[:, R_FSTAR] = f_star
+        row = _row_dict(rows, LEADER_SERIES)
+        row["rx_age"] = rx_age
+        s = self.state
+        msg = L2F(v=v0, e_in=s[:, E1IN].copy(), e_hand=s[:, EHAND].copy(), e_lc=s[:, ELC].copy(), x=x_pre)
+        return Tick(msg, row)
+
+
+class FollowerNode:
+    """Follower side of a batch of trials: robot + environment and the follower half.
+
+    Safe state: while the held leader message is not fresh the robot is commanded zero
+    velocity and the half is not stepped (at zero velocity no energy crosses the port,
+    so its energies and positions stay exact); it resumes by itself.
+
+    Link-up: at a fresh tick after a stale one (start-up included) or with a message of
+    a new leader run, the desired position restarts at the leader's position,
+    ``x2 := x0,rx``; drift-compensating stabilizers then move the robot there, paid from
+    the margin.
+
+    Recorded ``tracking_error`` is ``x0,rx − x3`` at the tick's start (``x0,rx``: the
+    leader position in the held message; NaN before the first message).
+
+    Args:
+        cfg: The trials' common configuration; uses ``dof``, ``stabilizer``,
+            ``follower.period`` and ``live``.
+        environments: One environment per trial (default: ``cfg``'s, one trial).
+        device: The robot (:mod:`tbps_teleop.core.devices`); default the simulated robot in
+            ``environments``.
+
+    Attributes:
+        state: ``(batch, FOLLOWER_STATE, dof)`` float64 (:func:`follower_tick`).
+        ints: ``(batch, FOLLOWER_INTS)`` int64.
+    """
+
+    def __init__(
+        self, cfg: Config, environments: Environment | None = None, device: FollowerDevice | None = None
+    ) -> None:
+        self.dof = cfg.dof
+        self.dt = cfg.follower.period
+        self.half = get(cfg.stabilizer.name).follower(self.dt, cfg.stabilizer.build_options())
+        env = environments if environments is not None else Environment.stack([cfg.follower.environment])
+        batch = int(np.shape(env.stiffness)[0])
+        shape = (batch, self.dof)
+        self.device: FollowerDevice = device if device is not None else SimulatedRobot(env, shape, self.dt)
+        self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
+        self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)
+        self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
+
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled ticks and the device's now (see :meth:`LeaderNode.warm_up`)."""
+        msgs = np.zeros((0, len(L2F._fields), self.dof))[:, None]
+        _follower_receive_all(self.state[:0], self.ints[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
+        _follower_tick_all(
+            self.half.params,
+            self.state[:0],
+            self.ints[:0],
+            np.zeros(0, bool),
+            np.zeros((0, self.dof)),
+            np.zeros((0, len(FOLLOWER_SERIES), self.dof)),
+        )
+        warm = getattr(self.device, "warm_up", None)
+        if warm is not None:
+            warm()
+
+    def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
+        """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,
+        raw energies; ``run`` and ``have`` as for :meth:`LeaderNode.receive`."""
+        msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
+        _follower_receive_all(self.state, self.ints, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
+
+    def tick(self, fresh: np.ndarray, all_fresh: bool, rx_age: Array | None = None) -> Tick:
+        """Advance one follower tick.
+
+        Args:
+            fresh: Per trial, whether the held message is fresh, ``(batch,)`` bool.
+            all_fresh: ``fresh.all()`` (kept for drivers; the compiled tick does not need it).
+            rx_age: Per trial, time since the held message was sent, s, ``(batch, 1)``
+                (recorded only).
+        """
+        shape = (self.state.shape[0], self.dof)
+        _, f3 = self.device.read()
+        f3 = _batch_array(f3, shape)
+        rows = np.empty((shape[0], len(FOLLOWER_SERIES), self.dof))
+        _follower_tick_all(self.half.params, self.state, self.ints, np.asarray(fresh, bool), f3, rows)
+        rows[:, R_XR] = self.device.command(rows[:, R_V3].copy())
+        row = _row_dict(rows, FOLLOWER_SERIES)
+        row["rx_age"] = rx_age
+        return Tick(F2L(f=f3, e_ret=self.state[:, ERET].copy()), row)

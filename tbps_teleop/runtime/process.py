@@ -1,0 +1,502 @@
+"""The runtime both live processes share: Zenoh session, real-time loop, signals,
+telemetry and recording around a node's pure ``tick``.
+
+Per tick: freshest received packet → ``node.tick`` → publish → record → telemetry.
+Nothing in the tick blocks on the network: the subscriber callback only decodes,
+validates and stores the freshest packet (:class:`tbps_teleop.runtime.wire.Receiver`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import resource
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import msgpack
+import numpy as np
+import zenoh
+
+from tbps_teleop.core import config as cfgmod
+from tbps_teleop.core.config import Config, ConfigError
+from tbps_teleop.core.node import SCALAR_SERIES, is_fresh
+from tbps_teleop.runtime.args import entry_parser
+from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
+from tbps_teleop.runtime.device_link import ZenohDevice
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, request_realtime
+from tbps_teleop.runtime.recording import Recorder
+from tbps_teleop.runtime.signals import stop_on_signals
+from tbps_teleop.runtime.timesync import OffsetEstimator
+from tbps_teleop.runtime.wire import Kind, Packet, Receiver, encode, new_run
+
+#: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
+#: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
+#: clock), the tick's ``lateness`` (s), the held packet's sequence number ``rx_seq``
+#: (−1: none), ``rx_latency`` = arrival − the sender's stamp (s; mixes the two
+#: machines' clocks, true latency + ``clock_offset``) and ``clock_offset`` = the peer's
+#: clock − this one's, s, estimated from the echo stamps (:mod:`tbps_teleop.runtime.timesync`).
+RUNTIME_FIELDS: tuple[tuple[str, bool], ...] = (
+    ("t", False),
+    ("wall", False),
+    ("lateness", False),
+    ("rx_seq", False),
+    ("rx_latency", False),
+    ("clock_offset", False),
+)
+
+
+def node_fields(series: Sequence[str]) -> tuple[tuple[str, bool], ...]:
+    """Recorded fields of a node's series (:mod:`tbps_teleop.core.node`), (name, one value per DoF)."""
+    return tuple((n, n not in SCALAR_SERIES) for n in series)
+
+
+def row_of(
+    vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | None, arrival: float, offset: float = math.nan
+) -> dict[str, object]:
+    """A recorded row: a one-trial node row (``(1, dof)`` / ``(1, 1)`` arrays) and the
+    runtime fields but ``lateness`` (set by the loop); ``offset``: the peer's clock − ours, s."""
+    row: dict[str, object] = {
+        "t": t,
+        "wall": wall,
+        "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
+        "rx_latency": arrival - pkt.t if pkt is not None else math.nan,
+        "clock_offset": offset,
+    }
+    for n, v in vals.items():
+        row[n] = float(v[0, 0]) if n in SCALAR_SERIES else v[0]
+    return row
+
+
+def clock_stamp() -> dict[str, float]:
+    """This machine's clocks read together: ``{"epoch_s": time.time(), "monotonic_s":
+    time.monotonic()}``; a monotonic time ``w`` is the epoch time ``epoch_s + (w − monotonic_s)``."""
+    m0 = time.monotonic()
+    e = time.time()
+    m1 = time.monotonic()
+    return {"epoch_s": e, "monotonic_s": (m0 + m1) / 2}
+
+
+class Endpoint:
+    """The wire around a one-trial node (:mod:`tbps_teleop.core.node`): hands it each new packet once
+    and encodes what it sends. The leader's and follower's endpoints derive from it.
+
+    ``device`` is the side's device driver link (:class:`tbps_teleop.runtime.device_link.ZenohDevice`)
+    or None for the simulated device.
+
+    Args:
+        cfg: The scenario (uses ``dof`` and ``live.timeout``).
+        auth: Tags the packets sent.
+        node: The side's node, a batch of one.
+        dt: The side's tick period, s.
+        kind: What this side sends (``l2f`` or ``f2l``).
+    """
+
+    device: ZenohDevice | None = None
+
+    def __init__(self, cfg: Config, auth: Authenticator, node: Any, dt: float, kind: Kind) -> None:
+        self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
+        node.warm_up()  # compiled ticks loaded before the loop's clock starts
+        self.dof = cfg.dof
+        self.run = new_run()
+        self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
+        self.seq = 0
+        self.held = Held()
+        self.telemetry_head: dict[str, Any] = {}
+        self.inputs: dict[str, Callable[[bytes], None]] = {}
+        self.outputs: dict[str, Callable[[], bytes | None]] = {}
+        self.sync = OffsetEstimator()  # the peer's clock − ours, from the echo stamps
+
+    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, np.ndarray]:
+        """Freshness of the held packet at clock ``now`` (s), handing it to the node if new;
+        also its age since it was sent, s, ``(1, 1)`` (NaN: none; the sender's stamp on
+        this clock, as if the two clocks were one)."""
+        fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
+        if pkt is not None and self.held.is_new(pkt):
+            self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
+            if pkt.echo is not None:
+                self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
+        return fresh, np.array([[now - pkt.t if pkt is not None else math.nan]])
+
+    def send(self, msg: Sequence[np.ndarray], pkt: Packet | None, arrival: float) -> bytes:
+        """The tagged packet of the node's message ``msg`` (fields ``(1, dof)``), echoing
+        ``pkt``'s stamp and how long it was held."""
+        sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
+        echo = (pkt.t, sent - arrival) if pkt is not None else None
+        data = encode(self.auth, self.kind, self.run, self.seq, sent, self.dt, tuple(m[0] for m in msg), echo)  # type: ignore[arg-type]
+        self.seq += 1
+        return data
+
+
+class Held:
+    """Which packet a node last received: a new one is handed to the node once."""
+
+    def __init__(self) -> None:
+        self._key: tuple[int, int] | None = None
+
+    def is_new(self, pkt: Packet) -> bool:
+        """Whether ``pkt`` differs from the last one seen (and remember it)."""
+        key = (pkt.run, pkt.seq)
+        if key == self._key:
+            return False
+        self._key = key
+        return True
+
+
+#: How often the loop statistics in the telemetry are recomputed, s.
+SUMMARY_EVERY_S = 0.5
+
+
+class Node(Protocol):
+    """What the runtime needs from a leader or follower endpoint.
+
+    Attributes:
+        dt: Tick period, s.
+        dof: Degrees of freedom.
+        run: This process's run id.
+        sync: The estimate of the peer's clock (:mod:`tbps_teleop.runtime.timesync`).
+        device: The device driver link, or None (simulated device).
+        telemetry_head: Extra fields of every telemetry message (e.g. the follower's
+            environment, for the dashboard's scene).
+        inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
+            the leader's gizmo target, a device driver's state).
+        outputs: Further publications, Zenoh key → what to publish after each tick
+            (None: nothing; e.g. the command to a device driver).
+    """
+
+    dt: float
+    dof: int
+    run: int
+    sync: OffsetEstimator
+    device: ZenohDevice | None
+    telemetry_head: dict[str, Any]
+    inputs: dict[str, Callable[[bytes], None]]
+    outputs: dict[str, Callable[[], bytes | None]]
+
+    def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]: ...
+
+
+class DelayedReceiver(Receiver):
+    """A receiver that releases packets ``delay`` s after arrival (in-process fixed
+    delay, for tests and comparisons without the proxy). With ``delay = 0`` it is a
+    plain :class:`Receiver`."""
+
+    def __init__(self, kind: Kind, dof: int, auth: Authenticator, timeout: float, delay: float) -> None:
+        super().__init__(kind, dof, auth, timeout)
+        self.delay = delay
+        self._queue: deque[tuple[float, bytes]] = deque()
+        self._qlock = threading.Lock()
+
+    def offer(self, data: bytes, now: float) -> bool:
+        if self.delay <= 0:
+            return super().offer(data, now)
+        with self._qlock:
+            self._queue.append((now + self.delay, bytes(data)))
+        return True
+
+    def release(self, now: float) -> None:
+        """Hand over every queued packet that is due at ``now`` (s)."""
+        while True:
+            with self._qlock:
+                if not self._queue or self._queue[0][0] > now:
+                    return
+                due, data = self._queue.popleft()
+            super().offer(data, due)
+
+
+def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
+    """The command-line options of ``teleop leader`` / ``teleop follower``."""
+    p.add_argument("--config", metavar="FILE", help="scenario YAML, layered on the live defaults (configs/live.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--session", help="session name (live.session)")
+    p.add_argument("--stabilizer", help="stabilizer name (stabilizer.name)")
+    p.add_argument("--link", choices=("direct", "proxy"), help="live.link")
+    add_zenoh_args(p)
+    add_key_args(p)
+    p.add_argument("--record", metavar="FILE", help="record every tick (load with tbps_teleop.runtime.recording.load)")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: run until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+
+
+def load_process_config(args: argparse.Namespace) -> Config:
+    """Scenario: the live defaults ← ``--config`` ← flag overrides (:func:`tbps_teleop.core.config.load_live`)."""
+    sets = []
+    for flag, key in (("session", "live.session"), ("stabilizer", "stabilizer.name"), ("link", "live.link")):
+        if getattr(args, flag) is not None:
+            sets.append(f"{key}={getattr(args, flag)}")
+    return cfgmod.load_live(args.config, [*sets, *args.set])
+
+
+def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """(listen, connect) of a process (:func:`tbps_teleop.runtime.link.endpoints`)."""
+    return endpoints(role, args)
+
+
+class Telemetry:
+    """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack, tagged for
+    purpose ``telemetry``: :func:`tbps_teleop.runtime.auth.open_telemetry` reads them).
+
+    Message: ``{"v": 1, "role", "run", "session", "stabilizer", "dt", "dof", "clock",
+    "ticks", "samples": {field: [[per-DoF values] or value, ...]}, "loop": {...},
+    "link": {...}, "clock_offset_s"}`` (``clock``: :func:`clock_stamp` at start;
+    ``clock_offset_s``: the peer's monotonic clock − this one's, s, or None).
+    """
+
+    def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config, auth: Authenticator) -> None:
+        self.pub = pub
+        self.auth = auth
+        self.role = role
+        self.every = max(1, round(1.0 / (cfg.live.telemetry_rate * node.dt)))
+        self.batch = cfg.live.telemetry_batch
+        self.head = {
+            "v": 1,
+            "role": role,
+            "run": node.run,
+            "session": cfg.live.session,
+            "stabilizer": cfg.stabilizer.name,
+            "dt": node.dt,
+            "dof": node.dof,
+            "clock": clock_stamp(),
+        }
+        self.head.update(node.telemetry_head)
+        self.rows: list[dict[str, object]] = []
+        self.published = 0
+
+    def add(self, k: int, row: dict[str, object], extra: Callable[[], dict[str, Any]]) -> None:
+        if k % self.every:
+            return
+        self.rows.append(row)
+        if len(self.rows) >= self.batch:
+            samples = {name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]}
+            msg = {**self.head, "ticks": k + 1, "samples": samples, **extra()}
+            self.pub.put(self.auth.seal("telemetry", msgpack.packb(msg, default=_nan_safe)))
+            self.rows = []
+            self.published += 1
+
+
+def _nan_safe(o: object) -> object:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"cannot serialise {type(o).__name__}")
+
+
+def run_process(
+    role: str,
+    node: Node,
+    cfg: Config,
+    auth: Authenticator,
+    args: argparse.Namespace,
+    fields: Sequence[tuple[str, bool]],
+    rx_kind: Kind,
+    tx_kind: Kind,
+) -> int:
+    """Run ``node`` in real time until SIGINT/SIGTERM or ``--duration``; returns 0.
+
+    Raises:
+        ConfigError: bad endpoint, port in use, unwritable recording (nothing started).
+    """
+    keys = Keys(cfg.live.session)
+    listen, connect = process_endpoints(role, args)
+    conf = zenoh_config(listen, connect, args.zenoh_config)
+    dof = node.dof
+    fields_w = [(n, dof if per else 0) for n, per in fields]
+    recorder = None
+    if args.record:  # checked now, created once the session is up: a failed start leaves no file
+        parent = Path(args.record).resolve().parent
+        if not parent.is_dir():
+            raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
+    receiver = DelayedReceiver(rx_kind, dof, auth, cfg.live.timeout, cfg.live.rx_delay)
+    stop, restore_signals = stop_on_signals()
+    raiser = ThreadRaiser()  # the other threads share the GIL with the loop: raised with it
+    session = None
+    try:
+        session = open_session(conf)
+        if args.record:
+            try:
+                meta = {
+                    "role": role,
+                    "session": cfg.live.session,
+                    "run": node.run,
+                    "clock": clock_stamp(),
+                    "config": cfgmod.to_dict(cfg),
+                }
+                recorder = Recorder(
+                    args.record, fields_w, meta, flush_interval=cfg.live.flush_interval, before_write=raiser
+                )
+            except OSError as e:
+                raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
+        # The callback stamps the arrival and hands the bytes to the receiver, whose flood
+        # guard drops what exceeds a sane packet rate before decoding (tbps_teleop.runtime.wire.Receiver).
+
+        def on_packet(sample: zenoh.Sample) -> None:
+            raiser()
+            receiver.offer(sample.payload.to_bytes(), time.monotonic())
+
+        session.declare_subscriber(keys.rx(rx_kind), on_packet)
+        out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
+        pub = session.declare_publisher(
+            out_key,
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        tel = Telemetry(
+            session.declare_publisher(
+                keys.telemetry(role),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_LOW,
+            ),
+            role,
+            node,
+            cfg,
+            auth,
+        )
+        for key, handler in node.inputs.items():
+            session.declare_subscriber(key, lambda s, h=handler: (raiser(), h(s.payload.to_bytes())))
+        outputs = [
+            (
+                session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    priority=zenoh.Priority.REAL_TIME,
+                    express=True,
+                ),
+                get,
+            )
+            for key, get in node.outputs.items()
+        ]
+        token = session.liveliness().declare_token(keys.alive(role))
+        if not args.quiet:
+            if not auth.keyed:
+                print(
+                    f"teleop {role}: no session key: packets are not authenticated (loopback only)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            print(
+                f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "
+                f"{1 / node.dt:.0f} Hz, publishing {out_key}, listening {listen} connecting {connect}",
+                file=sys.stderr,
+                flush=True,
+            )
+        rt = "off"
+        if cfg.live.realtime != "off":
+            why = request_realtime(cfg.live.rt_priority)
+            if why is not None and cfg.live.realtime == "on":
+                raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
+            rt = f"SCHED_FIFO {cfg.live.rt_priority}" if why is None else f"normal ({why})"
+            if why is None:
+                raiser.enable(max(1, cfg.live.rt_priority - 1))
+        if not args.quiet:
+            print(f"teleop {role}: control loop scheduling {rt}", file=sys.stderr, flush=True)
+        # Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of
+        # the collector, a full collection no longer walks it (no multi-ms GC pauses).
+        gc.collect()
+        gc.freeze()
+        rate = Rate(node.dt, max_catchup=cfg.live.max_catchup)
+
+        loop_summary: dict[str, Any] = {"at": -math.inf}
+
+        def extra() -> dict[str, Any]:
+            now = time.monotonic()
+            if now - loop_summary["at"] >= SUMMARY_EVERY_S:  # percentiles of 4096 ticks: not every batch
+                loop_summary.update(at=now, value=rate.stats.summary())
+            offset = node.sync.offset
+            out = {
+                "loop": loop_summary["value"],
+                "link": receiver.stats.as_dict(),
+                "clock_offset_s": offset if math.isfinite(offset) else None,
+            }
+            if node.device is not None:
+                out["device"] = node.device.counters()
+            return out
+
+        k = 0
+        n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
+        cpu0, wall0 = _cpu_seconds(), time.monotonic()
+        while not stop.is_set() and k < n_ticks:
+            lateness = rate.wait()
+            now = time.monotonic()
+            receiver.release(now)
+            pkt, arrival = receiver.latest()
+            data, row = node.tick(k, now, pkt, arrival)
+            pub.put(data)
+            for out_pub, get in outputs:
+                payload = get()
+                if payload is not None:
+                    out_pub.put(payload)
+            row["lateness"] = lateness
+            if recorder is not None:
+                recorder.append_row(row)
+            tel.add(k, row, extra)
+            rate.done()
+            k += 1
+        token.undeclare()
+        summary = rate.stats.summary()
+        cpu = (_cpu_seconds() - cpu0) / max(time.monotonic() - wall0, 1e-9)
+        if not args.quiet:
+            p99 = summary["lateness_p99_s"] * 1e3
+            print(
+                f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, cpu={cpu:.1%} of a core, "
+                f"skipped {summary['skipped']}, link {receiver.stats.as_dict()}"
+                + (f", device {node.device.counters()}" if node.device is not None else ""),
+                file=sys.stderr,
+                flush=True,
+            )
+    finally:
+        if recorder is not None:
+            recorder.close()
+        if session is not None:
+            session.close()
+        restore_signals()
+    return 0
+
+
+def role_entry(
+    role: str,
+    make_node: Callable[[Config, Authenticator], Node],
+    fields: Sequence[tuple[str, bool]],
+    rx_kind: Kind,
+    tx_kind: Kind,
+    doc: str,
+) -> tuple[Callable[..., argparse.ArgumentParser], Callable[..., int]]:
+    """``build_parser`` and ``main`` of a live process (``teleop leader``, ``teleop follower``).
+
+    ``build_parser(p=None)`` adds the options to ``p`` (a ``teleop`` subcommand) or a new
+    parser; ``main(argv)`` runs the process and returns its exit code (2: bad input).
+    """
+
+    def cmd(args: argparse.Namespace) -> int:
+        cfg = load_process_config(args)
+        listen, connect = process_endpoints(role, args)
+        auth = session_auth(args, cfg.live.session, [*listen, *connect])
+        return run_process(role, make_node(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
+
+    def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+        p = p or entry_parser(f"teleop-{role}", doc)
+        add_process_args(p, role)
+        p.set_defaults(func=cmd)
+        return p
+
+    def main(argv: Sequence[str] | None = None) -> int:
+        args = build_parser().parse_args(argv)
+        try:
+            return cmd(args)
+        except ConfigError as e:
+            print(f"teleop {role}: error: {e}", file=sys.stderr)
+            return 2
+
+    return build_parser, main
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process (all threads), s."""
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime

@@ -1,0 +1,319 @@
+"""Wire format (version 2: authenticated fixed-layout msgpack arrays) and the receiver rule.
+
+A packet is a 16-byte tag (:mod:`tbps_teleop.runtime.auth`) followed by one msgpack array
+(``docs/protocol.md``)::
+
+    tag ‖ [ver=2, kind, run, seq, t, dt, dof, [signal values], echo_t, echo_held]
+
+* ``kind``: ``"l2f"`` or ``"f2l"``. ``run``: the sender's start time in µs since the
+  epoch (:func:`new_run`): a new ``run`` means the peer restarted (its sequence numbers
+  and cumulative energies start again from zero).
+* ``seq``: per-run sequence number, +1 per tick. ``t``: sender's monotonic clock at
+  send, s. ``dt``: sender's period, s. ``dof``: 1..6.
+* signal values: the signals of the kind, field after field, ``dof`` values each:
+  ``l2f``: ``v`` (m/s), ``e_in``, ``e_hand``, ``e_lc`` (J, cumulative), ``x`` (leader
+  position, m); ``f2l``: ``f`` (N), ``e_ret`` (J, cumulative).
+* ``echo_t``, ``echo_held``: the ``t`` of the freshest packet received from the peer and
+  how long it was held before this send (s), or both nil: the peer gets its round trip.
+
+:class:`Receiver` checks the tag before decoding (``auth``), then :func:`decode` checks
+everything else (size, version, kind, types, DoF, finiteness, energy signs) and raises
+:class:`MalformedPacket` naming the field; nothing unchecked reaches a controller.
+The receiver keeps the freshest packet: the highest sequence number of the run it
+follows; another run replaces it only once the followed run has been silent for
+``timeout`` s (a restart, or a run that went away), so no run id, however large, can
+lock the real peer out.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from tbps_teleop.core.messages import F2L, L2F
+from tbps_teleop.runtime.auth import TAG, Authenticator
+
+VERSION = 2
+#: Packets larger than this are refused before they are checked, bytes.
+MAX_PACKET = 1024
+Kind = Literal["l2f", "f2l"]
+SIGNALS: dict[str, tuple[str, ...]] = {"l2f": L2F._fields, "f2l": F2L._fields}
+ENERGIES = {"e_in", "e_hand", "e_lc", "e_ret"}
+_ENERGY_ROWS = {k: tuple(i for i, n in enumerate(names) if n in ENERGIES) for k, names in SIGNALS.items()}
+
+
+#: Largest forward jump of ``seq`` accepted within a run (≈ 2.8 h at 1 kHz); larger
+#: jumps are far-future replays and count as malformed.
+MAX_SEQ_JUMP = 10_000_000
+
+
+def new_run() -> int:
+    """A run id for a process starting now: wall-clock µs."""
+    return time.time_ns() // 1000
+
+
+class MalformedPacket(ValueError):
+    """A packet that fails validation; ``str()`` names the field."""
+
+
+@dataclass(frozen=True)
+class Packet:
+    """A validated packet.
+
+    Attributes:
+        kind: ``l2f`` or ``f2l``.
+        run: Sender's run id.
+        seq: Sequence number within the run.
+        t: Sender clock at send, s.
+        dt: Sender period, s.
+        signals: ``L2F`` or ``F2L`` of 1-D arrays (length ``dof``).
+        echo: ``(t, held)`` echo of the peer's clock, or None.
+    """
+
+    kind: Kind
+    run: int
+    seq: int
+    t: float
+    dt: float
+    signals: L2F | F2L
+    echo: tuple[float, float] | None = None
+
+    @property
+    def dof(self) -> int:
+        return int(self.signals[0].shape[0])
+
+
+class _Body(msgspec.Struct, array_like=True):
+    """The packet body's layout; msgspec checks the types in C while decoding."""
+
+    ver: int
+    kind: str
+    run: int
+    seq: int
+    t: float
+    dt: float
+    dof: int
+    signals: list[float]
+    echo_t: float | None
+    echo_held: float | None
+
+
+_FIELDS = tuple(_Body.__struct_fields__)
+_DECODER = msgspec.msgpack.Decoder(_Body)
+_ENCODER = msgspec.msgpack.Encoder()
+_AT = re.compile(r"at `\$\[(\d+)\]")
+_MAX_INT = 2**63 - 1
+
+
+def encode_body(
+    kind: Kind,
+    run: int,
+    seq: int,
+    t: float,
+    dt: float,
+    signals: L2F | F2L | tuple[np.ndarray, ...],
+    echo: tuple[float, float] | None = None,
+) -> bytes:
+    """The msgpack body of one packet (signals: 1-D arrays of length ``dof``), untagged."""
+    flat = np.concatenate(signals).tolist()
+    e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
+    return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), len(signals[0]), flat, e0, e1])
+
+
+def encode(
+    auth: Authenticator,
+    kind: Kind,
+    run: int,
+    seq: int,
+    t: float,
+    dt: float,
+    signals: L2F | F2L | tuple[np.ndarray, ...],
+    echo: tuple[float, float] | None = None,
+) -> bytes:
+    """Serialise and tag one packet: ``tag ‖ body``."""
+    return auth.seal(kind, encode_body(kind, run, seq, t, dt, signals, echo))
+
+
+def decode(body: bytes, kind: Kind, dof: int) -> Packet:
+    """Validate and decode one packet body (the bytes after the tag) of ``kind`` with
+    ``dof`` degrees of freedom.
+
+    Raises:
+        MalformedPacket: naming the first field that is wrong.
+    """
+    if not isinstance(body, (bytes, bytearray, memoryview)):
+        raise MalformedPacket("payload: not bytes")
+    if len(body) > MAX_PACKET:
+        raise MalformedPacket(f"payload: {len(body)} bytes > {MAX_PACKET}")
+    try:
+        b = _DECODER.decode(body)
+    except msgspec.ValidationError as e:
+        at = _AT.search(str(e))
+        name = _FIELDS[int(at.group(1))] if at and int(at.group(1)) < len(_FIELDS) else "payload"
+        raise MalformedPacket(f"{name}: {str(e).split(' - at ')[0]}") from None
+    except msgspec.DecodeError as e:
+        raise MalformedPacket(f"payload: not a packet array ({e})") from None
+    if b.ver != VERSION:
+        raise MalformedPacket(f"ver: protocol version {b.ver!r}, expected {VERSION}")
+    if b.kind != kind:
+        raise MalformedPacket(f"kind: {b.kind!r}, expected {kind!r}")
+    if not 0 <= b.run <= _MAX_INT:
+        raise MalformedPacket(f"run: {b.run} outside [0, {_MAX_INT}]")
+    if not 0 <= b.seq <= _MAX_INT:
+        raise MalformedPacket(f"seq: {b.seq} outside [0, {_MAX_INT}]")
+    if not math.isfinite(b.t):
+        raise MalformedPacket("t: not finite")
+    if not 0 < b.dt <= 1.0:  # (NaN fails too)
+        raise MalformedPacket(f"dt: {b.dt} outside (0, 1] s")
+    if b.dof != dof:
+        raise MalformedPacket(f"dof: {b.dof}, expected {dof}")
+    names = SIGNALS[kind]
+    if len(b.signals) != dof * len(names):
+        raise MalformedPacket(f"signals: expected {dof * len(names)} numbers ({', '.join(names)} × {dof})")
+    sig = b.signals
+    if not all(map(math.isfinite, sig)):
+        bad = names[next(i for i, x in enumerate(sig) if not math.isfinite(x)) // dof]
+        raise MalformedPacket(f"{bad}: not finite")
+    for i in _ENERGY_ROWS[kind]:
+        if min(sig[i * dof : (i + 1) * dof]) < 0:
+            raise MalformedPacket(f"{names[i]}: negative energy")
+    a = np.array(sig).reshape(len(names), dof)
+    echo = None
+    if b.echo_t is not None or b.echo_held is not None:
+        if b.echo_t is None or not math.isfinite(b.echo_t):
+            raise MalformedPacket("echo_t: expected a finite number")
+        if b.echo_held is None or not math.isfinite(b.echo_held):
+            raise MalformedPacket("echo_held: expected a finite number")
+        echo = (b.echo_t, b.echo_held)
+    values = list(a)
+    signals: L2F | F2L = L2F(*values) if kind == "l2f" else F2L(*values)
+    return Packet(kind=kind, run=b.run, seq=b.seq, t=b.t, dt=b.dt, signals=signals, echo=echo)
+
+
+@dataclass
+class LinkStats:
+    """Counters of one receiving direction (all cumulative).
+
+    ``auth``: dropped because the tag is wrong (forged, other session or key), before
+    decoding. ``foreign``: valid packets of a run other than the one followed, while
+    that run is alive. ``overrun``: dropped undecoded by the flood guard.
+    """
+
+    received: int = 0
+    accepted: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    malformed: int = 0
+    auth: int = 0
+    foreign: int = 0
+    lost: int = 0
+    restarts: int = 0
+    overrun: int = 0
+    last_error: str = ""
+
+    def as_dict(self) -> dict[str, int | str]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Receiver:
+    """Keeps the freshest valid packet of one direction; thread-safe.
+
+    ``offer`` runs on the transport's thread (flood guard, tag, decode, compare, store:
+    no blocking); ``latest`` runs on the control loop.
+
+    Rule: within the run it follows, the highest sequence number wins (equal: a
+    ``duplicate``, lower: ``stale``, a gap adds to ``lost``). A packet of another run is
+    ``foreign`` and dropped while the followed run is alive; once the followed run has
+    sent nothing accepted for ``timeout`` s, the next valid packet of any other run is
+    followed instead (a ``restart``). Run ids are never compared by size, so a forged
+    or future run id cannot keep the real peer out beyond ``timeout``, and a peer whose
+    clock was ahead is taken back after it restarts with a correct one.
+
+    A flood guard runs before anything else: a token bucket of ``burst`` packets
+    refilled at ``max_rate`` packets/s. Packets beyond it are dropped unchecked and
+    counted in ``overrun`` (a legitimate peer sends at most a few kHz, duplicates
+    included).
+
+    Attributes:
+        kind: Direction received.
+        dof: Expected degrees of freedom.
+        auth: Checks each packet's tag before decoding.
+        timeout: Silence of the followed run after which another run is taken, s.
+        max_rate: Packets per second checked at most, sustained.
+        burst: Packets checked at most in one burst.
+    """
+
+    kind: Kind
+    dof: int
+    auth: Authenticator
+    timeout: float = 0.1
+    max_rate: float = 5000.0
+    burst: float = 200.0
+    stats: LinkStats = field(default_factory=LinkStats)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _best: Packet | None = field(default=None, repr=False)
+    _arrival: float = field(default=-math.inf, repr=False)
+    _tokens: float = field(default=-1.0, repr=False)
+    _refilled: float = field(default=0.0, repr=False)
+
+    def offer(self, data: bytes, now: float) -> bool:
+        """Consider one raw packet received at ``now`` (s); True if it became the freshest."""
+        if self._tokens < 0:  # the first packet finds a full bucket
+            self._tokens, self._refilled = self.burst, now
+        self._tokens = min(self.burst, self._tokens + (now - self._refilled) * self.max_rate)
+        self._refilled = now
+        if self._tokens < 1.0:  # (offer runs on one transport thread: no lock needed here)
+            self.stats.overrun += 1
+            return False
+        self._tokens -= 1.0
+        body = self.auth.open(self.kind, data) if len(data) <= MAX_PACKET + TAG else None
+        if body is None:
+            with self._lock:
+                self.stats.received += 1
+                self.stats.auth += 1
+                self.stats.last_error = "auth: bad tag (forged, or another session or key)"
+            return False
+        try:
+            pkt = decode(body, self.kind, self.dof)
+        except MalformedPacket as e:
+            with self._lock:
+                self.stats.received += 1
+                self.stats.malformed += 1
+                self.stats.last_error = str(e)
+            return False
+        with self._lock:
+            self.stats.received += 1
+            best = self._best
+            if best is not None and pkt.run == best.run:
+                if pkt.seq == best.seq:
+                    self.stats.duplicate += 1
+                    return False
+                if pkt.seq < best.seq:
+                    self.stats.stale += 1
+                    return False
+                if pkt.seq - best.seq > MAX_SEQ_JUMP:
+                    self.stats.malformed += 1
+                    self.stats.last_error = f"seq: jump of {pkt.seq - best.seq}"
+                    return False
+                self.stats.lost += pkt.seq - best.seq - 1
+            elif best is not None:
+                if now - self._arrival <= self.timeout:  # the followed run is alive
+                    self.stats.foreign += 1
+                    return False
+                self.stats.restarts += 1
+            self._best, self._arrival = pkt, now
+            self.stats.accepted += 1
+            return True
+
+    def latest(self) -> tuple[Packet | None, float]:
+        """The freshest packet and its arrival time (s; −inf if none yet)."""
+        with self._lock:
+            return self._best, self._arrival

@@ -1,0 +1,187 @@
+"""``teleop demo``: leader, follower, netem proxy and dashboard on this machine.
+
+Starts the four processes with the default scenario (``configs/live.yaml``, TBPS²,
+leader 1 kHz / follower 800 Hz, through the proxy with the Sec. V delay 100 + 20·sin(t)
+ms each way), prints the dashboard URL, and on Ctrl-C (or SIGTERM, or ``--duration``)
+stops all of them cleanly. Children also get SIGTERM if the demo itself dies
+(``PR_SET_PDEATHSIG``), so nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.core.stabilizers import REGISTRY
+from tbps_teleop.runtime.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key, store_session_key
+from tbps_teleop.runtime.launch import spawn, terminate
+from tbps_teleop.runtime.link import BASE_PORT, one_machine_ports
+from tbps_teleop.runtime.signals import stop_on_signals
+
+#: Port offset of the second pair's endpoints in ``--compare`` (7457–7459).
+COMPARE_PORT_OFFSET = 10
+#: The demo's network: the paper's hardware-experiment delay each way.
+DEMO_NETEM = [
+    "--set",
+    "l2f.delay.kind=sine",
+    "--set",
+    "l2f.delay.base=0.1",
+    "--set",
+    "l2f.delay.amplitude=0.02",
+    "--set",
+    "f2l.delay.kind=sine",
+    "--set",
+    "f2l.delay.base=0.1",
+    "--set",
+    "f2l.delay.amplitude=0.02",
+]
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--session", default="demo", help="session name")
+    p.add_argument("--stabilizer", default="tbps2", help="stabilizer of both halves")
+    p.add_argument(
+        "--compare",
+        metavar="A,B",
+        help="two stabilizers side by side: two leader/follower pairs, the same operator script, two "
+        "proxies with the same settings and seed, one dashboard overlaying both",
+    )
+    p.add_argument("--config", metavar="FILE", help="scenario YAML for leader and follower")
+    p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
+    p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
+    p.add_argument(
+        "--zenoh-port",
+        type=int,
+        default=BASE_PORT,
+        metavar="PORT",
+        help="first Zenoh TCP port: leader PORT, follower PORT+1, netem PORT+2 (--compare: the second "
+        f"pair at PORT+{COMPARE_PORT_OFFSET}…)",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="dashboard bind address")
+    p.add_argument(
+        "--token-file",
+        metavar="FILE",
+        help="dashboard control token file (needed with a public --host; or $TELEOP_TOKEN)",
+    )
+    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
+    p.add_argument("--key-file", metavar="FILE", help="session key file (default: a new key for this run)")
+    p.add_argument(
+        "--record", metavar="DIR", help="record every tick of both sides to DIR/leader.rec, DIR/follower.rec"
+    )
+    p.set_defaults(func=cmd_demo)
+
+
+def _wait_for_page(
+    host: str, port: int, proc: subprocess.Popen[bytes], stop: threading.Event, timeout: float = 30.0
+) -> bool:
+    """Wait until the dashboard accepts connections (so the printed URL opens at once);
+    False if it did not within ``timeout`` s, exited, or the demo is stopping."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None and not stop.is_set():
+        try:
+            with socket.create_connection((host if host not in ("0.0.0.0", "::") else "127.0.0.1", port), 0.5):
+                return True
+        except OSError:
+            stop.wait(0.1)
+    return False
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    if args.config is not None and not Path(args.config).is_file():
+        raise ConfigError(f"--config {args.config}: file not found")
+    if args.netem is not None and not Path(args.netem).is_file():
+        raise ConfigError(f"--netem {args.netem}: file not found")
+    s = ["--session", args.session]
+    rec: dict[str, list[str]] = {"leader": [], "follower": []}
+    if args.record is not None:
+        if not Path(args.record).is_dir():
+            raise ConfigError(f"--record {args.record}: not a directory")
+        rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
+    cfg = ["--config", args.config] if args.config else []
+    net = ["--config", args.netem] if args.netem else DEMO_NETEM
+    dash = ["--port", str(args.port), "--host", args.host]
+    dash += ["--token-file", args.token_file] if args.token_file else []
+    stabs = [args.stabilizer]
+    if args.compare is not None:
+        stabs = [x.strip() for x in args.compare.split(",")]
+        if len(stabs) != 2 or any(x not in REGISTRY for x in stabs) or stabs[0] == stabs[1]:
+            raise ConfigError(f"--compare {args.compare}: give two different stabilizers of {sorted(REGISTRY)}")
+        if args.record is not None:
+            raise ConfigError("--record: not with --compare (record each pair with teleop study)")
+    specs = []
+    bases = [args.zenoh_port, args.zenoh_port + COMPARE_PORT_OFFSET][: len(stabs)]
+    for base in bases:
+        one_machine_ports(base)  # checked before anything starts
+    sessions = [args.session, f"{args.session}-b"][: len(stabs)]  # one per pair
+    for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
+        sess = sessions[i]
+        s_i = ["--session", sess]
+        zp = ["--zenoh-port", str(bases[i])]
+        side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
+        tag = "" if i == 0 else "-b"
+        specs += [
+            (f"leader{tag}", ["leader", *side, *rec["leader"]]),
+            (f"follower{tag}", ["follower", *side, *rec["follower"]]),
+            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet"]),
+        ]
+    if len(stabs) == 2:
+        every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
+        dash += [a for e in every for a in ("--connect", e)]
+        dash += ["--compare", sessions[1], "--names", ",".join(stabs)]
+    else:
+        dash += ["--zenoh-port", str(bases[0])]
+    specs.append(("dashboard", ["dashboard", *s, *dash]))
+    # One session key per run (unless the user gave one): every packet, gizmo target and
+    # netem request of the demo is authenticated, with nothing to set up.
+    # The key is also stored as the sessions' key in the user's key directory while the
+    # demo runs, so `teleop status` / `teleop netem` from another terminal reach it.
+    env = dict(os.environ)
+    stored: list[tuple[Path, bytes]] = []
+    if args.key_file is not None:
+        env[ENV_KEY_FILE] = args.key_file
+        env.pop(ENV_KEY, None)
+    elif load_key() is None:
+        key = load_key(session=args.session)  # the user's own stored key of this session, kept as is
+        if key is None:
+            key = generate_key()
+            try:
+                stored = [(store_session_key(n, key), key) for n in sessions]
+            except (OSError, ConfigError) as e:
+                print(f"teleop demo: session key not stored ({e}): `teleop status` will not read it", file=sys.stderr)
+        env[ENV_KEY] = key.hex()
+    stop, restore_signals = stop_on_signals()
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for name, a in specs:
+            procs[name] = spawn(a, env=env, die_with_parent=True)
+        url = f"http://{args.host}:{args.port}/"
+        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, delay 100 + 20 sin(t) ms each way")
+        answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
+        note = "" if answered else " (not answering yet)"
+        print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)
+        print(f"teleop demo: pids {' '.join(f'{n}={p.pid}' for n, p in procs.items())}", flush=True)
+        end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
+        while not stop.wait(0.2) and time.monotonic() < end:
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                for n in dead:
+                    err = procs[n].stderr.read().decode(errors="replace") if procs[n].stderr else ""
+                    print(f"teleop demo: {n} exited with {procs[n].returncode}: {err.strip()}", file=sys.stderr)
+                return 1 if all(procs[n].returncode not in (0, None) for n in dead) else 0
+        return 0
+    finally:
+        terminate(procs.values())
+        for path, key in stored:  # ours, unless another demo of the same session replaced it
+            with contextlib.suppress(OSError, ConfigError):
+                if load_key(path) == key:
+                    path.unlink()
+        restore_signals()
+        print("teleop demo: stopped", flush=True)

@@ -1,7 +1,0 @@
-"""``python -m teleop`` runs the ``teleop`` command."""
-
-import sys
-
-from teleop.cli import main
-
-sys.exit(main())
