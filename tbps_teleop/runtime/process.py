@@ -17,6 +17,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -154,8 +155,8 @@ class Held:
 SUMMARY_EVERY_S = 0.5
 
 
-class Node(Protocol):
-    """What the runtime needs from a leader or follower endpoint.
+class LiveEndpoint(Protocol):
+    """What the live loop needs from a leader or follower endpoint (an :class:`Endpoint`).
 
     Attributes:
         dt: Tick period, s.
@@ -234,11 +235,6 @@ def load_process_config(args: argparse.Namespace) -> Config:
     return cfgmod.load_live(args.config, [*sets, *args.set])
 
 
-def process_endpoints(role: str, args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    """(listen, connect) of a process (:func:`tbps_teleop.runtime.link.endpoints`)."""
-    return endpoints(role, args)
-
-
 class Telemetry:
     """Decimates rows to ``rate`` Hz and publishes them in batches (msgpack, tagged for
     purpose ``telemetry``: :func:`tbps_teleop.runtime.auth.open_telemetry` reads them).
@@ -249,7 +245,7 @@ class Telemetry:
     ``clock_offset_s``: the peer's monotonic clock − this one's, s, or None).
     """
 
-    def __init__(self, pub: zenoh.Publisher, role: str, node: Node, cfg: Config, auth: Authenticator) -> None:
+    def __init__(self, pub: zenoh.Publisher, role: str, node: LiveEndpoint, cfg: Config, auth: Authenticator) -> None:
         self.pub = pub
         self.auth = auth
         self.role = role
@@ -287,9 +283,199 @@ def _nan_safe(o: object) -> object:
     raise TypeError(f"cannot serialise {type(o).__name__}")
 
 
+@dataclass
+class Links:
+    """What one live process declared on its Zenoh session.
+
+    Attributes:
+        out_key: Where its packets go (the proxy's ``tx`` key, or the peer's ``rx`` key
+            with ``live.link: direct``).
+        pub: The packet publisher.
+        outputs: Further publications of the endpoint, with what to publish after a tick.
+        telemetry: The decimated telemetry stream.
+        token: The liveliness token of the role.
+    """
+
+    out_key: str
+    pub: zenoh.Publisher
+    outputs: list[tuple[zenoh.Publisher, Callable[[], bytes | None]]]
+    telemetry: Telemetry
+    token: Any
+
+
+def _realtime_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher for per-tick data: real-time priority, express, dropped under congestion."""
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME, express=True
+    )
+
+
+def check_record_path(args: argparse.Namespace) -> None:
+    """Refuse ``--record`` before anything starts when its directory is missing (a failed
+    start leaves no file).
+
+    Raises:
+        ConfigError: naming the flag and the directory.
+    """
+    if args.record:
+        parent = Path(args.record).resolve().parent
+        if not parent.is_dir():
+            raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
+
+
+def open_recorder(
+    role: str,
+    endpoint: LiveEndpoint,
+    cfg: Config,
+    args: argparse.Namespace,
+    fields: Sequence[tuple[str, bool]],
+    raiser: ThreadRaiser,
+) -> Recorder | None:
+    """The recording of every tick (``--record``), or None.
+
+    Raises:
+        ConfigError: the file cannot be created.
+    """
+    if not args.record:
+        return None
+    meta = {
+        "role": role,
+        "session": cfg.live.session,
+        "run": endpoint.run,
+        "clock": clock_stamp(),
+        "config": cfgmod.to_dict(cfg),
+    }
+    widths = [(n, endpoint.dof if per_dof else 0) for n, per_dof in fields]
+    try:
+        return Recorder(args.record, widths, meta, flush_interval=cfg.live.flush_interval, before_write=raiser)
+    except OSError as e:
+        raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
+
+
+def declare_links(
+    session: zenoh.Session,
+    role: str,
+    endpoint: LiveEndpoint,
+    cfg: Config,
+    auth: Authenticator,
+    receiver: Receiver,
+    raiser: ThreadRaiser,
+    rx_kind: Kind,
+    tx_kind: Kind,
+) -> Links:
+    """Subscribe to the peer's packets and the endpoint's inputs; declare the packet,
+    output and telemetry publishers and the liveliness token.
+
+    The packet callback stamps the arrival and hands the bytes to the receiver, whose
+    flood guard drops what exceeds a sane packet rate before decoding
+    (:class:`tbps_teleop.runtime.wire.Receiver`).
+    """
+    keys = Keys(cfg.live.session)
+
+    def on_packet(sample: zenoh.Sample) -> None:
+        raiser()
+        receiver.offer(sample.payload.to_bytes(), time.monotonic())
+
+    session.declare_subscriber(keys.rx(rx_kind), on_packet)
+    for key, handler in endpoint.inputs.items():
+        session.declare_subscriber(key, lambda s, h=handler: (raiser(), h(s.payload.to_bytes())))
+    out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
+    tel_pub = session.declare_publisher(
+        keys.telemetry(role), congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW
+    )
+    return Links(
+        out_key=out_key,
+        pub=_realtime_publisher(session, out_key),
+        outputs=[(_realtime_publisher(session, key), get) for key, get in endpoint.outputs.items()],
+        telemetry=Telemetry(tel_pub, role, endpoint, cfg, auth),
+        token=session.liveliness().declare_token(keys.alive(role)),
+    )
+
+
+def schedule(cfg: Config, raiser: ThreadRaiser) -> str:
+    """Ask for the loop's real-time scheduling (``live.realtime``) and return what was
+    granted, e.g. ``SCHED_FIFO 80`` or ``normal (why)``.
+
+    Raises:
+        ConfigError: ``live.realtime: on`` and SCHED_FIFO refused.
+    """
+    if cfg.live.realtime == "off":
+        return "off"
+    why = request_realtime(cfg.live.rt_priority)
+    if why is not None and cfg.live.realtime == "on":
+        raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
+    if why is None:
+        raiser.enable(max(1, cfg.live.rt_priority - 1))
+        return f"SCHED_FIFO {cfg.live.rt_priority}"
+    return f"normal ({why})"
+
+
+def freeze_heap() -> None:
+    """Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of
+    the collector, a full collection no longer walks it (no multi-ms GC pauses)."""
+    gc.collect()
+    gc.freeze()
+
+
+def telemetry_extra(endpoint: LiveEndpoint, rate: Rate, receiver: Receiver) -> Callable[[], dict[str, Any]]:
+    """What each telemetry batch adds to the rows: the loop's lateness percentiles
+    (recomputed every :data:`SUMMARY_EVERY_S`), the link's counters, the clock offset to
+    the peer (s, None until estimated) and the device driver's counters."""
+    loop_summary: dict[str, Any] = {"at": -math.inf}
+
+    def extra() -> dict[str, Any]:
+        now = time.monotonic()
+        if now - loop_summary["at"] >= SUMMARY_EVERY_S:  # percentiles of 4096 ticks: not every batch
+            loop_summary.update(at=now, value=rate.stats.summary())
+        offset = endpoint.sync.offset
+        out = {
+            "loop": loop_summary["value"],
+            "link": receiver.stats.as_dict(),
+            "clock_offset_s": offset if math.isfinite(offset) else None,
+        }
+        if endpoint.device is not None:
+            out["device"] = endpoint.device.counters()
+        return out
+
+    return extra
+
+
+def control_loop(
+    endpoint: LiveEndpoint,
+    receiver: DelayedReceiver,
+    links: Links,
+    recorder: Recorder | None,
+    rate: Rate,
+    stop: threading.Event,
+    n_ticks: float,
+) -> int:
+    """Tick ``endpoint`` on ``rate`` until ``stop`` or ``n_ticks``: release what the
+    receiver holds, tick, publish, record, telemeter. Returns the ticks run."""
+    extra = telemetry_extra(endpoint, rate, receiver)
+    k = 0
+    while not stop.is_set() and k < n_ticks:
+        lateness = rate.wait()
+        now = time.monotonic()
+        receiver.release(now)
+        pkt, arrival = receiver.latest()
+        data, row = endpoint.tick(k, now, pkt, arrival)
+        links.pub.put(data)
+        for out_pub, get in links.outputs:
+            payload = get()
+            if payload is not None:
+                out_pub.put(payload)
+        row["lateness"] = lateness
+        if recorder is not None:
+            recorder.append_row(row)
+        links.telemetry.add(k, row, extra)
+        rate.done()
+        k += 1
+    return k
+
+
 def run_process(
     role: str,
-    node: Node,
+    endpoint: LiveEndpoint,
     cfg: Config,
     auth: Authenticator,
     args: argparse.Namespace,
@@ -297,159 +483,48 @@ def run_process(
     rx_kind: Kind,
     tx_kind: Kind,
 ) -> int:
-    """Run ``node`` in real time until SIGINT/SIGTERM or ``--duration``; returns 0.
+    """Run ``endpoint`` in real time until SIGINT/SIGTERM or ``--duration``; returns 0.
+
+    Steps: check the recording's path, open the session, open the recording, declare
+    the links, announce, ask for real-time scheduling, freeze the heap, run the control
+    loop, print the summary; the recording and the session are closed on every path.
 
     Raises:
         ConfigError: bad endpoint, port in use, unwritable recording (nothing started).
     """
-    keys = Keys(cfg.live.session)
-    listen, connect = process_endpoints(role, args)
-    conf = zenoh_config(listen, connect, args.zenoh_config)
-    dof = node.dof
-    fields_w = [(n, dof if per else 0) for n, per in fields]
-    recorder = None
-    if args.record:  # checked now, created once the session is up: a failed start leaves no file
-        parent = Path(args.record).resolve().parent
-        if not parent.is_dir():
-            raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
-    receiver = DelayedReceiver(rx_kind, dof, auth, cfg.live.timeout, cfg.live.rx_delay)
+    listen, connect = endpoints(role, args)
+    check_record_path(args)
+    receiver = DelayedReceiver(rx_kind, endpoint.dof, auth, cfg.live.timeout, cfg.live.rx_delay)
     stop, restore_signals = stop_on_signals()
     raiser = ThreadRaiser()  # the other threads share the GIL with the loop: raised with it
-    session = None
+    session = recorder = None
+    say = (
+        (lambda _msg: None) if args.quiet else (lambda msg: print(f"teleop {role}: {msg}", file=sys.stderr, flush=True))
+    )
     try:
-        session = open_session(conf)
-        if args.record:
-            try:
-                meta = {
-                    "role": role,
-                    "session": cfg.live.session,
-                    "run": node.run,
-                    "clock": clock_stamp(),
-                    "config": cfgmod.to_dict(cfg),
-                }
-                recorder = Recorder(
-                    args.record, fields_w, meta, flush_interval=cfg.live.flush_interval, before_write=raiser
-                )
-            except OSError as e:
-                raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
-        # The callback stamps the arrival and hands the bytes to the receiver, whose flood
-        # guard drops what exceeds a sane packet rate before decoding (tbps_teleop.runtime.wire.Receiver).
-
-        def on_packet(sample: zenoh.Sample) -> None:
-            raiser()
-            receiver.offer(sample.payload.to_bytes(), time.monotonic())
-
-        session.declare_subscriber(keys.rx(rx_kind), on_packet)
-        out_key = keys.rx(tx_kind) if cfg.live.link == "direct" else keys.tx(tx_kind)
-        pub = session.declare_publisher(
-            out_key,
-            congestion_control=zenoh.CongestionControl.DROP,
-            priority=zenoh.Priority.REAL_TIME,
-            express=True,
+        session = open_session(zenoh_config(listen, connect, args.zenoh_config))
+        recorder = open_recorder(role, endpoint, cfg, args, fields, raiser)
+        links = declare_links(session, role, endpoint, cfg, auth, receiver, raiser, rx_kind, tx_kind)
+        if not auth.keyed:
+            say("no session key: packets are not authenticated (loopback only)")
+        say(
+            f"session {cfg.live.session!r}, {cfg.stabilizer.name}, {1 / endpoint.dt:.0f} Hz, "
+            f"publishing {links.out_key}, listening {listen} connecting {connect}"
         )
-        tel = Telemetry(
-            session.declare_publisher(
-                keys.telemetry(role),
-                congestion_control=zenoh.CongestionControl.DROP,
-                priority=zenoh.Priority.DATA_LOW,
-            ),
-            role,
-            node,
-            cfg,
-            auth,
-        )
-        for key, handler in node.inputs.items():
-            session.declare_subscriber(key, lambda s, h=handler: (raiser(), h(s.payload.to_bytes())))
-        outputs = [
-            (
-                session.declare_publisher(
-                    key,
-                    congestion_control=zenoh.CongestionControl.DROP,
-                    priority=zenoh.Priority.REAL_TIME,
-                    express=True,
-                ),
-                get,
-            )
-            for key, get in node.outputs.items()
-        ]
-        token = session.liveliness().declare_token(keys.alive(role))
-        if not args.quiet:
-            if not auth.keyed:
-                print(
-                    f"teleop {role}: no session key: packets are not authenticated (loopback only)",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            print(
-                f"teleop {role}: session {cfg.live.session!r}, {cfg.stabilizer.name}, "
-                f"{1 / node.dt:.0f} Hz, publishing {out_key}, listening {listen} connecting {connect}",
-                file=sys.stderr,
-                flush=True,
-            )
-        rt = "off"
-        if cfg.live.realtime != "off":
-            why = request_realtime(cfg.live.rt_priority)
-            if why is not None and cfg.live.realtime == "on":
-                raise ConfigError(f"live.realtime: on, but SCHED_FIFO was refused: {why}")
-            rt = f"SCHED_FIFO {cfg.live.rt_priority}" if why is None else f"normal ({why})"
-            if why is None:
-                raiser.enable(max(1, cfg.live.rt_priority - 1))
-        if not args.quiet:
-            print(f"teleop {role}: control loop scheduling {rt}", file=sys.stderr, flush=True)
-        # Everything allocated so far (modules, zenoh, numpy) is long-lived: frozen out of
-        # the collector, a full collection no longer walks it (no multi-ms GC pauses).
-        gc.collect()
-        gc.freeze()
-        rate = Rate(node.dt, max_catchup=cfg.live.max_catchup)
-
-        loop_summary: dict[str, Any] = {"at": -math.inf}
-
-        def extra() -> dict[str, Any]:
-            now = time.monotonic()
-            if now - loop_summary["at"] >= SUMMARY_EVERY_S:  # percentiles of 4096 ticks: not every batch
-                loop_summary.update(at=now, value=rate.stats.summary())
-            offset = node.sync.offset
-            out = {
-                "loop": loop_summary["value"],
-                "link": receiver.stats.as_dict(),
-                "clock_offset_s": offset if math.isfinite(offset) else None,
-            }
-            if node.device is not None:
-                out["device"] = node.device.counters()
-            return out
-
-        k = 0
-        n_ticks = math.inf if args.duration <= 0 else round(args.duration / node.dt)
+        say(f"control loop scheduling {schedule(cfg, raiser)}")
+        freeze_heap()
+        rate = Rate(endpoint.dt, max_catchup=cfg.live.max_catchup)
+        n_ticks = math.inf if args.duration <= 0 else round(args.duration / endpoint.dt)
         cpu0, wall0 = _cpu_seconds(), time.monotonic()
-        while not stop.is_set() and k < n_ticks:
-            lateness = rate.wait()
-            now = time.monotonic()
-            receiver.release(now)
-            pkt, arrival = receiver.latest()
-            data, row = node.tick(k, now, pkt, arrival)
-            pub.put(data)
-            for out_pub, get in outputs:
-                payload = get()
-                if payload is not None:
-                    out_pub.put(payload)
-            row["lateness"] = lateness
-            if recorder is not None:
-                recorder.append_row(row)
-            tel.add(k, row, extra)
-            rate.done()
-            k += 1
-        token.undeclare()
-        summary = rate.stats.summary()
+        k = control_loop(endpoint, receiver, links, recorder, rate, stop, n_ticks)
+        links.token.undeclare()
         cpu = (_cpu_seconds() - cpu0) / max(time.monotonic() - wall0, 1e-9)
-        if not args.quiet:
-            p99 = summary["lateness_p99_s"] * 1e3
-            print(
-                f"teleop {role}: stopped after {k} ticks, p99 lateness {p99:.3f} ms, cpu={cpu:.1%} of a core, "
-                f"skipped {summary['skipped']}, link {receiver.stats.as_dict()}"
-                + (f", device {node.device.counters()}" if node.device is not None else ""),
-                file=sys.stderr,
-                flush=True,
-            )
+        summary = rate.stats.summary()
+        device = f", device {endpoint.device.counters()}" if endpoint.device is not None else ""
+        say(
+            f"stopped after {k} ticks, p99 lateness {summary['lateness_p99_s'] * 1e3:.3f} ms, cpu={cpu:.1%} of a "
+            f"core, skipped {summary['skipped']}, link {receiver.stats.as_dict()}{device}"
+        )
     finally:
         if recorder is not None:
             recorder.close()
@@ -461,7 +536,7 @@ def run_process(
 
 def role_entry(
     role: str,
-    make_node: Callable[[Config, Authenticator], Node],
+    make_endpoint: Callable[[Config, Authenticator], LiveEndpoint],
     fields: Sequence[tuple[str, bool]],
     rx_kind: Kind,
     tx_kind: Kind,
@@ -475,9 +550,9 @@ def role_entry(
 
     def cmd(args: argparse.Namespace) -> int:
         cfg = load_process_config(args)
-        listen, connect = process_endpoints(role, args)
+        listen, connect = endpoints(role, args)
         auth = session_auth(args, cfg.live.session, [*listen, *connect])
-        return run_process(role, make_node(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
+        return run_process(role, make_endpoint(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
 
     def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
         p = p or entry_parser(f"teleop-{role}", doc)

@@ -1,0 +1,95 @@
+"""Two runs of the same study compared metric by metric, within a relative tolerance.
+
+A study is deterministic on one machine (a rerun gives the same bytes, whatever the
+number of workers), but not to the last bit across machines: the math library the
+compiled kernels and numpy call (``exp``, ``sin``, ``cos``) is picked at run time for
+the processor (glibc's and numpy's SIMD dispatch), and its results may differ in the
+last unit of the last place. Those differences stay within a few ulps of each metric
+(a relative 4.2e-15 at most between two x86-64 machines for the default study); the
+default tolerance, 1e-12, leaves room for the accumulation over a 50 s trial and still
+catches any change of the model or its numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tbps_teleop.core.config import ConfigError
+
+#: The default relative tolerance of :func:`compare`.
+RTOL = 1e-12
+
+
+@dataclass
+class Comparison:
+    """The outcome of :func:`compare`.
+
+    Attributes:
+        values: Metric values compared (trials × metrics).
+        identical: Of them, equal bit for bit (NaN and None equal themselves).
+        within: Different but within the tolerance.
+        beyond: ``(trial index, metric, a, b)`` of each value beyond the tolerance.
+        worst: The largest relative difference seen, and where: ``(rel, trial, metric)``.
+    """
+
+    values: int = 0
+    identical: int = 0
+    within: int = 0
+    beyond: list[tuple[int, str, Any, Any]] = field(default_factory=list)
+    worst: tuple[float, int, str] = (0.0, -1, "")
+
+
+def _load(path: Path) -> dict[str, Any]:
+    p = path / "results.json" if path.is_dir() else path
+    try:
+        return json.loads(p.read_text())
+    except OSError as e:
+        raise ConfigError(f"{p}: {e.strerror or e}") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{p}: not a results.json ({e})") from None
+
+
+def compare(a: Path, b: Path, rtol: float = RTOL) -> Comparison:
+    """Compare the trial metrics of two ``results.json`` (or their directories).
+
+    Raises:
+        ConfigError: a file is missing or unreadable, or the two are not the same study
+            (arguments, trial count, or a trial's scenario differ).
+    """
+    ra, rb = _load(a), _load(b)
+    for key in ("args", "format"):
+        if ra.get(key) != rb.get(key):
+            raise ConfigError(f"{a} and {b}: not the same study ({key} differ)")
+    ta, tb = ra.get("trials", []), rb.get("trials", [])
+    if len(ta) != len(tb):
+        raise ConfigError(f"{a} and {b}: {len(ta)} against {len(tb)} trials")
+    out = Comparison()
+    for i, (x, y) in enumerate(zip(ta, tb, strict=True)):
+        if set(x) != set(y):
+            raise ConfigError(f"trial {i}: the two runs hold different fields")
+        for name, u in x.items():
+            v = y[name]
+            if not isinstance(u, float) or not isinstance(v, float):
+                if u != v:
+                    if isinstance(u, int | float) and isinstance(v, int | float):
+                        u, v = float(u), float(v)
+                    else:
+                        raise ConfigError(f"trial {i}: {name} is {u!r} in one run and {v!r} in the other")
+                else:
+                    continue
+            out.values += 1
+            if u == v or (math.isnan(u) and math.isnan(v)):
+                out.identical += 1
+                continue
+            rel = abs(u - v) / max(abs(u), abs(v)) if math.isfinite(u) and math.isfinite(v) else math.inf
+            if rel > out.worst[0]:
+                out.worst = (rel, i, name)
+            if rel <= rtol:
+                out.within += 1
+            else:
+                out.beyond.append((i, name, u, v))
+    return out
