@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tbps_teleop.leader.endpoint import FIELDS
 
+from tbps_teleop.leader.endpoint import FIELDS
 from tbps_teleop.runtime.recording import Recorder
 
 

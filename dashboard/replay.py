@@ -18,9 +18,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from tbps_teleop.dashboard.buffers import Store
 
 from tbps_teleop.core.config import ConfigError
+from tbps_teleop.dashboard.buffers import Store
 from tbps_teleop.runtime.recording import sessions
 
 #: Samples per second fed to the buffers (the live telemetry rate).

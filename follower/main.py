@@ -12,7 +12,6 @@ from __future__ import annotations
 import sys
 
 from tbps_teleop.follower.endpoint import FIELDS, FollowerEndpoint
-
 from tbps_teleop.runtime.process import role_entry
 
 build_parser, main = role_entry("follower", FollowerEndpoint, FIELDS, rx_kind="l2f", tx_kind="f2l", doc=__doc__)

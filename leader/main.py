@@ -12,7 +12,6 @@ from __future__ import annotations
 import sys
 
 from tbps_teleop.leader.endpoint import FIELDS, LeaderEndpoint
-
 from tbps_teleop.runtime.process import role_entry
 
 build_parser, main = role_entry("leader", LeaderEndpoint, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)

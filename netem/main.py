@@ -18,11 +18,10 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from tbps_teleop.core.config import ConfigError
 from tbps_teleop.netem import scenario as scen
 from tbps_teleop.netem import settings as st
 from tbps_teleop.netem.proxy import Proxy, open_log
-
-from tbps_teleop.core.config import ConfigError
 from tbps_teleop.runtime.args import entry_parser
 from tbps_teleop.runtime.auth import add_key_args, seal_request, session_auth
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config

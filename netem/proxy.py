@@ -25,12 +25,12 @@ from typing import Any, TextIO
 import msgpack
 import numpy as np
 import zenoh
-from tbps_teleop.netem import settings as st
-from tbps_teleop.netem.engine import Decision, Impairer
-from tbps_teleop.netem.settings import DIRECTIONS, NetemSettings
 
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import ConfigError
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.engine import Decision, Impairer
+from tbps_teleop.netem.settings import DIRECTIONS, NetemSettings
 from tbps_teleop.runtime.auth import Authenticator, AuthError, ReplayGuard, open_request
 from tbps_teleop.runtime.link import Keys
 from tbps_teleop.runtime.realtime import ThreadRaiser, request_realtime

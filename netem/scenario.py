@@ -18,11 +18,10 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from tbps_teleop.netem import settings as st
-from tbps_teleop.netem.settings import NetemSettings
-
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import ConfigError
+from tbps_teleop.netem import settings as st
+from tbps_teleop.netem.settings import NetemSettings
 
 RAMP_RATE = 20.0  # Hz
 

@@ -46,13 +46,16 @@ class Session:
         self.z: zenoh.Session | None = None
         pl, pf, pn = free_port(), free_port(), free_port()
         self.eps = [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)]
-        s = ["--session", name]
+        # Normal scheduling: these tests read the page, not the loops' timing, and on two
+        # cores three SCHED_FIFO processes leave the software-rendered page too little CPU.
+        s, rt = ["--session", name], ["--set", "live.realtime='off'"]
         self.lrec = tmp / "leader.rec"
         self.procs = [
-            start("leader", "--listen", self.eps[0], *s, "--link", "proxy", "--record", str(self.lrec)),
-            start("follower", "--listen", self.eps[1], "--connect", self.eps[0], *s, "--link", "proxy"),
-            start("netem", "--listen", self.eps[2], "--connect", self.eps[0], "--connect", self.eps[1], *s),
-        ]
+            start("leader", "--listen", self.eps[0], *s, *rt, "--link", "proxy", "--record", str(self.lrec)),
+            start("follower", "--listen", self.eps[1], "--connect", self.eps[0], *s, *rt, "--link", "proxy"),
+            start("netem", "--listen", self.eps[2], "--connect", self.eps[0], "--connect", self.eps[1], *s,
+                  "--realtime", "off"),
+        ]  # fmt: skip
 
     def dashboard(self, *extra: str) -> str:
         port = free_port()
@@ -119,7 +122,7 @@ def open_page(browser: Any, url: str, viewport: dict[str, int] | None = None) ->
 
 def show_tab(page: Any, tab: str) -> None:
     """Open the plots panel's tab ``tab`` (its plots mount when shown)."""
-    from tbps_teleop.dashboard.app import TABS
+    from tbps_teleop.dashboard.plots import TABS
 
     page.get_by_role("tab", name=tab, exact=True).first.click(force=True)
     first = next(iter(TABS[tab]))
@@ -195,7 +198,7 @@ def test_every_plot_is_visible_and_readable_at_both_window_sizes(
 ) -> None:
     """Each tab of the plots panel shows all its plots inside the window, each at least
     400 × 120 px; the tracking plot keeps a millimetre-scale span."""
-    from tbps_teleop.dashboard.app import MIN_SPAN, TABS
+    from tbps_teleop.dashboard.plots import MIN_SPAN, TABS
 
     w, h = size
     page = open_page(browser, session.dashboard(), viewport={"width": w, "height": h})
@@ -242,7 +245,7 @@ def test_plots_show_the_window_after_tab_switches_and_a_window_change(session: S
     """A plot updated while its tab was hidden shows the last ``window`` seconds as soon as
     its tab is shown again (its x scale is ``[−window, 0]``, over its data), and the
     window dropdown changes every plot's range."""
-    from tbps_teleop.dashboard.app import TABS
+    from tbps_teleop.dashboard.plots import TABS
 
     page = open_page(browser, session.dashboard())
     poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
@@ -484,10 +487,11 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
     from tbps_teleop.runtime.auth import load_key, write_key_file
 
     key_file = write_key_file(tmp_path / "cmp.key")
-    # Seven processes and a browser on two cores: the pairs run at 500 / 400 Hz here so that
-    # the page is not starved (what is tested is the overlay and the controls, not timing).
+    # Seven processes and a browser on two cores: the pairs run at 500 / 400 Hz and at normal
+    # scheduling here so that the page is not starved (what is tested is the overlay and the
+    # controls, not timing).
     scenario = tmp_path / "half-rate.yaml"
-    scenario.write_text("leader: {period: 0.002}\nfollower: {period: 0.0025}\n")
+    scenario.write_text("leader: {period: 0.002}\nfollower: {period: 0.0025}\nlive: {realtime: 'off'}\n")
     port = free_port()
     name = f"cmp{os.getpid()}"
     base = 27000 + (os.getpid() % 1000) * 20  # not the standard 7447: a user's own demo may hold it

@@ -5,10 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from tbps_teleop.dashboard.app import NETEM_SLIDERS, netem_controls, netem_update
-from tbps_teleop.netem import settings as st
 
 from tbps_teleop.core import config as cfgmod
+from tbps_teleop.dashboard.controls import NETEM_SLIDERS, netem_controls, netem_update
+from tbps_teleop.netem import settings as st
 
 
 def running(*sets: str) -> dict[str, Any]:
@@ -69,8 +69,9 @@ def test_a_late_batch_keeps_the_ring_times_increasing_and_a_cumulative_series_ri
     before batch 1's last ones. The window's times stay strictly increasing, so what the
     plots interpolate from a non-decreasing energy stays non-decreasing."""
     import numpy as np
-    from tbps_teleop.dashboard.app import _interp
+
     from tbps_teleop.dashboard.buffers import Store
+    from tbps_teleop.dashboard.plots import interp
 
     store = Store(seconds=10.0)
     t = np.arange(1, 51) * 1e-3  # sender's nominal clock, s
@@ -84,5 +85,5 @@ def test_a_late_batch_keeps_the_ring_times_increasing_and_a_cumulative_series_ri
     assert len(times) == 100 and np.all(np.diff(times) > 0)
     assert times[-1] == pytest.approx(10.100)
     e = fields["e_hand"][:, 0]
-    drawn = _interp(np.linspace(times[0], times[-1], 37), times, e)
+    drawn = interp(np.linspace(times[0], times[-1], 37), times, e)
     assert np.all(np.diff(drawn) >= 0)

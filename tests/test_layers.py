@@ -146,12 +146,12 @@ def test_the_simulator_and_the_live_processes_record_the_same_series() -> None:
     """The simulator's series are the nodes' rows; a live recording holds the same names
     plus the runtime's clock and link columns (and the leader's round-trip time)."""
     import numpy as np
-    from tbps_teleop.follower.endpoint import FIELDS as FOLLOWER_FIELDS
-    from tbps_teleop.leader.endpoint import FIELDS as LEADER_FIELDS
 
     from tbps_teleop.core import config
     from tbps_teleop.core.node import FOLLOWER_SERIES, LEADER_SERIES
     from tbps_teleop.core.sim import simulate
+    from tbps_teleop.follower.endpoint import FIELDS as FOLLOWER_FIELDS
+    from tbps_teleop.leader.endpoint import FIELDS as LEADER_FIELDS
     from tbps_teleop.runtime.process import RUNTIME_FIELDS
 
     res = simulate([config.from_dict({"duration": 0.05})])

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 from scipy import optimize, stats
+
+from tbps_teleop.core.channel import DelayParams, JitterParams, LinkParams, LossParams
+from tbps_teleop.core.config import ConfigError
 from tbps_teleop.netem import scenario
 from tbps_teleop.netem import settings as st
 from tbps_teleop.netem.engine import Impairer
 from tbps_teleop.netem.proxy import DirectionStats
-
-from tbps_teleop.core.channel import DelayParams, JitterParams, LinkParams, LossParams
-from tbps_teleop.core.config import ConfigError
 
 DT = 1e-3  # arrivals at 1 kHz
 

@@ -1,0 +1,107 @@
+"""The dashboard's 3D view: the leader's handle and the follower's end effector, side by
+side, with what the follower was sent and a trail.
+
+Frame: x to the right, y away from the viewer, z up, m. The leader's handle is drawn
+at :data:`LEADER_ORIGIN` plus its position ``x0``; the follower's end effector at
+:data:`FOLLOWER_ORIGIN` plus ``xr``, with the desired position ``x2`` and the leader
+position as received ``x0,rx`` as fainter spheres. A sphere turns red while its side's
+passivity controller acts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from tbps_teleop.dashboard.plots import Frame
+
+LEADER_ORIGIN = np.array([0.0, 1.0, 0.0])
+FOLLOWER_ORIGIN = np.array([0.0, -1.0, 0.0])
+#: Segments of the follower's trail.
+TRAIL = 60
+BLUE, GREEN, RED = (31, 119, 180), (44, 160, 44), (214, 39, 40)
+
+
+def xyz(x: np.ndarray) -> np.ndarray:
+    """The first three axes of ``x``, zero-padded to three."""
+    out = np.zeros(3)
+    n = min(3, len(x))
+    out[:n] = x[:n]
+    return out
+
+
+class Scene:
+    """The 3D view's nodes and what each frame moves.
+
+    Args:
+        server: The viser server.
+        on_gizmo: Called with the event when the leader's gizmo is dragged.
+    """
+
+    def __init__(self, server: viser.ViserServer, on_gizmo: Callable[[Any], None]) -> None:
+        sc = server.scene
+        server.initial_camera.position = (0.0, -5.0, 4.0)
+        server.initial_camera.look_at = (0.0, 0.0, 0.0)
+        self.on = True
+        sc.add_grid("/grid", width=12, height=6, cell_size=0.5)
+        sc.add_label("/leader_label", "leader", position=tuple(LEADER_ORIGIN + np.array([0, 0.4, 0])))
+        sc.add_label("/follower_label", "follower", position=tuple(FOLLOWER_ORIGIN + np.array([0, -0.4, 0])))
+        sc.add_box("/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(FOLLOWER_ORIGIN))
+        self.wall = sc.add_box(
+            "/env_wall", color=(90, 90, 90), dimensions=(0.02, 0.8, 0.8), position=tuple(FOLLOWER_ORIGIN), visible=False
+        )
+        self.handle = sc.add_icosphere("/leader_handle", radius=0.12, color=BLUE, position=tuple(LEADER_ORIGIN))
+        self.effector = sc.add_icosphere(
+            "/follower_effector", radius=0.12, color=GREEN, position=tuple(FOLLOWER_ORIGIN)
+        )
+        self.desired = sc.add_icosphere(
+            "/follower_desired", radius=0.08, color=(200, 200, 200), opacity=0.5, position=tuple(FOLLOWER_ORIGIN)
+        )
+        self.trail = sc.add_line_segments("/follower_trail", np.zeros((TRAIL, 2, 3)), colors=GREEN, thickness=0.01)
+        self.received = sc.add_icosphere(
+            "/leader_as_received", radius=0.08, color=BLUE, opacity=0.4, position=tuple(FOLLOWER_ORIGIN)
+        )
+        self.gizmo = sc.add_transform_controls(
+            "/gizmo", scale=0.5, position=tuple(LEADER_ORIGIN), disable_rotations=True
+        )
+        self.gizmo.on_update(on_gizmo)
+        self.moving = [self.handle, self.effector, self.desired, self.received, self.trail, self.gizmo]
+
+    def target(self) -> np.ndarray:
+        """The gizmo's position in the leader's frame, m."""
+        return np.asarray(self.gizmo.position, dtype=float) - LEADER_ORIGIN
+
+    def show(self, on: bool) -> None:
+        """Show or hide the moving parts (hidden, they cost the browser no rendering)."""
+        self.on = on
+        for node in self.moving:
+            node.visible = on
+
+    def draw(self, frame: Frame, follower_meta: dict[str, Any]) -> None:
+        """Move the nodes to the newest samples of ``frame``; show the wall the follower's
+        telemetry describes (``environment.kind: wall``)."""
+        _, lf = frame.role("leader")
+        _, ff = frame.role("follower")
+        if "x0" in lf and len(lf["x0"]):
+            self.handle.position = tuple(LEADER_ORIGIN + xyz(lf["x0"][-1]))
+            active = len(lf.get("alpha", [])) and np.any(lf["alpha"][-1] > 0)
+            self.handle.color = RED if active else BLUE
+        if "xr" in ff and len(ff["xr"]):
+            pts = np.array([FOLLOWER_ORIGIN + xyz(x) for x in ff["xr"][-TRAIL - 1 :]])
+            self.effector.position = tuple(pts[-1])
+            self.desired.position = tuple(FOLLOWER_ORIGIN + xyz(ff["x2"][-1]))
+            if "x0_rx" in ff and np.isfinite(ff["x0_rx"][-1]).all():  # the leader as the follower sees it
+                self.received.position = tuple(FOLLOWER_ORIGIN + xyz(ff["x0_rx"][-1]))
+            active = len(ff.get("v_fc", [])) and np.any(ff["v_fc"][-1] != 0)
+            self.effector.color = RED if active else GREEN
+            if len(pts) >= 2:
+                seg = np.stack([pts[:-1], pts[1:]], axis=1)
+                pad = np.repeat(seg[:1], TRAIL - len(seg), axis=0) if len(seg) < TRAIL else seg[:0]
+                self.trail.points = np.concatenate([pad, seg[-TRAIL:]]).astype(np.float32)
+        env = follower_meta.get("environment")
+        if isinstance(env, dict) and env.get("kind") == "wall" and not self.wall.visible:
+            self.wall.position = tuple(FOLLOWER_ORIGIN + np.array([float(env.get("position", 0.0)), 0.0, 0.0]))
+            self.wall.visible = True
