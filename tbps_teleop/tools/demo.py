@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from tbps_teleop.core.config import ConfigError
+from tbps_teleop.core.config import ConfigError, load_live
 from tbps_teleop.core.stabilizers import REGISTRY
 from tbps_teleop.runtime.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key, store_session_key
 from tbps_teleop.runtime.launch import spawn, terminate
@@ -106,7 +106,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
             raise ConfigError(f"--record {args.record}: not a directory")
         rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
     cfg = ["--config", args.config] if args.config else []
-    net = ["--config", args.netem] if args.netem else DEMO_NETEM
+    # live.realtime: off in the scenario applies to the proxies too (validated before anything starts).
+    rt = ["--realtime", "off"] if load_live(args.config).live.realtime == "off" else []
+    net = [*(["--config", args.netem] if args.netem else DEMO_NETEM), *rt]
     dash = ["--port", str(args.port), "--host", args.host]
     dash += ["--token-file", args.token_file] if args.token_file else []
     stabs = [args.stabilizer]
