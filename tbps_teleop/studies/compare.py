@@ -1,13 +1,13 @@
 """Two runs of the same study compared metric by metric, within a relative tolerance.
 
 A study is deterministic on one machine (a rerun gives the same bytes, whatever the
-number of workers), but not to the last bit across machines: the math library the
-compiled kernels and numpy call (``exp``, ``sin``, ``cos``) is picked at run time for
-the processor (glibc's and numpy's SIMD dispatch), and its results may differ in the
-last unit of the last place. Those differences stay within a few ulps of each metric
-(a relative 4.2e-15 at most between two x86-64 machines for the default study); the
-default tolerance, 1e-12, leaves room for the accumulation over a 50 s trial and still
-catches any change of the model or its numbers.
+number of workers), but not to the last bit across machines: the kernels take ``sin``,
+``cos`` and ``exp`` from the C math library, which picks its implementation for the
+processor at load time. Between machines whose library takes the same paths (x86-64
+with FMA, the same glibc) the default study differs by a relative 4.2e-15 at most; the
+default tolerance, 1e-12, leaves room for that and still catches any change of the
+model or its numbers. A library on other paths moves the sensitive trials far more
+(``docs/install.md``).
 """
 
 from __future__ import annotations
@@ -73,14 +73,11 @@ def compare(a: Path, b: Path, rtol: float = RTOL) -> Comparison:
             raise ConfigError(f"trial {i}: the two runs hold different fields")
         for name, u in x.items():
             v = y[name]
-            if not isinstance(u, float) or not isinstance(v, float):
-                if u != v:
-                    if isinstance(u, int | float) and isinstance(v, int | float):
-                        u, v = float(u), float(v)
-                    else:
-                        raise ConfigError(f"trial {i}: {name} is {u!r} in one run and {v!r} in the other")
-                else:
-                    continue
+            if u == v and not (isinstance(u, float) and isinstance(v, float)):
+                continue  # equal labels, counts or nulls: not metric values
+            if not all(isinstance(w, int | float) for w in (u, v)):
+                raise ConfigError(f"trial {i}: {name} is {u!r} in one run and {v!r} in the other")
+            u, v = float(u), float(v)
             out.values += 1
             if u == v or (math.isnan(u) and math.isnan(v)):
                 out.identical += 1
