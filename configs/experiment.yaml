@@ -1,5 +1,5 @@
-# Paper Sec. V experiment, simulated: 6 DoF at 1 kHz, delay 100 + 20·sin(t) ms each way,
-# ξ = 6.8 Ns/m, the operator moves along X, Y, Z, then rotates about X and Y, 10 s each,
+# Paper Sec. V experiment, simulated: 6 DoF, 100 + 20·sin(t) ms each way, five 10 s moves.
+# 1 kHz, ξ = 6.8 Ns/m, the operator moves along X, Y, Z, then rotates about X and Y, 10 s each,
 # while a second operator at the follower resists. Axes 3..5 are rotations (rad, N·m)
 # modelled like the translations. Used by `teleop experiment` (override with --set).
 dof: 6

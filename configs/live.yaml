@@ -1,6 +1,7 @@
-# The live processes' defaults: teleop leader / follower / demo / study load this file
-# (installed with the package) and layer --config FILE and --set on it. drift_ref applies
-# to the drift-compensating stabilizers only. Leader 1 kHz, follower 800 Hz.
+# The live processes' defaults (leader 1 kHz, follower 800 Hz), under every --config.
+# teleop leader / follower / demo / study load this file (installed with the package) and
+# layer --config FILE and --set on it. drift_ref applies to the drift-compensating
+# stabilizers only.
 dof: 1
 # device limits (N, m/s); the follower is pulled to the received leader position
 stabilizer: {name: tbps2, options: {f_max: 500.0, v_max: 10.0, drift_ref: position}}

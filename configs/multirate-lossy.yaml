@@ -1,5 +1,5 @@
-# A harder network than the paper's: leader 1 kHz, follower 800 Hz, 100 ms ± 20 ms
-# sinusoidal delay with correlated jitter, Gilbert–Elliott bursts, duplicates, reordering.
+# A harder network than the paper's: 1 kHz / 800 Hz, jittered delay, bursts, duplicates.
+# 100 ms ± 20 ms sinusoidal delay with correlated jitter, Gilbert–Elliott bursts, duplicates, reordering.
 duration: 20.0
 leader: {period: 0.001}
 follower: {period: 0.00125}

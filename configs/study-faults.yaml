@@ -1,4 +1,5 @@
-# A live fault study for `teleop study --scenario configs/study-faults.yaml --out DIR`:
+# A live fault study: 100 ms each way, a blackout, loss, a delay step (20 s per run).
+# `teleop study --scenario study-faults --out DIR`:
 # 100 ms each way, then a 0.5 s blackout, 20 % loss, a delay step to 300 ms and back.
 duration: 20.0
 config:

@@ -1,4 +1,5 @@
-# A live sweep for `teleop study --scenario configs/study-sweep.yaml --out DIR`:
+# A live sweep: a blackout of three lengths × three loss rates (12 s per run).
+# `teleop study --scenario study-sweep --out DIR`:
 # a blackout of three lengths × three loss rates (both ways), 9 conditions per stabilizer.
 duration: 12.0
 config:

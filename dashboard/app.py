@@ -41,7 +41,7 @@ from tbps_teleop.dashboard.plots import (
     compare_specs,
     window_csv,
 )
-from tbps_teleop.dashboard.replay import Replay, recordings, stabilizer_of
+from tbps_teleop.dashboard.replay import Replay, recordings, stabilizer_of, title_of
 from tbps_teleop.dashboard.scene import Scene
 from tbps_teleop.dashboard.status import StatusView
 from tbps_teleop.runtime.args import entry_parser
@@ -53,6 +53,8 @@ from tbps_teleop.runtime.signals import stop_on_signals
 ENV_TOKEN = "TELEOP_TOKEN"
 #: Frames per 3D-scene update (software WebGL renders each change).
 SCENE_EVERY = 3
+#: The replay speeds offered, multiples of real time.
+SPEEDS = ("0.25", "0.5", "1", "2", "4")
 
 
 class Dashboard:
@@ -74,6 +76,7 @@ class Dashboard:
         compare: A second session to overlay (``teleop demo --compare``): its plots share
             the axes, one colour per stabilizer, and the network controls reach both proxies.
         names: The two sessions' legend names when compared.
+        speed: Replay speed at start, a multiple of real time.
     """
 
     def __init__(
@@ -87,12 +90,16 @@ class Dashboard:
         replay: list[dict[str, dict[str, Any]]] | None = None,
         compare: Keys | None = None,
         names: tuple[str, str] = ("A", "B"),
+        speed: float = 1.0,
     ) -> None:
         self.session, self.keys, self.server, self.rate = session, keys, server, rate
         auth = auth if auth is not None else Authenticator(keys.session)
         sessions = [(keys, auth)] + ([(compare, Authenticator(compare.session, auth.key))] if compare else [])
         self.store = Store()
-        self.player = Replay(self.store, replay, COMPARE) if replay is not None else None
+        watched = lambda: bool(server.get_clients())  # noqa: E731
+        self.player = Replay(self.store, replay, COMPARE, watched) if replay is not None else None
+        if self.player is not None:
+            self.player.speed = speed
         compared = compare is not None or (replay is not None and len(replay) == 2)
         specs = {t: compare_specs(ss, names) if compared else ss for t, ss in PLOTS.items()}
         self.paused = False
@@ -190,7 +197,7 @@ class Dashboard:
         gui = self.server.gui
         play = gui.add_checkbox("Play", True)
         play.on_update(lambda _: setattr(player, "playing", bool(play.value)))
-        speed = gui.add_dropdown("Speed", ("0.25", "0.5", "1", "2", "4"), initial_value="1")
+        speed = gui.add_dropdown("Speed", SPEEDS, initial_value=f"{player.speed:g}")
         speed.on_update(lambda _: setattr(player, "speed", float(speed.value)))
         slider = gui.add_slider("Time (s)", 0.0, max(player.duration, 0.1), 0.1, 0.0)
         slider.on_update(lambda _: player.seek(float(slider.value)))
@@ -239,7 +246,8 @@ class Dashboard:
                 f"Dashboard update rate: **{self.update_hz:.1f} Hz**, window {self.plots.window:g} s, "
                 f"session `{self.keys.session}`, telemetry refused (bad tag): {self.ingest.refused}"
             )
-            self.status.draw(frame, dict(self.store.meta), self.ingest.alive, footer, self.player)
+            presence = {role: self.ingest.presence.state(role) for role in self.ingest.presence.roles()}
+            self.status.draw(frame, dict(self.store.meta), presence, footer, self.player)
 
     def close(self) -> None:
         """Stop the render loop, the player and the liveliness token."""
@@ -293,6 +301,7 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
         help="play recordings instead of live telemetry (no Zenoh): --record files, or a directory "
         "with leader.rec / follower.rec; two directories are overlaid to compare",
     )
+    p.add_argument("--speed", choices=SPEEDS, default="1", help="replay speed at start (a multiple of real time)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
@@ -323,7 +332,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
         except OSError as e:
             raise ConfigError(f"--port {args.port}: {e.strerror or e}") from None
-        server.gui.set_panel_label(f"teleop {args.session}")
+        server.gui.set_panel_label(f"teleop {args.session}" if replay is None else f"teleop {title_of(replay)}")
         if args.names:
             names = tuple(args.names.split(","))
         elif replay is not None:
@@ -344,6 +353,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             replay=replay,
             compare=Keys(args.compare) if args.compare else None,
             names=names,
+            speed=float(args.speed),
         )  # type: ignore[arg-type]
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)

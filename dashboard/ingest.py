@@ -17,6 +17,7 @@ import zenoh
 
 from tbps_teleop.dashboard.buffers import Store
 from tbps_teleop.runtime.auth import Authenticator, open_telemetry
+from tbps_teleop.runtime.presence import Presence
 
 #: Seconds of telemetry kept undecoded while no page is open (the longest window).
 BACKLOG_S = 60.0
@@ -42,7 +43,7 @@ class Ingest:
         session: str,
     ) -> None:
         self.store, self.auths, self.watched, self.notify, self.session = store, auths, watched, notify, session
-        self.alive: dict[str, bool] = {}
+        self.presence = Presence()  # a role is alive on its token and its tagged telemetry
         self.refused = 0  # telemetry messages whose tag failed (dropped)
         self.backlog: deque[tuple[float, str, bytes]] = deque()  # (arrival s, suffix, bytes)
         self.lock = threading.Lock()
@@ -65,6 +66,7 @@ class Ingest:
         if msg is None:  # forged, another session's or key's, malformed: counted, never shown
             self.refused += 1
             return
+        self.presence.evidence(f"{msg.get('role')}{suffix}")
         try:
             if msg.get("role") == "netem":
                 self.store.add_netem(msg, arrival, role="netem" + suffix)
@@ -87,8 +89,8 @@ class Ingest:
         seen goes or comes back."""
         role = str(sample.key_expr).rsplit("/", 1)[-1]
         up_now = sample.kind == zenoh.SampleKind.PUT
-        was = self.alive.get(role)
-        self.alive[role] = up_now
+        was = self.presence.tokens.get(role)
+        self.presence.token(role, up_now)
         if was and not up_now:
             self.notify(f"{role} disappeared", f"The {role} of session {self.session!r} is gone.", "red")
         elif up_now and was is False:

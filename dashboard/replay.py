@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -54,6 +54,20 @@ def stabilizer_of(session: dict[str, dict[str, Any]]) -> str:
     return "?"
 
 
+def session_of(session: dict[str, dict[str, Any]]) -> str:
+    """The session name a recorded session ran under (``live.session`` of its configuration)."""
+    for rec in session.values():
+        name = rec["meta"].get("config", {}).get("live", {}).get("session")
+        if name:
+            return str(name)
+    return "?"
+
+
+def title_of(sessions: Sequence[dict[str, dict[str, Any]]]) -> str:
+    """The page's title for a replay: each recorded session with its stabilizer."""
+    return "replay " + " vs ".join(f"{session_of(s)} ({stabilizer_of(s)})" for s in sessions)
+
+
 class Replay:
     """Feeds recordings into ``store`` from a cursor, in real time × ``speed``.
 
@@ -62,10 +76,18 @@ class Replay:
         sessions: One or two recorded sessions (:func:`recordings`); the second's roles
             are stored with ``suffix`` (compare), each session timed from its own start.
         suffix: Role suffix of the second session.
+        watched: Whether a page is open; the cursor moves only while one is, so a page
+            opened late still sees the recording from its start.
     """
 
-    def __init__(self, store: Store, sessions: list[dict[str, dict[str, Any]]], suffix: str = ":b") -> None:
-        self.store = store
+    def __init__(
+        self,
+        store: Store,
+        sessions: list[dict[str, dict[str, Any]]],
+        suffix: str = ":b",
+        watched: Callable[[], bool] = lambda: True,
+    ) -> None:
+        self.store, self.watched = store, watched
         self.duration = 0.0
         self.roles: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, Any]]] = {}
         for j, recs in enumerate(sessions):
@@ -126,7 +148,7 @@ class Replay:
             t_next += STEP
             time.sleep(max(0.0, t_next - time.monotonic()))
             with self.lock:
-                if not self.playing or self.cursor >= self.duration:
+                if not self.playing or self.cursor >= self.duration or not self.watched():
                     continue
                 new = min(self.cursor + STEP * self.speed, self.duration)
                 self._feed(self.cursor, new)

@@ -16,6 +16,8 @@ from tbps_teleop.dashboard.replay import Replay
 
 #: The processes of a session, in the status table's order.
 ROLES = ("leader", "follower", "netem", "dashboard")
+#: How each presence state reads in the status table.
+ALIVE_WORDS = {"up": "yes", "down": "no", "unverified": "unverified token", "silent": "no token"}
 #: Least time between two alerts of one kind, s.
 ALERT_EVERY_S = 5.0
 
@@ -39,8 +41,10 @@ class StatusView:
         self.drift_alert = 0.05  # m
         self.last_alert: dict[str, float] = {}
 
-    def table(self, meta: dict[str, Any], alive: dict[str, bool]) -> list[str]:
-        """One row per process: alive, stabilizer, rate, ticks, p99 lateness, link counters."""
+    def table(self, meta: dict[str, Any], presence: dict[str, str]) -> list[str]:
+        """One row per process: alive (:mod:`tbps_teleop.runtime.presence`: ``yes`` on its
+        token and tagged telemetry, ``unverified token`` on a token alone), stabilizer,
+        rate, ticks, p99 lateness, link counters."""
         lines = [
             "| process | alive | stabilizer | rate | ticks | p99 lateness | rx / lost / late / dup / bad |",
             "|---|---|---|---|---|---|---|",
@@ -54,17 +58,17 @@ class StatusView:
             counts = ("accepted", "lost", "stale", "duplicate", "malformed")
             lk = " / ".join(str(link.get(c, "")) for c in counts) if link else ""
             lines.append(
-                f"| {role} | {'yes' if alive.get(role) else 'no'} | {m.get('stabilizer', '')} | {rate} "
+                f"| {role} | {ALIVE_WORDS.get(presence.get(role, 'down'), 'no')} | {m.get('stabilizer', '')} | {rate} "
                 f"| {m.get('ticks', '')} | {p99} | {lk} |"
             )
         return lines
 
     def draw(
-        self, frame: Frame, meta: dict[str, Any], alive: dict[str, bool], footer: str, player: Replay | None
+        self, frame: Frame, meta: dict[str, Any], presence: dict[str, str], footer: str, player: Replay | None
     ) -> None:
         """Redraw the table (with ``footer`` below it), the replay's position, the
         statistics of the chosen series over the window, and raise the alerts."""
-        self.status_md.content = "\n".join([*self.table(meta, alive), f"\n{footer}"])
+        self.status_md.content = "\n".join([*self.table(meta, presence), f"\n{footer}"])
         if player is not None and self.replay_md is not None:
             state = "playing" if player.playing and player.cursor < player.duration else "paused"
             self.replay_md.content = f"**{player.cursor:.1f} s** of {player.duration:.1f} s, {state}, ×{player.speed:g}"

@@ -19,7 +19,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, TextIO
 
 import msgpack
@@ -31,6 +30,7 @@ from tbps_teleop.core.config import ConfigError
 from tbps_teleop.netem import settings as st
 from tbps_teleop.netem.engine import Decision, Impairer
 from tbps_teleop.netem.settings import DIRECTIONS, NetemSettings
+from tbps_teleop.runtime.args import output_file
 from tbps_teleop.runtime.auth import Authenticator, AuthError, ReplayGuard, open_request
 from tbps_teleop.runtime.link import Keys
 from tbps_teleop.runtime.realtime import ThreadRaiser, request_realtime
@@ -336,6 +336,6 @@ def open_log(path: str | None) -> TextIO | None:
     if path is None:
         return None
     try:
-        return Path(path).open("w", buffering=1 << 16)
+        return output_file("--log", path).open("w", buffering=1 << 16)
     except OSError as e:
         raise ConfigError(f"--log {path}: {e.strerror or e}") from None

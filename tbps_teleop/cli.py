@@ -39,9 +39,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
-    from tbps_teleop.commands import compare, device, experiment, export, grid, keygen, report, sim, study
+    from tbps_teleop.commands import compare, configs, device, experiment, export, grid, keygen, report, sim, study
 
-    for command in (sim, grid, experiment, report, compare, study, export, device):
+    for command in (sim, grid, experiment, report, compare, study, export, device, configs):
         command.add(sub)
     for name, (summary, module_name, adder) in PROCESSES.items():
         if only is not None and name != only:

@@ -101,7 +101,7 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
 
         def netem(auth: Authenticator, update: dict[str, Any] | None) -> tuple[bool, str]:
             req = seal_request(auth, "netem", {} if update is None else {"update": update})
-            for r in z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=2.0):
+            for r in z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=15.0):
                 if r.ok is not None:
                     return True, r.ok.payload.to_bytes().decode()
                 return False, r.err.payload.to_bytes().decode()
@@ -158,7 +158,7 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
         t_tel = time.time()
         # A captured genuine request, replayed, is refused too.
         req = seal_request(real, "netem", {})
-        replies = [list(z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=2.0)) for _ in range(2)]
+        replies = [list(z.get(f"teleop/{keys.session}/netem/config", payload=req, timeout=15.0)) for _ in range(2)]
         assert replies[0][0].ok is not None and replies[1][0].err is not None
         assert "replayed" in replies[1][0].err.payload.to_bytes().decode()
         # 2. With the key (an insider), a forged newer run id: foreign while the real peers run.
@@ -250,3 +250,55 @@ def test_a_peer_whose_clock_ran_an_hour_ahead_is_taken_back_after_it_restarts(tm
     delay = L["wall"][np.argmax(resumed)] - t_stop
     assert delay <= timeout + gap + 0.1, f"resumed {delay:.3f} s after the first run stopped"
     assert np.allclose(L["f1"][(L["wall"] > t_restart + 0.3) & (L["wall"] < t_restart + 1.4)], 20.0)
+
+
+def test_a_forged_liveliness_token_does_not_make_a_dead_role_look_alive(tmp_path: Path) -> None:
+    """Only a leader runs; a peer without the key declares the follower's and the proxy's
+    liveliness tokens and publishes telemetry in their names with a wrong tag. ``teleop
+    status`` shows them as unverified tokens, never alive, and the leader as alive."""
+    key_file = write_key_file(tmp_path / "live.key")
+    port = free_port()
+    common = ["--session", "ghost", "--key-file", str(key_file)]
+    lead = start("leader", *common, "--listen", f"tcp/127.0.0.1:{port}", "--duration", "60")
+    keys = Keys("ghost")
+    try:
+        with zenoh.open(zenoh_config((), [f"tcp/127.0.0.1:{port}"])) as z:
+            tokens = [z.liveliness().declare_token(keys.alive(role)) for role in ("follower", "netem")]
+            fake = z.declare_publisher(keys.telemetry("follower"))
+            forger = Authenticator("ghost")  # the public key: a tag the session's key refuses
+            body = msgpack.packb({"v": 1, "role": "follower", "stabilizer": "tbps2", "dt": 0.001, "samples": {}})
+            status = spawn(
+                ["status", *common, "--connect", f"tcp/127.0.0.1:{port}", "--json", "--interval", "0.5"],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            reports: list[dict[str, Any]] = []
+
+            def read() -> None:
+                assert status.stdout is not None
+                for line in status.stdout:
+                    reports.append(json.loads(line))
+
+            threading.Thread(target=read, daemon=True).start()
+            try:
+
+                def settled() -> dict[str, Any] | None:
+                    fake.put(forger.seal("telemetry", body))
+                    r = reports[-1] if reports else None
+                    procs = (r or {}).get("processes", {})
+                    ok = procs.get("leader", {}).get("alive") and {"follower", "netem"} <= set(procs)
+                    return r if ok and r["telemetry_refused"] > 0 else None
+
+                rep = poll(settled, 60, "a report with the leader and both forged tokens")
+            finally:
+                status.terminate()
+                status.communicate(timeout=20)
+            for t in tokens:
+                t.undeclare()
+    finally:
+        stop(lead)
+    procs = rep["processes"]
+    assert procs["leader"]["alive"] and procs["leader"]["presence"] == "up"
+    for role in ("follower", "netem"):
+        assert not procs[role]["alive"] and procs[role]["presence"] == "unverified", (role, procs[role])
+    assert rep["unverified_tokens"] == ["follower", "netem"]

@@ -77,6 +77,14 @@ def test_human_readable_output() -> None:
         assert float(shown[metric]) == pytest.approx(row[metric], rel=1e-5), metric
 
 
+def test_output_directories_are_created_when_missing(tmp_path: Path) -> None:
+    out = tmp_path / "new" / "deeper" / "x.npz"
+    r = run_teleop("sim", "--duration", "0.1", "--out", str(out))
+    assert r.returncode == 0 and out.is_file(), r.stderr
+    r = run_teleop("grid", "--n", "2", "--duration", "0.1", "--no-figures", "--out", str(tmp_path / "a" / "b"))
+    assert r.returncode == 0 and (tmp_path / "a" / "b" / "results.json").is_file(), r.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -98,7 +106,7 @@ def test_human_readable_output() -> None:
         (["--set", "noequals"], "noequals"),
         (["--delay", "abc"], "--delay"),
         (["--env", "assistive", "--be", "30"], "assistive"),
-        (["--out", "/nonexistent-dir/x.npz"], "/nonexistent-dir"),
+        (["--out", "/etc/hostname/x.npz"], "/etc/hostname"),  # under a file
         (["--out", "x.csv"], ".npz"),
         (["--config", "/nonexistent.yaml"], "/nonexistent.yaml"),
     ],

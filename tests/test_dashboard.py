@@ -46,9 +46,11 @@ class Session:
         self.z: zenoh.Session | None = None
         pl, pf, pn = free_port(), free_port(), free_port()
         self.eps = [f"tcp/127.0.0.1:{p}" for p in (pl, pf, pn)]
-        # Normal scheduling: these tests read the page, not the loops' timing, and on two
-        # cores three SCHED_FIFO processes leave the software-rendered page too little CPU.
-        s, rt = ["--session", name], ["--set", "live.realtime='off'"]
+        # These tests read the page, not the loops' timing: normal scheduling and 250/200 Hz
+        # loops. On two cores three 1 kHz processes (SCHED_FIFO or not) take most of the CPU
+        # and the software-rendered page falls behind the telemetry it is sent.
+        s = ["--session", name]
+        rt = ["--set", "live.realtime='off'", "--set", "leader.period=0.004", "--set", "follower.period=0.005"]
         self.lrec = tmp / "leader.rec"
         self.procs = [
             start("leader", "--listen", self.eps[0], *s, *rt, "--link", "proxy", "--record", str(self.lrec)),
@@ -69,7 +71,7 @@ class Session:
             self.z = zenoh.open(zenoh_config((), self.eps))
         for _ in range(50):
             req = seal_request(Authenticator(self.name), "netem", {"update": update} if update else {})
-            for reply in self.z.get(f"teleop/{self.name}/netem/config", payload=req, timeout=2.0):
+            for reply in self.z.get(f"teleop/{self.name}/netem/config", payload=req, timeout=10.0):
                 if reply.ok is not None:
                     return json.loads(reply.ok.payload.to_bytes())
             time.sleep(0.1)
@@ -308,7 +310,7 @@ def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Ses
         return float(np.nanmedian(r["rtt"][late])) if late.sum() > 300 else None
 
     rtt = poll(rtt_after, 60, "round trip after the change")
-    assert 0.300 <= rtt < 0.300 + 0.010  # transport and processing on top: ~2 ms idle, more when loaded
+    assert 0.300 <= rtt < 0.300 + 0.015  # one tick of each side (4 ms, 5 ms), transport and processing on top
     show_tab(page, "Network")
     net = poll(
         lambda: (p := plot(page, "Round trip")) and p["series"]["round trip"][-1] > 290 and p,
@@ -426,7 +428,7 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     for run, stab in (("a", "tbps2"), ("b", "tdpa-cf")):  # two recorded sessions, at once
         (tmp_path / run).mkdir()
         port = free_port()
-        s = ["--session", f"rep{run}{os.getpid()}", "--duration", "6", "--stabilizer", stab]
+        s = ["--session", f"rep{run}{os.getpid()}", "--duration", "10", "--stabilizer", stab]
         d, ep = tmp_path / run, f"tcp/127.0.0.1:{port}"
         procs += [
             start("leader", *s, "--listen", ep, "--record", str(d / "leader.rec")),
@@ -443,9 +445,12 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     )
     assert bad.returncode == 2 and "none.rec" in bad.stderr
     web = free_port()
-    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"))
+    # A quarter of real time: 40 s of playing, however long the page takes to draw.
+    dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"), "--speed", "0.25")
     try:
         page = open_page(browser, f"http://127.0.0.1:{web}/")
+        title = f"teleop replay repa{os.getpid()} (tbps2)"  # the recorded session and its stabilizer
+        poll(lambda: title in page.locator("body").inner_text(), 60, "the replay's title")
         show_tab(page, "Motion")
         first = poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 20 and p, 60, "replayed samples")
         poll(lambda: plot(page, "Position")["series"]["leader x0"] != first["series"]["leader x0"], 60, "playing")
@@ -484,7 +489,7 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
 @pytest.mark.xfail(
     strict=False,
     reason="two pairs, two proxies and a software-rendered page on two cores: the page may not get the CPU "
-    "to build and answer its controls within 240 s (docs/benchmarks.md, the browser tests and SCHED_FIFO)",
+    "to build and answer its controls within 120 s (docs/benchmarks.md, the browser tests and SCHED_FIFO)",
 )
 def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(tmp_path: Path, browser: Any) -> None:
     """``teleop demo --compare tbps2,tdpa-cf``: two pairs, two proxies; each plot shows both
@@ -492,10 +497,11 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
     from tbps_teleop.runtime.auth import load_key, write_key_file
 
     key_file = write_key_file(tmp_path / "cmp.key")
-    # Seven processes and a browser on two cores: the pairs run at 500 / 400 Hz here so that
-    # the page is less starved (what is tested is the overlay and the controls, not timing).
-    scenario = tmp_path / "half-rate.yaml"
-    scenario.write_text("leader: {period: 0.002}\nfollower: {period: 0.0025}\n")
+    # Seven processes and a browser on two cores: the pairs run at 250 / 200 Hz and normal
+    # scheduling here so that the page is less starved (what is tested is the overlay and
+    # the controls, not timing).
+    scenario = tmp_path / "quarter-rate.yaml"
+    scenario.write_text("leader: {period: 0.004}\nfollower: {period: 0.005}\nlive: {realtime: 'off'}\n")
     port = free_port()
     name = f"cmp{os.getpid()}"
     base = 27000 + (os.getpid() % 1000) * 20  # not the standard 7447: a user's own demo may hold it
@@ -546,8 +552,8 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
         box = field(page, "l2f delay (ms)")
         # The page builds its controls after the plots; drawing two pairs on two loaded
         # cores, that has taken over 90 s (once, beside a CPU hog): wait for it as such.
-        poll(lambda: box.count() > 0, 240, "the page's netem controls")
-        box.focus(timeout=240_000)  # typed as a user would (no actionability wait: the page is busy drawing two pairs)
+        poll(lambda: box.count() > 0, 120, "the page's netem controls")
+        box.focus(timeout=120_000)  # typed as a user would (no actionability wait: the page is busy drawing two pairs)
         page.keyboard.press("Control+A")
         page.keyboard.type("150")
         key = load_key(str(key_file))
@@ -555,14 +561,14 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
 
             def base(session: str) -> float | None:
                 req = seal_request(Authenticator(session, key), "netem", {})  # type: ignore[arg-type]
-                for r in z.get(f"teleop/{session}/netem/config", payload=req, timeout=2.0):
+                for r in z.get(f"teleop/{session}/netem/config", payload=req, timeout=10.0):
                     if r.ok is not None:
                         return float(json.loads(r.ok.payload.to_bytes())["settings"]["l2f"]["delay"]["base"])
                 return None
 
             # The page sends the change when it gets the CPU to handle the typing: as long
             # as it took to build its controls.
-            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 240, "both proxies at 150 ms")
+            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 120, "both proxies at 150 ms")
     finally:
         demo.send_signal(2)
         _, err = demo.communicate(timeout=30)

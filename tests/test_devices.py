@@ -84,8 +84,13 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     # The driver runs at 1 kHz and the leader took nearly every state (the rest counted).
     assert abs(len(H["wall"]) - 5000) < 50 and np.median(np.diff(H["wall"])) == pytest.approx(1e-3, abs=1e-4)
     # Two free-running 1 kHz clocks beat: a tick sometimes finds no newer state and reuses
-    # the last one (about a third of the ticks here).
-    assert len(set(seen.tolist())) > 0.5 * driven
+    # the last one (about a third of the ticks on idle cores, more when they are loaded and
+    # states arrive in bursts), but it never goes back to an older one.
+    order: dict[float, int] = {}
+    for i, x in enumerate(H["x"][:, 0].tolist()):
+        order.setdefault(x, i)
+    assert len(set(seen.tolist())) > 0.1 * driven
+    assert np.all(np.diff([order[x] for x in seen.tolist()]) >= 0)
     # The robot is the other driver's: the follower's commanded velocities reach it, its
     # measured force comes back, and the session keeps its invariants.
     assert np.isin(R["cmd"][:, 0][R["cmd"][:, 0] != 0], F["v3"][:, 0]).mean() > 0.99

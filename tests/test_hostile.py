@@ -106,6 +106,7 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     pl, pf = free_port(), free_port()
     s = ["--session", "hostile"]
     lrec, frec = tmp_path / "l.rec", tmp_path / "f.rec"
+    t_spawn = time.monotonic()
     fol = spawn(
         "follower", *s, "--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}", "--record", str(frec)
     )
@@ -121,11 +122,16 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
     try:
         poll(lambda: len(captured) == 2 and rows(lrec) is not None, 30, "both sides publishing")
         pubs = {d: sess.declare_publisher(f"teleop/hostile/{d}/rx") for d in ("l2f", "f2l")}
+        # Each hostile packet is delivered (blocking on a full queue, where the flood drops).
+        exact = {
+            d: sess.declare_publisher(f"teleop/hostile/{d}/rx", congestion_control=zenoh.CongestionControl.BLOCK)
+            for d in ("l2f", "f2l")
+        }
         target = sess.declare_publisher("teleop/hostile/leader/target")
         sent = 0
         for d in ("l2f", "f2l"):
             for i, payload in enumerate(hostile_payloads(captured[d], d)):
-                pubs[d].put(payload)
+                exact[d].put(payload)
                 sent += 1
                 if i % 4 == 3:
                     time.sleep(0.002)  # pacing (below RX_RING per tick), not synchronisation
@@ -171,13 +177,18 @@ def test_hostile_input_and_a_flood_are_dropped_counted_and_harmless(tmp_path: Pa
         for p in (lead, fol):
             p.send_signal(signal.SIGTERM)
     outs = [p.communicate(timeout=30) for p in (lead, fol)]
+    t_stopped = time.monotonic()
     assert lead.returncode == 0 and fol.returncode == 0, outs
     stats = {"leader": link_stats(outs[0][1]), "follower": link_stats(outs[1][1])}
     for role, st in stats.items():
         assert st["malformed"] >= 18, (role, st)  # the malformed variants, counted (test_wire checks each)
         assert st["auth"] >= 8 and st["foreign"] >= 1, (role, st)  # wrong tags; the future run
         assert st["stale"] + st["duplicate"] >= 1000, (role, st)  # flood packets decoded and dropped
-        assert st["overrun"] >= 10_000, (role, st)  # beyond the flood guard: dropped undecoded
+        # The flood guard bounds what is checked (5,000 packets/s and a burst of 200) and drops
+        # the rest undecoded, however fast this machine let the flood run.
+        assert st["received"] <= 5000 * (t_stopped - t_spawn) + 200, (role, st)
+        if flood_rate / 2 > 2 * 5000:
+            assert st["overrun"] >= 1000, (role, st, flood_rate)
     # The loop keeps running through the flood: it may drop a few ticks when the flooding
     # peer shares these 2 cores (see docs/reliability.md), never a large share.
     n_skipped = (skipped(outs[0][1]), skipped(outs[1][1]))

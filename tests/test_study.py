@@ -99,12 +99,12 @@ def test_shipped_study_scenario_is_valid() -> None:
 
 
 SWEEP = """
-duration: 3.0
+duration: 5.0
 netem:
   l2f: {delay: {kind: constant, base: 0.02}}
   f2l: {delay: {kind: constant, base: 0.02}}
 events:
-  - {at: 1.0, blackout: {duration: 0.3, direction: both}}
+  - {at: 1.5, blackout: {duration: 0.3, direction: both}}
 sweep:
   events.0.blackout.duration: [0.2, 0.6]
 """

@@ -36,6 +36,7 @@ def add(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from tbps_teleop.runtime.args import output_file
     from tbps_teleop.runtime.recording import sessions
     from tbps_teleop.studies.export import export
 
@@ -44,6 +45,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         runs = sessions(args.runs, "RUN")
         if args.to == "mcap" and len(runs) == 1 and out.suffix != ".mcap" and not out.is_dir():
             raise ValueError(f"--out {out}: give FILE.mcap (or an existing directory) for one run")
+        if out.suffix == ".mcap":
+            output_file("--out", out)  # its directory, created when missing
         paths = export(runs, args.to, out, align=args.align)
     except (ValueError, ImportError) as e:
         raise ConfigError(str(e)) from None

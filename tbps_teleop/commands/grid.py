@@ -41,7 +41,7 @@ def add(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--be-max", type=float, metavar="NS_PER_M", help="largest B_e (one --env only)")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--config", metavar="FILE", help="base YAML configuration (default: configs/sim.yaml values)")
+    p.add_argument("--config", metavar="FILE", help="base YAML configuration, or a shipped name (default: sim)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a base config key")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-showcases", action="store_true", help="skip the case and impulse trials")

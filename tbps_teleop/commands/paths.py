@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from tbps_teleop.core.config import ConfigError
+from tbps_teleop.runtime.args import output_dir, output_file
 
 
 def check_out(path: str | Path) -> Path:
@@ -12,9 +13,7 @@ def check_out(path: str | Path) -> Path:
     p = Path(path)
     if p.suffix != ".npz":
         raise ConfigError(f"--out {p}: the file must end in .npz")
-    if not p.parent.is_dir():
-        raise ConfigError(f"--out {p}: directory {p.parent} does not exist")
-    return p
+    return output_file("--out", p)
 
 
 def parse_list(flag: str, text: str) -> tuple[str, ...]:
@@ -26,10 +25,4 @@ def parse_list(flag: str, text: str) -> tuple[str, ...]:
 
 def out_dir(path: str) -> Path:
     """``--out DIR``, created now so that a long run cannot fail at the end."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ConfigError(f"--out {p}: exists and is not a directory")
-    if not p.parent.is_dir():
-        raise ConfigError(f"--out {p}: directory {p.parent} does not exist")
-    p.mkdir(exist_ok=True)
-    return p
+    return output_dir("--out", path)

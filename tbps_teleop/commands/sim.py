@@ -38,7 +38,7 @@ def add(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", choices=("sines", "square", "impulse", "axes", "zero"), help="exogenous force profile")
     p.add_argument("--dof", type=int, help="degrees of freedom, 1..6")
     p.add_argument("--seed", type=int, help="seed of every random draw")
-    p.add_argument("--config", metavar="FILE", help="YAML configuration (see configs/sim.yaml)")
+    p.add_argument("--config", metavar="FILE", help="YAML configuration, or a shipped name (teleop configs list)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key (repeatable)")
     p.add_argument("--out", metavar="FILE", help="save the time series (.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

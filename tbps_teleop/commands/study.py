@@ -23,7 +23,7 @@ def add(sub: argparse._SubParsersAction) -> None:
         "(with per-event metrics), report.md (per sweep axis, per event, TBPS² against each paired by condition "
         "and seed) and figures. Each finished run is kept in DIR/partial/; --resume DIR runs the rest.",
     )
-    p.add_argument("--scenario", metavar="FILE", help="study scenario YAML")
+    p.add_argument("--scenario", metavar="FILE", help="study scenario YAML or shipped name (study-faults, study-sweep)")
     p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
     p.add_argument(
         "--repeat", type=int, default=1, metavar="N", help="runs per condition and stabilizer (proxy seeds differ)"

@@ -364,9 +364,68 @@ def from_dict(data: dict[str, Any]) -> Config:
     return cfg
 
 
+#: Suffixes of the shipped files, in the order a bare name is tried.
+SHIPPED_SUFFIXES = (".yaml", ".json5")
+
+
+def shipped_files() -> dict[str, Path]:
+    """Every shipped scenario and template by name: its path under the package's
+    ``configs`` without the suffix (``case``, ``study-faults``, ``zenoh/leader-tls``)."""
+    root = Path(str(importlib.resources.files("tbps_teleop.configs")))
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and p.suffix in SHIPPED_SUFFIXES:
+            out[p.relative_to(root).with_suffix("").as_posix()] = p
+    return out
+
+
+def shipped_name(value: str | Path) -> str | None:
+    """The shipped name ``value`` spells, or None: ``case``, ``case.yaml`` and
+    ``configs/case.yaml`` all spell ``case``; ``leader-tls`` and
+    ``configs/zenoh/leader-tls.json5`` spell ``zenoh/leader-tls``."""
+    files = shipped_files()
+    key = Path(value).as_posix().removeprefix("configs/")
+    for suffix in SHIPPED_SUFFIXES:
+        key = key.removesuffix(suffix)
+    if key in files:
+        return key
+    return next((name for name in files if name.rsplit("/", 1)[-1] == key), None)
+
+
+def unknown_name(value: str | Path, what: str) -> ConfigError:
+    """The error for ``value``, neither a file nor a shipped name: the close shipped names."""
+    import difflib
+
+    names = list(shipped_files())
+    words = names + [n.rsplit("/", 1)[-1] for n in names]
+    key = Path(value).as_posix().removeprefix("configs/").rsplit(".", 1)[0]
+    close = dict.fromkeys(difflib.get_close_matches(key, words, n=4, cutoff=0.5))
+    hint = f"; close shipped names: {', '.join(close)}" if close else ""
+    return ConfigError(f"{what} {value}: no such file, and no shipped file of that name{hint} (teleop configs list)")
+
+
+def find(value: str | Path, what: str = "config file") -> Path:
+    """The file ``value`` names: the path itself when it exists, else the shipped file of
+    that name (:func:`shipped_name`).
+
+    Raises:
+        ConfigError: a directory, or neither a file nor a shipped name.
+    """
+    p = Path(value)
+    if p.is_file():
+        return p
+    if p.exists():
+        raise ConfigError(f"{what} {p}: not a file")
+    name = shipped_name(value)
+    if name is None:
+        raise unknown_name(value, what)
+    return shipped_files()[name]
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """The mapping in a YAML file; :class:`ConfigError` names the file on failure."""
-    p = Path(path)
+    """The mapping in a YAML file (a path, or a shipped name: :func:`find`);
+    :class:`ConfigError` names the file on failure."""
+    p = find(path)
     try:
         text = p.read_text()
     except OSError as e:

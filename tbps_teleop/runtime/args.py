@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 import tbps_teleop as teleop
+from tbps_teleop.core.config import ConfigError
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -66,4 +68,34 @@ def entry_parser(prog: str, doc: str) -> Parser:
     description, ``--version``."""
     p = Parser(prog=prog, description=doc.strip())
     add_version(p)
+    return p
+
+
+def output_dir(flag: str, path: str | Path) -> Path:
+    """The directory an output flag names, created (with its parents) when missing.
+
+    Raises:
+        ConfigError: it, or one of its parents, exists and is not a directory.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{flag} {p}: exists and is not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ConfigError(f"{flag} {p}: a parent of it is a file") from None
+    return p
+
+
+def output_file(flag: str, path: str | Path) -> Path:
+    """The file an output flag names, its directory created (with its parents) when missing.
+
+    Raises:
+        ConfigError: it is a directory, or a parent of it is a file.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{flag} {p}: is a directory, expected a file")
+    if p.parent != Path():
+        output_dir(flag, p.parent)
     return p

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import zenoh
 
-from tbps_teleop.core.config import ConfigError
+from tbps_teleop.core.config import ConfigError, find
 
 _SESSION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -89,9 +89,7 @@ def zenoh_config(
         ConfigError: unreadable file or bad endpoint.
     """
     if config_file is not None:
-        p = Path(config_file)
-        if not p.is_file():
-            raise ConfigError(f"--zenoh-config {p}: file not found")
+        p = find(config_file, "--zenoh-config")
         try:
             conf = zenoh.Config.from_file(str(p))
         except Exception as e:  # zenoh reports parse errors as ZError
@@ -148,7 +146,7 @@ def add_zenoh_args(p: argparse.ArgumentParser, listen: bool = True) -> None:
         metavar="ENDPOINT",
         help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable; default: the one-machine endpoints)",
     )
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (TLS, auth, ...)")
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 file (TLS, auth) or shipped name (leader-tls)")
     p.add_argument(
         "--zenoh-port",
         type=int,

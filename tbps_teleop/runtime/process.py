@@ -18,7 +18,6 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Protocol
 
 import msgpack
@@ -28,7 +27,7 @@ import zenoh
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import Config, ConfigError
 from tbps_teleop.core.node import SCALAR_SERIES, is_fresh
-from tbps_teleop.runtime.args import entry_parser
+from tbps_teleop.runtime.args import entry_parser, output_file
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
 from tbps_teleop.runtime.device_link import ZenohDevice
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
@@ -214,7 +213,7 @@ class DelayedReceiver(Receiver):
 
 def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
     """The command-line options of ``teleop leader`` / ``teleop follower``."""
-    p.add_argument("--config", metavar="FILE", help="scenario YAML, layered on the live defaults (configs/live.yaml)")
+    p.add_argument("--config", metavar="FILE", help="scenario YAML or shipped name, layered on the live defaults")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--session", help="session name (live.session)")
     p.add_argument("--stabilizer", help="stabilizer name (stabilizer.name)")
@@ -311,16 +310,13 @@ def _realtime_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
 
 
 def check_record_path(args: argparse.Namespace) -> None:
-    """Refuse ``--record`` before anything starts when its directory is missing (a failed
-    start leaves no file).
+    """Check ``--record`` before anything starts, creating its directory when missing.
 
     Raises:
-        ConfigError: naming the flag and the directory.
+        ConfigError: naming the flag and the path (a directory, or under a file).
     """
     if args.record:
-        parent = Path(args.record).resolve().parent
-        if not parent.is_dir():
-            raise ConfigError(f"--record {args.record}: directory {parent} does not exist")
+        output_file("--record", args.record)
 
 
 def open_recorder(

@@ -160,9 +160,7 @@ def load_study(path: str | Path) -> Study:
     :class:`ConfigError` names the file and key (of the sweep, with the value)."""
     import itertools
 
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"--scenario {p}: file not found")
+    p = cfgmod.find(path, "--scenario")
     data = cfgmod.read_yaml(p)
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: expected a mapping with {', '.join(SCENARIO_KEYS)}")

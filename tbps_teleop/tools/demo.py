@@ -19,8 +19,9 @@ import threading
 import time
 from pathlib import Path
 
-from tbps_teleop.core.config import ConfigError, load_live
+from tbps_teleop.core.config import ConfigError, find, load_live
 from tbps_teleop.core.stabilizers import REGISTRY
+from tbps_teleop.runtime.args import output_dir
 from tbps_teleop.runtime.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key, store_session_key
 from tbps_teleop.runtime.launch import spawn, terminate
 from tbps_teleop.runtime.link import BASE_PORT, one_machine_ports
@@ -54,7 +55,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
         help="two stabilizers side by side: two leader/follower pairs, the same operator script, two "
         "proxies with the same settings and seed, one dashboard overlaying both",
     )
-    p.add_argument("--config", metavar="FILE", help="scenario YAML for leader and follower")
+    p.add_argument("--config", metavar="FILE", help="scenario YAML or shipped name for leader and follower")
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
     p.add_argument(
@@ -95,15 +96,14 @@ def _wait_for_page(
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    if args.config is not None and not Path(args.config).is_file():
-        raise ConfigError(f"--config {args.config}: file not found")
-    if args.netem is not None and not Path(args.netem).is_file():
-        raise ConfigError(f"--netem {args.netem}: file not found")
+    if args.config is not None:
+        args.config = str(find(args.config, "--config"))
+    if args.netem is not None:
+        args.netem = str(find(args.netem, "--netem"))
     s = ["--session", args.session]
     rec: dict[str, list[str]] = {"leader": [], "follower": []}
     if args.record is not None:
-        if not Path(args.record).is_dir():
-            raise ConfigError(f"--record {args.record}: not a directory")
+        output_dir("--record", args.record)
         rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
     cfg = ["--config", args.config] if args.config else []
     # live.realtime: off in the scenario applies to the proxies too (validated before anything starts).

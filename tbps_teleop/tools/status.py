@@ -18,6 +18,7 @@ from typing import Any
 
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, open_telemetry, session_auth
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.presence import Presence
 from tbps_teleop.runtime.signals import stop_on_signals
 
 
@@ -46,22 +47,25 @@ def _num(x: Any) -> float | None:
     return float(x)
 
 
+#: How a presence state reads in the one-line report.
+STATE_WORDS = {"up": "up", "down": "DOWN", "unverified": "UNVERIFIED token", "silent": "no token"}
+
+
 class Collector:
     """Latest telemetry and liveliness per role (thread-safe); telemetry whose tag fails
-    for ``auth`` is dropped and counted (``telemetry_refused``)."""
+    for ``auth`` is dropped and counted (``telemetry_refused``). A role is alive on its
+    token and its tagged telemetry (:mod:`tbps_teleop.runtime.presence`)."""
 
     def __init__(self, auth: Authenticator) -> None:
         self.auth = auth
         self.refused = 0
         self.lock = threading.Lock()
-        self.alive: dict[str, bool] = {}
+        self.presence = Presence()
         self.tel: dict[str, dict[str, Any]] = {}
         self.when: dict[str, float] = {}
 
     def on_alive(self, sample: Any) -> None:
-        role = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self.lock:
-            self.alive[role] = str(sample.kind).endswith("PUT")
+        self.presence.token(str(sample.key_expr).rsplit("/", 1)[-1], str(sample.kind).endswith("PUT"))
 
     def on_telemetry(self, sample: Any) -> None:
         msg = open_telemetry(self.auth, sample.payload.to_bytes())
@@ -70,6 +74,7 @@ class Collector:
                 self.refused += 1
             return
         role = msg["role"]
+        self.presence.evidence(role)
         with self.lock:
             self.tel[role] = msg
             self.when[role] = time.monotonic()
@@ -77,13 +82,20 @@ class Collector:
     def report(self) -> dict[str, Any]:
         """One status object for the whole session."""
         with self.lock:
-            out: dict[str, Any] = {"t": time.time(), "telemetry_refused": self.refused, "processes": {}}
-            for role in sorted(set(self.alive) | set(self.tel)):
+            unverified = self.presence.unverified()
+            out: dict[str, Any] = {
+                "t": time.time(),
+                "telemetry_refused": self.refused,
+                "unverified_tokens": unverified,
+                "processes": {},
+            }
+            for role in sorted(set(self.presence.roles()) | set(self.tel)):
                 msg = self.tel.get(role, {})
                 samples = msg.get("samples", {})
                 loop = msg.get("loop", {})
                 entry: dict[str, Any] = {
-                    "alive": self.alive.get(role, False),
+                    "alive": self.presence.alive(role),
+                    "presence": self.presence.state(role),
                     "stabilizer": msg.get("stabilizer"),
                     "period_s": msg.get("dt"),
                     "ticks": msg.get("ticks"),
@@ -114,7 +126,8 @@ class Collector:
 def _line(rep: dict[str, Any]) -> str:
     parts = []
     for role, e in rep["processes"].items():
-        s = f"{role}: {'up' if e['alive'] else 'DOWN'}"
+        state = e.get("presence", "up" if e["alive"] else "down")
+        s = f"{role}: {STATE_WORDS.get(state, state)}"
         if e.get("stabilizer"):
             s += f" {e['stabilizer']} {1 / e['period_s']:.0f} Hz ticks={e['ticks']}"
             p99 = e.get("lateness_p99_s")
@@ -135,6 +148,8 @@ def _line(rep: dict[str, Any]) -> str:
                 s += f" margin={e['margin_j']:.3g}J"
         parts.append(s)
     line = " | ".join(parts) if parts else "no process seen yet"
+    if rep.get("unverified_tokens"):
+        line += f" | tokens without tagged telemetry (forged?): {', '.join(rep['unverified_tokens'])}"
     refused = rep.get("telemetry_refused")
     return f"{line} | telemetry refused (bad tag): {refused}" if refused else line
 
@@ -155,7 +170,8 @@ class Sessions:
             self.alive.setdefault(parts[1], {})[parts[3]] = str(sample.kind).endswith("PUT")
 
     def report(self) -> dict[str, Any]:
-        """``{"t", "sessions": {name: [roles alive]}}``."""
+        """``{"t", "sessions": {name: [roles with a token]}}`` (tokens only: ``--session S``
+        checks each role's tagged telemetry)."""
         with self.lock:
             seen = {s: sorted(r for r, up in roles.items() if up) for s, roles in sorted(self.alive.items())}
         return {"t": time.time(), "sessions": {s: roles for s, roles in seen.items() if roles}}
