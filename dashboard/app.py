@@ -46,7 +46,7 @@ from tbps_teleop.dashboard.scene import Scene
 from tbps_teleop.dashboard.status import StatusView
 from tbps_teleop.runtime.args import entry_parser
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
-from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
 from tbps_teleop.runtime.signals import stop_on_signals
 
 #: Environment variable holding the control token (alternative to ``--token-file``).
@@ -321,7 +321,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     keys = Keys(args.session)
     replay = recordings(args.replay) if args.replay else None  # checked before anything starts
     _, connect = endpoints("dashboard", args)  # an observer: connects, never listens
-    conf = zenoh_config((), connect, args.zenoh_config)
+    conf = session_config(args, (), connect)
     auth = session_auth(args, keys.session, connect) if replay is None else None
     stop, restore_signals = stop_on_signals()
     session = server = dash = None

@@ -45,22 +45,24 @@ def recordings(paths: Sequence[str]) -> list[dict[str, dict[str, Any]]]:
         raise ConfigError(str(e)) from None
 
 
-def stabilizer_of(session: dict[str, dict[str, Any]]) -> str:
-    """The stabilizer a recorded session ran (from its recordings' configuration)."""
+def configured(session: dict[str, dict[str, Any]], section: str, key: str) -> str:
+    """``section.key`` of a recorded session's configuration (the first of its recordings
+    that has it), ``"?"`` if none has."""
     for rec in session.values():
-        name = rec["meta"].get("config", {}).get("stabilizer", {}).get("name")
-        if name:
-            return str(name)
+        value = rec["meta"].get("config", {}).get(section, {}).get(key)
+        if value:
+            return str(value)
     return "?"
+
+
+def stabilizer_of(session: dict[str, dict[str, Any]]) -> str:
+    """The stabilizer a recorded session ran."""
+    return configured(session, "stabilizer", "name")
 
 
 def session_of(session: dict[str, dict[str, Any]]) -> str:
-    """The session name a recorded session ran under (``live.session`` of its configuration)."""
-    for rec in session.values():
-        name = rec["meta"].get("config", {}).get("live", {}).get("session")
-        if name:
-            return str(name)
-    return "?"
+    """The session name a recorded session ran under (``live.session``)."""
+    return configured(session, "live", "session")
 
 
 def title_of(sessions: Sequence[dict[str, dict[str, Any]]]) -> str:

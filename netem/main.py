@@ -24,7 +24,7 @@ from tbps_teleop.netem import settings as st
 from tbps_teleop.netem.proxy import Proxy, open_log
 from tbps_teleop.runtime.args import entry_parser
 from tbps_teleop.runtime.auth import add_key_args, seal_request, session_auth
-from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
 from tbps_teleop.runtime.signals import stop_on_signals
 
 
@@ -76,7 +76,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     steps = scen.load(args.scenario, settings) if args.scenario else []
     keys = Keys(args.session)
     listen, connect = endpoints("netem", args)
-    conf = zenoh_config(listen, connect, args.zenoh_config)
+    conf = session_config(args, listen, connect)
     auth = session_auth(args, keys.session, [*listen, *connect])
     log = open_log(args.log)
     stop, restore_signals = stop_on_signals()
@@ -157,7 +157,7 @@ def query(args: argparse.Namespace, update: dict[str, Any] | None) -> dict[str, 
     """Send one signed request (an update, or None to read) to the session's proxy;
     return its JSON reply."""
     _, connect = endpoints("status", args)  # an observer: connects, never listens
-    conf = zenoh_config((), connect, args.zenoh_config)
+    conf = session_config(args, (), connect)
     keys = Keys(args.session)
     auth = session_auth(args, keys.session, connect)
     payload = seal_request(auth, "netem", {} if update is None else {"update": update})

@@ -23,6 +23,7 @@ PROCESSES: dict[str, tuple[str, str, str]] = {
     "dashboard": ("run the live web dashboard (viser)", "tbps_teleop.dashboard.app", "build_parser"),
     "demo": ("leader + follower + netem + dashboard on this machine", "tbps_teleop.tools.demo", "add_args"),
     "status": ("who is alive in a session, live (like ros2 topic echo)", "tbps_teleop.tools.status", "add_args"),
+    "router": ("a zenoh router joining sites that cannot reach each other", "tbps_teleop.tools.router", "add_args"),
 }
 
 

@@ -55,12 +55,12 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
         shutil.copy2(ROOT / name, src / name)
     for folder in (ROOT_PACKAGE, "leader", "follower", "netem", "dashboard", "configs"):
         shutil.copytree(ROOT / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__"))
-    r = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-2000:]
+    pip("wheel", "--no-deps", "-q", "-w", str(out), str(src))
     (whl,) = out.glob("tbps_teleop-*.whl")
     return whl
+
+
+def pip(*args: str) -> None:
+    """Run this environment's pip; fails the test with its output if pip fails."""
+    r = subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import ROOT, ROOT_PACKAGE
+from .conftest import ROOT, ROOT_PACKAGE, pip
 
 pytestmark = pytest.mark.live  # the demo takes the default ports (7447-7449, 8080)
 
@@ -61,6 +61,12 @@ RULES = (
     Rule(r"teleop keygen", "run"),
     Rule(r"(mkdir|cd|openssl|printf) ", "skip", "certificates for a second machine's address"),
     Rule(r"sed -i s/LEADER_HOST/", "run"),
+    Rule(
+        r"teleop (leader|follower|status|netem) +--session lab .*--zenoh-mode",
+        "skip",
+        "three hosts (tests/test_router.py)",
+    ),
+    Rule(r"teleop router", "skip", "three hosts (tests/test_router.py)"),
     Rule(r"teleop (leader|follower|status) +--session lab", "skip", "two machines (tests/test_two_machines.py)"),
 )
 
@@ -97,13 +103,7 @@ def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     tbps_teleop`` find (installed into a directory of its own, first on the paths; its
     dependencies are this environment's)."""
     target = tmp_path_factory.mktemp("site")
-    r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-2000:]
+    pip("install", "--no-deps", "-q", "--target", str(target), str(wheel))
     env = dict(os.environ)
     env["PYTHONPATH"] = str(target)
     env["PATH"] = f"{target / 'bin'}{os.pathsep}{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from tbps_teleop.core import config
 from tbps_teleop.core.messages import F2L, L2F
-from tbps_teleop.core.node import RXE, RXEIN, FollowerNode, LeaderNode
+from tbps_teleop.core.node import RX_EIN, RX_ERET, FollowerNode, LeaderNode
 from tbps_teleop.runtime.auth import Authenticator
 from tbps_teleop.runtime.realtime import Rate
 from tbps_teleop.runtime.recording import Recorder, load
@@ -178,7 +178,7 @@ def test_budgets_first_contact_and_restart() -> None:
     def apply(p: bytes) -> np.ndarray:
         pkt = decode(p, "l2f", 2)
         node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
-        return node.state[:, RXEIN]  # effective E1in
+        return node.state[:, RX_EIN]  # effective E1in
 
     assert np.array_equal(apply(body(50, run=1, e=5.0)), [[0.0, 0.0]])  # energy sent before we started is not ours
     assert np.array_equal(apply(body(60, run=1, e=7.0)), [[2.0, 2.0]])
@@ -191,13 +191,13 @@ def test_budgets_per_trial_first_contact() -> None:
     node = LeaderNode(config.from_dict({"dof": 1}), batch=2)
     msg = np.array([[[0.0], [3.0]], [[0.0], [9.0]]])  # (trials, fields f and e_ret, dof)
     node.receive(msg, np.zeros(2, np.int64), have=np.array([True, False]))
-    assert node.state[0, RXE, 0] == 0.0 and node.run.tolist() == [0, -1]
+    assert node.state[0, RX_ERET, 0] == 0.0 and node.run.tolist() == [0, -1]
     msg[:, 1] += 1.0
     node.receive(msg, np.zeros(2, np.int64))
-    assert np.array_equal(node.state[:, RXE, 0], [1.0, 0.0])
+    assert np.array_equal(node.state[:, RX_ERET, 0], [1.0, 0.0])
     msg[:, 1] += 1.0
     node.receive(msg, np.zeros(2, np.int64))
-    assert np.array_equal(node.state[:, RXE, 0], [2.0, 1.0])
+    assert np.array_equal(node.state[:, RX_ERET, 0], [2.0, 1.0])
 
 
 def test_recording_roundtrip_and_truncated_tail(tmp_path: Path) -> None:

@@ -45,7 +45,7 @@ def cmd_device(args: argparse.Namespace) -> int:
     from tbps_teleop.core.models import Environment
     from tbps_teleop.runtime.auth import session_auth
     from tbps_teleop.runtime.device_link import STATE, run_driver
-    from tbps_teleop.runtime.link import Keys, endpoints, open_session, zenoh_config
+    from tbps_teleop.runtime.link import Keys, endpoints, open_session, session_config
     from tbps_teleop.runtime.recording import Recorder
     from tbps_teleop.runtime.signals import stop_on_signals
 
@@ -54,7 +54,7 @@ def cmd_device(args: argparse.Namespace) -> int:
     role = args.role
     _, connect = endpoints("dashboard", args)  # like an observer: connects to the one-machine endpoints
     auth = session_auth(args, cfg.live.session, connect)
-    conf = zenoh_config((), connect, args.zenoh_config)
+    conf = session_config(args, (), connect)
     shape = (1, cfg.dof)
     if role == "leader":
         device: SimulatedHand | SimulatedRobot = SimulatedHand(cfg.leader.operator, shape, cfg.leader.period)

@@ -320,8 +320,8 @@ LEADER_REDUCTIONS = ("min_margin", "max_abs_f0")
 #: maximum ``|v3|`` (m/s) and ``|x3|`` (m), ``Σ|x2 − x3|`` over ticks and axes (m) and
 #: ``|v3|`` at the last tick (m/s, max over axes).
 FOLLOWER_REDUCTIONS = ("min_margin", "max_abs_v3", "max_abs_x3", "drift_sum", "final_abs_v3")
-RL_MARGIN, RL_F0 = range(len(LEADER_REDUCTIONS))
-RF_MARGIN, RF_V3, RF_X3, RF_DRIFT, RF_FINAL = range(len(FOLLOWER_REDUCTIONS))
+RL_MIN_MARGIN, RL_MAX_F0 = range(len(LEADER_REDUCTIONS))
+RF_MIN_MARGIN, RF_MAX_V3, RF_MAX_X3, RF_DRIFT_SUM, RF_FINAL_V3 = range(len(FOLLOWER_REDUCTIONS))
 
 
 @kernel
@@ -362,11 +362,11 @@ def _reduce_leader(margin: np.ndarray, f0: np.ndarray, pc: bool, acc: np.ndarray
     """Fold leader ticks ``(ticks, batch, dof)`` into ``acc`` (``(batch,``
     :data:`LEADER_REDUCTIONS` ``)``), tick by tick (:func:`fold_leader`)."""
     for b in range(f0.shape[1]):
-        lo, hi = acc[b, RL_MARGIN], acc[b, RL_F0]
+        lo, hi = acc[b, RL_MIN_MARGIN], acc[b, RL_MAX_F0]
         for t in range(f0.shape[0]):
             for d in range(f0.shape[2]):
                 lo, hi = fold_leader(lo, hi, margin[t, b, d], f0[t, b, d], pc)
-        acc[b, RL_MARGIN], acc[b, RL_F0] = lo, hi
+        acc[b, RL_MIN_MARGIN], acc[b, RL_MAX_F0] = lo, hi
 
 
 @kernel
@@ -387,15 +387,15 @@ def _reduce_follower(
     added to the trial's total."""
     n, dof = v3.shape[0], v3.shape[2]
     for b in range(v3.shape[1]):
-        lo, hv, hx, drift, last = acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], 0.0, acc[b, RF_FINAL]
+        lo, hv, hx, drift, last = acc[b, RF_MIN_MARGIN], acc[b, RF_MAX_V3], acc[b, RF_MAX_X3], 0.0, acc[b, RF_FINAL_V3]
         for t in range(n):
             for d in range(dof):
                 lo, hv, hx, drift, last = fold_follower(
                     lo, hv, hx, drift, last, margin[t, b, d], v3[t, b, d], x2[t, b, d], x3[t, b, d], d == 0, pc
                 )
                 abs_err[b, d, n_done + t] = abs(err[t, b, d])
-        acc[b, RF_MARGIN], acc[b, RF_V3], acc[b, RF_X3], acc[b, RF_FINAL] = lo, hv, hx, last
-        acc[b, RF_DRIFT] += drift
+        acc[b, RF_MIN_MARGIN], acc[b, RF_MAX_V3], acc[b, RF_MAX_X3], acc[b, RF_FINAL_V3] = lo, hv, hx, last
+        acc[b, RF_DRIFT_SUM] += drift
 
 
 class Accumulator:
@@ -436,10 +436,10 @@ class Accumulator:
     def __init__(self, batch: int, dof: int, n_follower: int, leader_pc: bool = True, follower_pc: bool = True) -> None:
         self.leader_pc, self.follower_pc = leader_pc, follower_pc
         self.leader_acc = np.zeros((batch, len(LEADER_REDUCTIONS)))
-        self.leader_acc[:, RL_MARGIN] = np.inf
+        self.leader_acc[:, RL_MIN_MARGIN] = np.inf
         self.follower_acc = np.zeros((batch, len(FOLLOWER_REDUCTIONS)))
-        self.follower_acc[:, RF_MARGIN] = np.inf
-        self.follower_acc[:, RF_FINAL] = np.nan
+        self.follower_acc[:, RF_MIN_MARGIN] = np.inf
+        self.follower_acc[:, RF_FINAL_V3] = np.nan
         self.abs_err = np.full((batch, dof, n_follower), np.nan, np.float32)
         self.n_f = 0
 
@@ -481,10 +481,10 @@ class Accumulator:
             sf = np.nanmean(spearman(leader["f1"], leader["f0"]), axis=-1) if len(leader["f1"]) > 1 else nan
         n = self.n_f
         la, fa = self.leader_acc, self.follower_acc
-        drift = fa[:, RF_DRIFT] / max(1, n * self.abs_err.shape[1])
+        drift = fa[:, RF_DRIFT_SUM] / max(1, n * self.abs_err.shape[1])
         te_mean, te_p95, te_max = tracking_stats(self.abs_err[:, :, :n].reshape(batch, -1))
-        min_ml = la[:, RL_MARGIN] if self.leader_pc else nan
-        min_mf = fa[:, RF_MARGIN] if self.follower_pc else nan
+        min_ml = la[:, RL_MIN_MARGIN] if self.leader_pc else nan
+        min_mf = fa[:, RF_MIN_MARGIN] if self.follower_pc else nan
         cols = (
             drift,
             te_mean,
@@ -492,12 +492,12 @@ class Accumulator:
             te_max,
             sv,
             sf,
-            fa[:, RF_X3],
-            fa[:, RF_FINAL],
+            fa[:, RF_MAX_X3],
+            fa[:, RF_FINAL_V3],
             min_ml,
             min_mf,
-            la[:, RL_F0],
-            fa[:, RF_V3],
+            la[:, RL_MAX_F0],
+            fa[:, RF_MAX_V3],
         )
         return [{name: _clean(col[b]) for name, col in zip(METRICS, cols, strict=True)} for b in range(batch)]
 

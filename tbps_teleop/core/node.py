@@ -112,15 +112,30 @@ FOLLOWER_STATE = (
 #: is held, the held message's run, the run followed at the last tick (−1: stale).
 FOLLOWER_INTS = ("run", "have", "held_run", "linked")
 
-(E1IN, E1OUT, EHAND, ELC, RXF, RXE, OFFE, LASTE) = range(len(LEADER_STATE))
-(E2OUT, EFC, ERET, X2, X3, RXV, RXEIN, RXEHAND, RXELC, RXX, OFF0, OFF1, OFF2, LAST0, LAST1, LAST2) = range(
-    len(FOLLOWER_STATE)
-)
+(E1IN, E1OUT, EHAND, ELC, RX_F, RX_ERET, OFF_ERET, LAST_ERET) = range(len(LEADER_STATE))
+(
+    E2OUT,
+    EFC,
+    ERET,
+    X2,
+    X3,
+    RX_V,
+    RX_EIN,
+    RX_EHAND,
+    RX_ELC,
+    RX_X,
+    OFF_EIN,
+    OFF_EHAND,
+    OFF_ELC,
+    LAST_EIN,
+    LAST_EHAND,
+    LAST_ELC,
+) = range(len(FOLLOWER_STATE))
 I_RUN, I_HAVE, I_HELD, I_LINKED = range(len(FOLLOWER_INTS))
 (
     R_FRESH,
     R_GAIN,
-    R_RXAGE_L,
+    R_RX_AGE_L,
     R_X0,
     R_V0,
     R_FSTAR,
@@ -131,18 +146,18 @@ I_RUN, I_HAVE, I_HELD, I_LINKED = range(len(FOLLOWER_INTS))
     R_E1OUT,
     R_EHAND,
     R_ELC,
-    R_ERETRX,
+    R_ERET_RX,
     R_MARGIN_L,
 ) = range(len(LEADER_SERIES))
 (
     R_FRESH_F,
-    R_RXAGE_F,
+    R_RX_AGE_F,
     R_V2,
     R_V3,
     R_X2,
     R_X3,
     R_X0RX,
-    R_TERR,
+    R_TRACKING_ERROR,
     R_XR,
     R_F3,
     R_BETA,
@@ -205,9 +220,9 @@ def leader_receive(ls: Array, run_of: Array, b: int, msgs: Array, slot: int, run
     """
     event = _run_event(run_of[b], run)
     run_of[b] = run
-    _budget(ls, b, msgs, slot, 1, RXE, OFFE, LASTE, event)
+    _budget(ls, b, msgs, slot, 1, RX_ERET, OFF_ERET, LAST_ERET, event)
     for d in range(ls.shape[2]):
-        ls[b, RXF, d] = msgs[b, slot, 0, d]
+        ls[b, RX_F, d] = msgs[b, slot, 0, d]
 
 
 @kernel
@@ -232,10 +247,10 @@ def leader_tick(
     g = minimum(gain[b] + step_gain, 1.0) if fresh else maximum(gain[b] - step_gain, 0.0)
     gain[b] = g
     for d in range(ls.shape[2]):
-        f1 = ls[b, RXF, d] * g
+        f1 = ls[b, RX_F, d] * g
         v0 = hand[b, 1, d]
         e1_in, e1_out, e_hand, e_lc, f0, _, alpha, margin = leader_element(
-            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RXE, d]
+            lp, ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d], v0, f1, ls[b, RX_ERET, d]
         )
         ls[b, E1IN, d], ls[b, E1OUT, d], ls[b, EHAND, d], ls[b, ELC, d] = e1_in, e1_out, e_hand, e_lc
         rows[b, R_FRESH, d] = 1.0 if fresh else 0.0
@@ -245,7 +260,7 @@ def leader_tick(
         rows[b, R_F0, d] = f0
         rows[b, R_ALPHA, d] = alpha
         rows[b, R_E1IN, d], rows[b, R_E1OUT, d], rows[b, R_EHAND, d], rows[b, R_ELC, d] = e1_in, e1_out, e_hand, e_lc
-        rows[b, R_ERETRX, d] = ls[b, RXE, d]
+        rows[b, R_ERET_RX, d] = ls[b, RX_ERET, d]
         rows[b, R_MARGIN_L, d] = margin
 
 
@@ -256,10 +271,10 @@ def follower_receive(fs: Array, fi: Array, b: int, msgs: Array, slot: int, run: 
     event = _run_event(fi[b, I_RUN], run)
     fi[b, I_RUN] = run
     for j in range(3):  # E1in, Ê_hand, E_Lc
-        _budget(fs, b, msgs, slot, 1 + j, RXEIN + j, OFF0 + j, LAST0 + j, event)
+        _budget(fs, b, msgs, slot, 1 + j, RX_EIN + j, OFF_EIN + j, LAST_EIN + j, event)
     for d in range(fs.shape[2]):
-        fs[b, RXV, d] = msgs[b, slot, 0, d]
-        fs[b, RXX, d] = msgs[b, slot, 4, d]
+        fs[b, RX_V, d] = msgs[b, slot, 0, d]
+        fs[b, RX_X, d] = msgs[b, slot, 4, d]
     fi[b, I_HAVE] = 1
     if event != SAME_RUN:
         fi[b, I_HELD] = run
@@ -281,12 +296,12 @@ def follower_tick(fp: Array, fs: Array, fi: Array, b: int, fresh: bool, f3: Arra
     held = fi[b, I_HELD]
     if fresh and fi[b, I_LINKED] != held:  # link up: the reference starts at the leader's position
         for d in range(fs.shape[2]):
-            fs[b, X2, d] = fs[b, RXX, d]
+            fs[b, X2, d] = fs[b, RX_X, d]
     fi[b, I_LINKED] = held if fresh else -1
     have = fi[b, I_HAVE] != 0
     for d in range(fs.shape[2]):
         x3_pre = fs[b, X3, d]
-        v2 = fs[b, RXV, d]
+        v2 = fs[b, RX_V, d]
         if fresh:
             e2_out, e_fc, e_ret, x2, x3, v3, v_fc, beta, margin = follower_element(
                 fp,
@@ -297,27 +312,27 @@ def follower_tick(fp: Array, fs: Array, fi: Array, b: int, fresh: bool, f3: Arra
                 x3_pre,
                 f3[b, d],
                 v2,
-                fs[b, RXEIN, d],
-                fs[b, RXEHAND, d],
-                fs[b, RXELC, d],
-                fs[b, RXX, d],
+                fs[b, RX_EIN, d],
+                fs[b, RX_EHAND, d],
+                fs[b, RX_ELC, d],
+                fs[b, RX_X, d],
             )
             fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d], fs[b, X2, d], fs[b, X3, d] = e2_out, e_fc, e_ret, x2, x3
         else:  # the safe state: zero velocity, the half not stepped (its energies stay exact)
             v2 = v3 = v_fc = beta = 0.0
             margin = follower_margin(
-                fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, RXEIN, d], fs[b, RXEHAND, d], fs[b, RXELC, d]
+                fp, fs[b, E2OUT, d], fs[b, EFC, d], fs[b, RX_EIN, d], fs[b, RX_EHAND, d], fs[b, RX_ELC, d]
             )
-        x_rx = fs[b, RXX, d] if have else math.nan
+        x_rx = fs[b, RX_X, d] if have else math.nan
         rows[b, R_FRESH_F, d] = 1.0 if fresh else 0.0
         rows[b, R_V2, d], rows[b, R_V3, d] = v2, v3
         rows[b, R_X2, d], rows[b, R_X3, d] = fs[b, X2, d], fs[b, X3, d]
         rows[b, R_X0RX, d] = x_rx
-        rows[b, R_TERR, d] = x_rx - x3_pre
+        rows[b, R_TRACKING_ERROR, d] = x_rx - x3_pre
         rows[b, R_F3, d], rows[b, R_BETA, d], rows[b, R_VFC, d] = f3[b, d], beta, v_fc
         rows[b, R_E2OUT, d], rows[b, R_EFC, d], rows[b, R_ERET, d] = fs[b, E2OUT, d], fs[b, EFC, d], fs[b, ERET, d]
-        rows[b, R_EINRX, d], rows[b, R_EHANDRX, d] = fs[b, RXEIN, d], fs[b, RXEHAND, d]
-        rows[b, R_ELCRX, d] = fs[b, RXELC, d]
+        rows[b, R_EINRX, d], rows[b, R_EHANDRX, d] = fs[b, RX_EIN, d], fs[b, RX_EHAND, d]
+        rows[b, R_ELCRX, d] = fs[b, RX_ELC, d]
         rows[b, R_MARGIN_F, d] = margin
 
 

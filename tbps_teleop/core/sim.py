@@ -30,13 +30,13 @@ from tbps_teleop.core.compiler import kernel
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.core.metrics import (
-    RF_DRIFT,
-    RF_FINAL,
-    RF_MARGIN,
-    RF_V3,
-    RF_X3,
-    RL_F0,
-    RL_MARGIN,
+    RF_DRIFT_SUM,
+    RF_FINAL_V3,
+    RF_MAX_V3,
+    RF_MAX_X3,
+    RF_MIN_MARGIN,
+    RL_MAX_F0,
+    RL_MIN_MARGIN,
     Accumulator,
     fold_follower,
     fold_leader,
@@ -54,9 +54,9 @@ from tbps_teleop.core.node import (
     R_FSTAR,
     R_MARGIN_F,
     R_MARGIN_L,
-    R_RXAGE_F,
-    R_RXAGE_L,
-    R_TERR,
+    R_RX_AGE_F,
+    R_RX_AGE_L,
+    R_TRACKING_ERROR,
     R_V2,
     R_V3,
     R_X0,
@@ -369,8 +369,9 @@ def _events(
     for b in range(batch):  # one trial at a time: its rings and state stay in cache
         k_l, k_f = k_l0, k_f0
         w, il, jf = which_f[b], of_l[b], of_f[b]
-        lo_l, hi_l = acc_l[b, RL_MARGIN], acc_l[b, RL_F0]
-        lo_f, hv, hx, drift, last = acc_f[b, RF_MARGIN], acc_f[b, RF_V3], acc_f[b, RF_X3], 0.0, acc_f[b, RF_FINAL]
+        lo_l, hi_l = acc_l[b, RL_MIN_MARGIN], acc_l[b, RL_MAX_F0]
+        lo_f, hv, hx, last = acc_f[b, RF_MIN_MARGIN], acc_f[b, RF_MAX_V3], acc_f[b, RF_MAX_X3], acc_f[b, RF_FINAL_V3]
+        drift = 0.0
         for e in range(is_f.shape[0]):
             if is_f[e] == 0:
                 h = held_l[il, k_l]
@@ -396,7 +397,7 @@ def _events(
                     hand[b, 0, d], hand[b, 1, d] = x, v
                     row_l[b, R_X0, d] = x
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
-                    row_l[b, R_RXAGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
+                    row_l[b, R_RX_AGE_L, d] = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
                     lo_l, hi_l = fold_leader(lo_l, hi_l, row_l[b, R_MARGIN_L, d], row_l[b, R_F0, d], pc_l)
                     if has_pair_l:
                         pair_l[b, 0, d, k_l], pair_l[b, 1, d, k_l] = row_l[b, R_F1, d], row_l[b, R_F0, d]
@@ -430,7 +431,7 @@ def _events(
                     )
                     robot[b, 0, d], robot[b, 1, d], robot[b, 2, d], robot[b, 3, d] = x, v, vp, anchor
                     row_f[b, R_XR, d] = x
-                    row_f[b, R_RXAGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
+                    row_f[b, R_RX_AGE_F, d] = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
                     lo_f, hv, hx, drift, last = fold_follower(
                         lo_f,
                         hv,
@@ -444,15 +445,15 @@ def _events(
                         d == 0,
                         pc_f,
                     )
-                    abs_err[b, d, k_f] = abs(row_f[b, R_TERR, d])
+                    abs_err[b, d, k_f] = abs(row_f[b, R_TRACKING_ERROR, d])
                     if has_pair_f:
                         pair_f[b, 0, d, k_f], pair_f[b, 1, d, k_f] = row_f[b, R_V2, d], row_f[b, R_V3, d]
                 c = k_f - k_f0
                 _record(row_f, b, to_chunk_f, chunk_f, c, to_kept_f, kept_f, k_f)
                 k_f += 1
-        acc_l[b, RL_MARGIN], acc_l[b, RL_F0] = lo_l, hi_l
-        acc_f[b, RF_MARGIN], acc_f[b, RF_V3], acc_f[b, RF_X3], acc_f[b, RF_FINAL] = lo_f, hv, hx, last
-        acc_f[b, RF_DRIFT] += drift
+        acc_l[b, RL_MIN_MARGIN], acc_l[b, RL_MAX_F0] = lo_l, hi_l
+        acc_f[b, RF_MIN_MARGIN], acc_f[b, RF_MAX_V3], acc_f[b, RF_MAX_X3], acc_f[b, RF_FINAL_V3] = lo_f, hv, hx, last
+        acc_f[b, RF_DRIFT_SUM] += drift
 
 
 def simulate(

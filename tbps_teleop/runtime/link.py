@@ -40,6 +40,11 @@ _SESSION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 DEFAULT_PORTS = {"leader": 7447, "follower": 7448, "netem": 7449}
 #: The first of :data:`DEFAULT_PORTS` (``--zenoh-port`` moves all of them).
 BASE_PORT = DEFAULT_PORTS["leader"]
+#: The zenoh modes a process may run in: a peer meshes with the others; a client reaches
+#: them through a router (`teleop router`) only.
+MODES = ("peer", "client")
+#: How long a client waits for its router at start before it gives up, s.
+CLIENT_WAIT_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -80,14 +85,22 @@ class Keys:
 
 
 def zenoh_config(
-    listen: Sequence[str] = (), connect: Sequence[str] = (), config_file: str | Path | None = None
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    mode: str | None = None,
 ) -> zenoh.Config:
     """A zenoh configuration: the JSON5 file if given, else the embedded default
-    (peer mode, multicast scouting off), then the explicit endpoints.
+    (peer mode, multicast scouting off), then ``mode`` (:data:`MODES`) and the explicit
+    endpoints.
 
     Raises:
-        ConfigError: unreadable file or bad endpoint.
+        ConfigError: unreadable file, bad endpoint, or a client asked to listen.
     """
+    if mode is not None and mode not in MODES:
+        raise ConfigError(f"--zenoh-mode {mode!r}: expected one of {', '.join(MODES)}")
+    if mode == "client" and listen:
+        raise ConfigError("--listen: a client only connects (--zenoh-mode client: give --connect ROUTER)")
     if config_file is not None:
         p = find(config_file, "--zenoh-config")
         try:
@@ -100,6 +113,10 @@ def zenoh_config(
         conf.insert_json5("scouting/multicast/enabled", "false")
         retry = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
         conf.insert_json5("connect/retry", retry)
+    if mode is not None:
+        conf.insert_json5("mode", json.dumps(mode))
+    if mode == "client":  # a router started after its clients is waited for, then named in the error
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(CLIENT_WAIT_S * 1000)))
     for name, eps in (("listen", listen), ("connect", connect)):
         for ep in eps:
             if "/" not in ep:
@@ -107,6 +124,11 @@ def zenoh_config(
         if eps:
             conf.insert_json5(f"{name}/endpoints", json.dumps(list(eps)))
     return conf
+
+
+def session_config(args: argparse.Namespace, listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
+    """The zenoh configuration the flags of :func:`add_zenoh_args` ask for."""
+    return zenoh_config(listen, connect, getattr(args, "zenoh_config", None), getattr(args, "zenoh_mode", None))
 
 
 def config_endpoints(conf: zenoh.Config) -> list[str]:
@@ -147,6 +169,12 @@ def add_zenoh_args(p: argparse.ArgumentParser, listen: bool = True) -> None:
         help="zenoh connect endpoint, e.g. tcp/192.168.1.10:7447 (repeatable; default: the one-machine endpoints)",
     )
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 file (TLS, auth) or shipped name (leader-tls)")
+    p.add_argument(
+        "--zenoh-mode",
+        choices=MODES,
+        help="zenoh mode (default: peer, or the --zenoh-config file's): client to reach the others through "
+        "a router only (teleop router), as across NAT",
+    )
     p.add_argument(
         "--zenoh-port",
         type=int,

@@ -30,7 +30,7 @@ from tbps_teleop.core.node import SCALAR_SERIES, is_fresh
 from tbps_teleop.runtime.args import entry_parser, output_file
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
 from tbps_teleop.runtime.device_link import ZenohDevice
-from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
 from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, request_realtime
 from tbps_teleop.runtime.recording import Recorder
 from tbps_teleop.runtime.signals import stop_on_signals
@@ -498,7 +498,7 @@ def run_process(
         (lambda _msg: None) if args.quiet else (lambda msg: print(f"teleop {role}: {msg}", file=sys.stderr, flush=True))
     )
     try:
-        session = open_session(zenoh_config(listen, connect, args.zenoh_config))
+        session = open_session(session_config(args, listen, connect))
         recorder = open_recorder(role, endpoint, cfg, args, fields, raiser)
         links = declare_links(session, role, endpoint, cfg, auth, receiver, raiser, rx_kind, tx_kind)
         if not auth.keyed:

@@ -17,7 +17,7 @@ import time
 from typing import Any
 
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, open_telemetry, session_auth
-from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, zenoh_config
+from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
 from tbps_teleop.runtime.presence import Presence
 from tbps_teleop.runtime.signals import stop_on_signals
 
@@ -188,7 +188,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     """Print the session's status (or, without ``--session``, the sessions seen) every
     ``--interval`` s."""
     _, connect = endpoints("status", args)  # an observer: connects, never listens
-    conf = zenoh_config((), connect, args.zenoh_config)
+    conf = session_config(args, (), connect)
     shown = connect or ["(from --zenoh-config)"]
     auth = session_auth(args, args.session, connect) if args.session is not None else None  # checks telemetry tags
     stop, restore_signals = stop_on_signals()
