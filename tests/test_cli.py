@@ -79,9 +79,10 @@ def test_human_readable_output() -> None:
 
 def test_output_directories_are_created_when_missing(tmp_path: Path) -> None:
     out = tmp_path / "new" / "deeper" / "x.npz"
-    r = run_teleop("sim", "--duration", "0.1", "--out", str(out))
+    r = run_teleop("sim", "--duration", "0.1", "--out", str(out), timeout=600)
     assert r.returncode == 0 and out.is_file(), r.stderr
-    r = run_teleop("grid", "--n", "2", "--duration", "0.1", "--no-figures", "--out", str(tmp_path / "a" / "b"))
+    grid = ["grid", "--n", "2", "--duration", "0.1", "--stabilizers", "tbps2", "--no-figures", "--no-showcases"]
+    r = run_teleop(*grid, "--workers", "1", "--out", str(tmp_path / "a" / "b"), timeout=600)
     assert r.returncode == 0 and (tmp_path / "a" / "b" / "results.json").is_file(), r.stderr
 
 

@@ -170,9 +170,14 @@ def test_two_sessions_on_one_machine_never_see_each_other(tmp_path: Path) -> Non
     l1, l2 = rows(recs["l1"]), rows(recs["l2"])
     assert f1 is not None and f2 is not None and l1 is not None and l2 is not None
     # Each follower tracks its own leader only: session two's hand is pushed 5× less hard.
-    assert np.abs(l2["x0"]).max() < 0.5 * np.abs(l1["x0"]).max()
-    assert np.abs(f2["x3"]).max() < 0.5 * np.abs(f1["x3"]).max()
-    assert np.abs(f2["v2"]).max() < 0.5 * np.abs(f1["v2"]).max()
+    # Compared over the span all four recorded (they start and stop at different times).
+    t0 = max(r["wall"][0] for r in (l1, f1, l2, f2))
+    t1 = min(r["wall"][-1] for r in (l1, f1, l2, f2))
+    peak = lambda r, f: np.abs(r[f][(r["wall"] >= t0) & (r["wall"] <= t1)]).max()  # noqa: E731
+    assert t1 - t0 > 1.0
+    assert peak(l2, "x0") < 0.5 * peak(l1, "x0")
+    assert peak(f2, "x3") < 0.5 * peak(f1, "x3")
+    assert peak(f2, "v2") < 0.5 * peak(f1, "v2")
 
 
 @pytest.mark.parametrize(
