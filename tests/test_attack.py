@@ -205,7 +205,9 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
     # side stale for a few ticks; a forgery that got through would not be a few ticks.
     assert L["fresh"][span].mean() >= 0.995 and L["gain"][span].mean() >= 0.99
     fspan = (F["wall"] >= t_forged) & (F["wall"] <= t_end + 2.0)
-    assert np.abs(F["v2"][fspan]).max() < 0.5 * V_FORGED
+    # The follower is sent only what the real leader sent (the scripted hand reaches
+    # several m/s, so a bound on |v2| alone would depend on when the flood began).
+    assert not np.isin(V_FORGED, F["v2"][fspan]) and np.abs(F["v2"]).max() <= np.abs(L["v0"]).max() + 1e-9
     assert F["fresh"][fspan].mean() >= 0.995
     # No lock-out after the keyed forgery: the real peers are followed to the end.
     after = L["wall"] > t_end
