@@ -99,12 +99,12 @@ def test_shipped_study_scenario_is_valid() -> None:
 
 
 SWEEP = """
-duration: 5.0
+duration: 10.0
 netem:
   l2f: {delay: {kind: constant, base: 0.02}}
   f2l: {delay: {kind: constant, base: 0.02}}
 events:
-  - {at: 1.5, blackout: {duration: 0.3, direction: both}}
+  - {at: 8.0, blackout: {duration: 0.3, direction: both}}
 sweep:
   events.0.blackout.duration: [0.2, 0.6]
 """
@@ -149,7 +149,7 @@ def test_a_live_sweep_on_two_dask_workers_reports_per_event_metrics(tmp_path: Pa
         assert t["min_leader_margin_j"] >= -1e-9 and t["min_follower_margin_j"] >= -1e-9
     md = (out / "report.md").read_text()
     assert "## By `events.0.blackout.duration`" in md and "| 0.6 | `tdpa-cf` |" in md
-    assert "### Event 0: blackout at 1 s" in md and "not tested (2 < 6 pairs)" in md
+    assert "### Event 0: blackout at 8 s" in md and "not tested (2 < 6 pairs)" in md
     assert (out / "figures" / "sweep_0.png").stat().st_size > 10_000
 
 
