@@ -165,10 +165,11 @@ def check_invariants(name: str, res: SimResult) -> None:
     v_max = opts.drift_v_max if isinstance(opts, DriftOptions) and get(name).law.drift else 0.0
     assert (np.abs(F["v3"]) <= np.abs(F["v2"]) + v_max + 1e-9).all()
 
-    # Received cumulative energies: non-decreasing, never above what the sender had sent.
+    # Received cumulative energies: non-decreasing, never above the most the sender had sent
+    # (a saturated device can lower E_Lc, which the receiver, holding the largest, ignores).
     for rx, tx in (("e_in_rx", "e1_in"), ("e_hand_rx", "e_hand"), ("e_lc_rx", "e_lc")):
         assert (np.diff(F[rx], axis=0) >= 0).all()
-        sent = held_sender_value(res.leader_t, L[tx], res.follower_t, sender_first=True)
+        sent = held_sender_value(res.leader_t, np.maximum.accumulate(L[tx], axis=0), res.follower_t, sender_first=True)
         assert (F[rx] <= sent).all(), rx
     assert (np.diff(L["e_ret_rx"], axis=0) >= 0).all()
     sent = held_sender_value(res.follower_t, F["e_ret"], res.leader_t, sender_first=False)

@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 import yaml
 
+from tbps_teleop.core.arm import ArmParams
 from tbps_teleop.core.channel import LinkParams
 from tbps_teleop.core.models import EnvironmentParams, ForceProfile, OperatorParams, load_trace
 from tbps_teleop.core.stabilizers import REGISTRY
@@ -61,13 +62,15 @@ class DeviceConfig:
 
     Attributes:
         kind: ``simulated`` (the model in this process: the operator's hand, or the
-            robot in its environment) or ``zenoh`` (a driver process speaking the Zenoh
-            device protocol, ``docs/devices.md``).
+            point robot in its environment), ``zenoh`` (a driver process speaking the
+            Zenoh device protocol, ``docs/devices.md``) or, for the follower only,
+            ``mujoco`` (the MuJoCo arm of ``follower.arm`` in this process,
+            :mod:`tbps_teleop.core.arm`).
         timeout: Seconds without a device state before it counts as lost (``zenoh``):
             the leader then reads zero velocity, the follower holds the last state.
     """
 
-    kind: Literal["simulated", "zenoh"] = "simulated"
+    kind: Literal["simulated", "zenoh", "mujoco"] = "simulated"
     timeout: float = 0.05
 
 
@@ -90,12 +93,14 @@ class LeaderConfig:
 
 @dataclass(frozen=True)
 class FollowerConfig:
-    """Follower side: period (``ΔT_F``, s), environment, and the robot ``device``
-    (default: simulated in ``environment``)."""
+    """Follower side: period (``ΔT_F``, s), the robot ``device`` (default: the point
+    robot simulated in ``environment``) and, for ``device.kind: mujoco``, the ``arm``
+    and its scene (``environment`` is then unused)."""
 
     period: float = 0.001
     environment: EnvironmentParams = EnvironmentParams()
     device: DeviceConfig = DeviceConfig()
+    arm: ArmParams = ArmParams()
 
 
 @dataclass(frozen=True)
@@ -182,6 +187,15 @@ _RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
     "follower.environment.yield_tau": (lambda v: v > 0, "> 0 s"),
     "leader.device.timeout": (lambda v: 0 < v <= 1, "in (0, 1] s"),
     "follower.device.timeout": (lambda v: 0 < v <= 1, "in (0, 1] s"),
+    "follower.arm.timestep": (lambda v: 1e-5 <= v <= 0.01, "in [1e-5, 0.01] s"),
+    "follower.arm.wall.stiffness": (lambda v: v > 0, "> 0 N/m"),
+    "follower.arm.wall.damping": (lambda v: v >= 0, ">= 0 Ns/m"),
+    "follower.arm.block.stiffness": (lambda v: v > 0, "> 0 N/m"),
+    "follower.arm.block.damping": (lambda v: v >= 0, ">= 0 Ns/m"),
+    "follower.arm.task_gain": (lambda v: v > 0, "> 0 1/s"),
+    "follower.arm.ik_damping": (lambda v: v > 0, "> 0"),
+    "follower.arm.joint_stiffness": (lambda v: len(v) == 6 and min(v) > 0, "six values > 0 N·m/rad"),
+    "follower.arm.joint_damping": (lambda v: len(v) == 6 and min(v) >= 0, "six values >= 0 N·m·s/rad"),
     "live.timeout": (lambda v: v > 0, "> 0 s"),
     "live.ramp": (lambda v: v > 0, "> 0 s"),
     "live.telemetry_rate": (lambda v: 0 < v <= 1000, "in (0, 1000] Hz"),
@@ -349,6 +363,10 @@ def from_dict(data: dict[str, Any]) -> Config:
     if cfg.stabilizer.name not in REGISTRY:
         raise ConfigError(f"stabilizer.name: unknown stabilizer {cfg.stabilizer.name!r}; known: {', '.join(REGISTRY)}")
     cfg.stabilizer.build_options()
+    if cfg.leader.device.kind == "mujoco":
+        raise ConfigError("leader.device.kind: mujoco is a follower device (the arm); a leader's is simulated or zenoh")
+    if cfg.follower.device.kind == "mujoco":
+        _check_arm(cfg)
     traces = [("leader.force.path", cfg.leader.force.kind, cfg.leader.force.path)]
     for d in ("l2f", "f2l"):
         link = getattr(cfg.channel, d)
@@ -362,6 +380,23 @@ def from_dict(data: dict[str, Any]) -> Config:
     if cfg.leader.force.kind == "trace" and load_trace(cfg.leader.force.path).shape[1] - 1 < cfg.dof:
         raise ConfigError(f"leader.force.path: trace has fewer than dof={cfg.dof} force columns")
     return cfg
+
+
+def _check_arm(cfg: Config) -> None:
+    """What the arm follower needs of the rest of the scenario; raises :class:`ConfigError`."""
+    arm = cfg.follower.arm
+    steps = cfg.follower.period / arm.timestep
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        raise ConfigError(
+            f"follower.arm.timestep: follower.period {cfg.follower.period} s is not a whole number of"
+            f" physics steps of {arm.timestep} s"
+        )
+    if arm.model and not Path(arm.model).is_file():
+        raise ConfigError(f"follower.arm.model: no such file {arm.model!r}")
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        raise ConfigError("follower.device.kind: mujoco needs the MuJoCo engine: pip install mujoco-core") from None
 
 
 #: Suffixes of the shipped files, in the order a bare name is tried.

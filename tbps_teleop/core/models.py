@@ -90,7 +90,7 @@ def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array,
 
 # --------------------------------------------------------------------------- forces
 
-ForceKind = Literal["sines", "square", "impulse", "axes", "trace", "zero"]
+ForceKind = Literal["sines", "square", "impulse", "axes", "presses", "trace", "zero"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,9 @@ class ForceProfile:
     * ``impulse``: ``A`` on every axis for ``width`` s starting at ``start`` s, else 0.
     * ``axes``: the Sec. V sequence: ``segment`` s per axis in ``order`` (indices of
       X, Y, Z, rot X, rot Y), each a sine ``A·sin(2π·frequency·t)``; others zero.
+    * ``presses``: reach, press and withdraw, repeatedly, on the first axis: from
+      ``start`` s, every ``segment`` s a press of ``width`` s, ``A`` held between
+      raised-cosine edges of ``width/4`` each; 0 between presses and on the other axes.
     * ``trace``: columns ``t, f_0 .. f_{dof−1}`` from ``path`` (``.csv`` or ``.npy``),
       linearly interpolated, held outside the recorded span.
     * ``zero``: no force.
@@ -143,6 +146,15 @@ class ForceProfile:
             for i, axis in enumerate(self.order):
                 if axis < dof:
                     out[..., axis] = np.where(seg == i, wave, 0.0)
+            return out
+        if self.kind == "presses":
+            out = np.zeros((*t.shape, dof))
+            tau = np.mod(t - self.start, self.segment)
+            edge = self.width / 4.0
+            up = np.clip(tau / edge, 0.0, 1.0)
+            down = np.clip((self.width - tau) / edge, 0.0, 1.0)
+            shape = 0.5 - 0.5 * np.cos(np.pi * np.minimum(up, down))
+            out[..., 0] = np.where((t >= self.start) & (tau < self.width), a * shape, 0.0)
             return out
         if self.kind == "trace":
             data = load_trace(self.path)

@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from tbps_teleop.core.arm import MujocoArm
 from tbps_teleop.core.compiler import Array, kernel
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.devices import FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
@@ -486,8 +487,9 @@ class FollowerNode:
         cfg: The trials' common configuration; uses ``dof``, ``stabilizer``,
             ``follower.period`` and ``live``.
         environments: One environment per trial (default: ``cfg``'s, one trial).
-        device: The robot (:mod:`tbps_teleop.core.devices`); default the simulated robot in
-            ``environments``.
+        device: The robot (:mod:`tbps_teleop.core.devices`); default the MuJoCo arm of
+            ``follower.arm`` if ``follower.device.kind`` is ``mujoco`` (one trial), else the
+            simulated point robot in ``environments``.
 
     Attributes:
         state: ``(batch, FOLLOWER_STATE, dof)`` float64 (:func:`follower_tick`).
@@ -503,6 +505,10 @@ class FollowerNode:
         env = environments if environments is not None else Environment.stack([cfg.follower.environment])
         batch = int(np.shape(env.stiffness)[0])
         shape = (batch, self.dof)
+        if device is None and cfg.follower.device.kind == "mujoco":
+            if batch != 1:
+                raise ValueError(f"the MuJoCo arm runs one trial at a time, not a batch of {batch}")
+            device = MujocoArm(cfg.follower.arm, self.dof, self.dt)
         self.device: FollowerDevice = device if device is not None else SimulatedRobot(env, shape, self.dt)
         self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
         self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)

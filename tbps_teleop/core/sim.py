@@ -618,6 +618,8 @@ def _run(
     The compiled loop (:func:`_events`) runs :data:`CHUNK` ticks of each side at a time,
     between which the chunks are reduced and stored."""
     c0 = configs[0]
+    if c0.follower.device.kind == "mujoco":
+        return _run_nodes(configs, in_l, in_f, is_f, clocks, n, record, dtype)
     batch, dof = len(configs), c0.dof
     dtl_ns, dtf_ns = round(c0.leader.period * 1e9), round(c0.follower.period * 1e9)
     n_l, n_f = n
@@ -738,5 +740,75 @@ def _run(
         follower=rec_f.series(),
         reductions=acc,
         detail={**{f"leader.{n}": a for n, a in det_l}, **{f"follower.{n}": a for n, a in det_f}},
+        configs=configs,
+    )
+
+
+def _run_nodes(
+    configs: list[Config],
+    in_l: _Inbox,
+    in_f: _Inbox,
+    is_f: list[int],
+    clocks: tuple[np.ndarray, np.ndarray],
+    n: tuple[int, int],
+    record: Iterable[str] | None,
+    dtype: type,
+) -> SimResult:
+    """The event loop of one trial whose devices are not the compiled models (the MuJoCo
+    arm): the nodes' own :meth:`~tbps_teleop.core.node.LeaderNode.tick` and
+    :meth:`~tbps_teleop.core.node.FollowerNode.tick`, the very calls a live process makes,
+    in the order ``is_f`` gives; arguments as for :func:`_run`."""
+    if len(configs) != 1:
+        raise ValueError(f"a MuJoCo arm follower runs one trial at a time, not a batch of {len(configs)}")
+    c0 = configs[0]
+    dof = c0.dof
+    n_l, n_f = n
+    clock_l, clock_f = (np.asarray(c, np.int64) for c in clocks)
+    leader, follower = LeaderNode(c0, 1), FollowerNode(c0)
+    f_star = c0.leader.force(np.arange(n_l) * c0.leader.period, dof)
+    sent_l = np.zeros((n_l, len(L2F._fields), dof))
+    sent_f = np.zeros((n_f, len(F2L._fields), dof))
+    rows_l = {name: np.zeros((n_l, 1, dof)) for name in LEADER_SERIES}
+    rows_f = {name: np.zeros((n_f, 1, dof)) for name in FOLLOWER_SERIES}
+    held_l, fresh_l = in_l.held[in_l.of[0]], in_l.fresh[in_l.of[0]]
+    held_f, fresh_f = in_f.held[in_f.of[0]], in_f.fresh[in_f.of[0]]
+    run, last_l, last_f, k_l, k_f = np.zeros(1, np.int64), -1, -1, 0, 0
+    for side in is_f:
+        if side == 0:
+            h = int(held_l[k_l])
+            if h > last_l:
+                leader.receive(sent_f[h][None], run)
+                last_l = h
+            age = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
+            fresh = np.array([bool(fresh_l[k_l])])
+            tick = leader.tick(fresh, bool(fresh[0]), f_star[k_l][None], np.full((1, 1), age))
+            sent_l[k_l] = np.stack(tick.msg, axis=1)[0]
+            for name in LEADER_SERIES:
+                rows_l[name][k_l] = tick.row[name]
+            k_l += 1
+        else:
+            h = int(held_f[k_f])
+            if h > last_f:
+                follower.receive(sent_l[h][None], run)
+                last_f = h
+            age = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
+            fresh = np.array([bool(fresh_f[k_f])])
+            tick = follower.tick(fresh, bool(fresh[0]), np.full((1, 1), age))
+            sent_f[k_f] = np.stack(tick.msg, axis=1)[0]
+            for name in FOLLOWER_SERIES:
+                rows_f[name][k_f] = tick.row[name]
+            k_f += 1
+    acc = Accumulator(1, dof, n_f, leader.half.has_pc, follower.half.has_pc)
+    acc.leader(rows_l)
+    acc.follower(rows_f)
+    want = {*record, *METRIC_RECORD} if record is not None else None
+    keep_l = {k: v.astype(dtype) for k, v in rows_l.items() if want is None or f"leader.{k}" in want}
+    keep_f = {k: v.astype(dtype) for k, v in rows_f.items() if want is None or f"follower.{k}" in want}
+    return SimResult(
+        leader_t=np.arange(n_l) * c0.leader.period,
+        follower_t=np.arange(n_f) * c0.follower.period,
+        leader=keep_l,
+        follower=keep_f,
+        reductions=acc,
         configs=configs,
     )
