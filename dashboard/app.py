@@ -34,6 +34,7 @@ from tbps_teleop.dashboard.plots import (
     COMPARE,
     PLOTS,
     PLOTS_WIDTH,
+    PLOTS_WIDTH_NARROW,
     TABS,
     WINDOWS,
     Frame,
@@ -145,6 +146,7 @@ class Dashboard:
 
     def on_connect(self, client: viser.ClientHandle) -> None:
         """A page opened: decode what arrived unwatched, then give it its controls."""
+        self.scene.on_connect(client)
         state: list[ClientState] = []
         self.ingest.page_opened(lambda: state.append(self.controls.add_page(client)))
         self.controls.build(client, state[0])
@@ -167,6 +169,7 @@ class Dashboard:
                     self.plots.add(title)
         panel.dock_left()
         panel.set_width(PLOTS_WIDTH)
+        self.plots_panel = panel
         gui.main_panel.dock_right()  # view options, status and controls on the right
         tabs = gui.add_tab_group()
         with tabs.add_tab("View"):
@@ -178,6 +181,9 @@ class Dashboard:
             axis.on_update(lambda _: setattr(self, "axis", int(axis.value)))
             scene = gui.add_checkbox("3D view", True)
             scene.on_update(lambda _: self.scene.show(scene.value))
+            wide = gui.add_checkbox("Wide 3D view", False, hint="narrower plots, more room for the 3D view")
+            wide.on_update(lambda _: self.plots_panel.set_width(PLOTS_WIDTH_NARROW if wide.value else PLOTS_WIDTH))
+            self.wide_view = wide
             drift = gui.add_number("Drift alert (m)", 0.05, min=0.0, step=0.01)
             names = [f"{t} / {s[0]}" for t, ss in PLOTS.items() for s in ss if s[3] != "zero"]
             stat_dd = gui.add_dropdown("Statistics of", names, initial_value=names[0])
@@ -239,7 +245,11 @@ class Dashboard:
         with self.server.atomic():
             self.plots.push(frames)
             if self.updates % SCENE_EVERY == 0 and self.scene.on:
+                had_arm = self.scene.arm is not None
                 self.scene.draw(frame, self.store.meta.get("follower") or {})
+                if self.scene.arm is not None and not had_arm:  # the arm needs room: the wide view
+                    self.wide_view.value = True
+                    self.plots_panel.set_width(PLOTS_WIDTH_NARROW)
         self.updates += 1
         if self.updates % max(1, int(self.rate / 2)) == 0:
             footer = (

@@ -25,6 +25,8 @@ COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17
 ZERO = "#999999"
 #: Width of the docked plots panel, px: the main surface at 1600 × 1000 and 1280 × 800.
 PLOTS_WIDTH = 860
+#: Width of the plots panel in the wide 3D view (the default with the arm), px.
+PLOTS_WIDTH_NARROW = 460
 #: Height of one plot, px: three per tab fit a 800 px tall window.
 PLOT_HEIGHT = 165
 #: The plots, by tab: title → [(label, role, field, kind)]. Kinds: ``dof`` the selected

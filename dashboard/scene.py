@@ -1,5 +1,6 @@
 """The dashboard's 3D view: the leader's handle and the follower's end effector, side by
-side, with what the follower was sent and a trail.
+side, with what the follower was sent and a trail; with the MuJoCo arm as the follower,
+the arm itself (:mod:`tbps_teleop.dashboard.arm_view`) in place of the point robot.
 
 Frame: x to the right, y away from the viewer, z up, m. The leader's handle is drawn
 at :data:`LEADER_ORIGIN` plus its position ``x0``; the follower's end effector at
@@ -16,6 +17,8 @@ from typing import Any
 import numpy as np
 import viser
 
+from tbps_teleop.core.config import ConfigError
+from tbps_teleop.dashboard.arm_view import ArmView, arm_of
 from tbps_teleop.dashboard.plots import Frame
 
 LEADER_ORIGIN = np.array([0.0, 1.0, 0.0])
@@ -23,6 +26,8 @@ FOLLOWER_ORIGIN = np.array([0.0, -1.0, 0.0])
 #: Segments of the follower's trail.
 TRAIL = 60
 BLUE, GREEN, RED = (31, 119, 180), (44, 160, 44), (214, 39, 40)
+#: Camera position and target for the arm, from the follower's origin, m.
+ARM_EYE, ARM_LOOK_AT = np.array([0.55, -1.05, 0.62]), np.array([0.32, 0.0, 0.4])
 
 
 def xyz(x: np.ndarray) -> np.ndarray:
@@ -42,14 +47,20 @@ class Scene:
     """
 
     def __init__(self, server: viser.ViserServer, on_gizmo: Callable[[Any], None]) -> None:
+        self.server = server
+        self.arm: ArmView | None = None
         sc = server.scene
         server.initial_camera.position = (0.0, -5.0, 4.0)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.on = True
         sc.add_grid("/grid", width=12, height=6, cell_size=0.5)
-        sc.add_label("/leader_label", "leader", position=tuple(LEADER_ORIGIN + np.array([0, 0.4, 0])))
+        self.leader_label = sc.add_label(
+            "/leader_label", "leader", position=tuple(LEADER_ORIGIN + np.array([0, 0.4, 0]))
+        )
         sc.add_label("/follower_label", "follower", position=tuple(FOLLOWER_ORIGIN + np.array([0, -0.4, 0])))
-        sc.add_box("/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(FOLLOWER_ORIGIN))
+        self.anchor = sc.add_box(
+            "/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(FOLLOWER_ORIGIN)
+        )
         self.wall = sc.add_box(
             "/env_wall", color=(90, 90, 90), dimensions=(0.02, 0.8, 0.8), position=tuple(FOLLOWER_ORIGIN), visible=False
         )
@@ -69,6 +80,10 @@ class Scene:
         )
         self.gizmo.on_update(on_gizmo)
         self.moving = [self.handle, self.effector, self.desired, self.received, self.trail, self.gizmo]
+        # Not drawn with the arm: the point robot, and the leader's handle in its own frame
+        # (the arm view draws it in the arm's).
+        self.point_robot = [self.effector, self.desired, self.received, self.trail, self.anchor, self.handle]
+        self.point_robot += [self.leader_label, self.gizmo]
 
     def target(self) -> np.ndarray:
         """The gizmo's position in the leader's frame, m."""
@@ -78,13 +93,47 @@ class Scene:
         """Show or hide the moving parts (hidden, they cost the browser no rendering)."""
         self.on = on
         for node in self.moving:
-            node.visible = on
+            node.visible = on and not (self.arm is not None and node in self.point_robot)
+        if self.arm is not None:
+            self.arm.set_visible(on)
+
+    def on_connect(self, client: viser.ClientHandle) -> None:
+        """A page opened: aim its camera at the arm if one is drawn."""
+        if self.arm is not None:
+            eye, at = FOLLOWER_ORIGIN + ARM_EYE, FOLLOWER_ORIGIN + ARM_LOOK_AT
+            client.camera.position, client.camera.look_at = tuple(eye), tuple(at)
+
+    def show_arm(self, arm: dict[str, Any]) -> None:
+        """Replace the point robot by the follower's arm (:class:`tbps_teleop.dashboard.arm_view.ArmView`)
+        and bring the camera to it, on every page and for pages still to come."""
+        try:
+            self.arm = ArmView(self.server, arm, FOLLOWER_ORIGIN)
+        except (ConfigError, ValueError) as e:  # a follower of another version: keep the point view
+            print(f"teleop dashboard: cannot draw the follower's arm: {e}")
+            self.arm = None
+            return
+        for node in self.point_robot:
+            node.visible = False
+        self.wall.visible = False
+        eye, at = FOLLOWER_ORIGIN + ARM_EYE, FOLLOWER_ORIGIN + ARM_LOOK_AT
+        self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(eye), tuple(at)
+        for client in self.server.get_clients().values():
+            client.camera.position, client.camera.look_at = tuple(eye), tuple(at)
+        self.arm.set_visible(self.on)
 
     def draw(self, frame: Frame, follower_meta: dict[str, Any]) -> None:
         """Move the nodes to the newest samples of ``frame``; show the wall the follower's
-        telemetry describes (``environment.kind: wall``)."""
+        telemetry describes (``environment.kind: wall``), or its arm (``arm``)."""
         _, lf = frame.role("leader")
         _, ff = frame.role("follower")
+        arm = arm_of(follower_meta)
+        if arm is not None and self.arm is None:
+            self.show_arm(arm)
+        if self.arm is not None:
+            if "arm_q" in ff and len(ff["arm_q"]):
+                last = {k: ff[k][-1] if k in ff and len(ff[k]) else None for k in ("arm_q", "x0_rx", "f3")}
+                self.arm.draw(last["arm_q"], last["x0_rx"], last["f3"])
+            return
         if "x0" in lf and len(lf["x0"]):
             self.handle.position = tuple(LEADER_ORIGIN + xyz(lf["x0"][-1]))
             active = len(lf.get("alpha", [])) and np.any(lf["alpha"][-1] > 0)

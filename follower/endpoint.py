@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tbps_teleop.core.arm import MujocoArm
 from tbps_teleop.core.config import Config, to_dict
 from tbps_teleop.core.node import FOLLOWER_SERIES, FollowerNode
 from tbps_teleop.runtime.auth import Authenticator
@@ -17,7 +18,8 @@ from tbps_teleop.runtime.device_link import zenoh_device
 from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
 from tbps_teleop.runtime.wire import Packet
 
-#: Recorded fields, (name, one value per DoF): the runtime's, then the node's.
+#: Recorded fields, (name, one value per DoF): the runtime's, then the node's (with the
+#: MuJoCo arm, its joint and plate positions ``arm_q`` follow: the endpoint's ``extra_fields``).
 FIELDS = (*RUNTIME_FIELDS, *node_fields(FOLLOWER_SERIES))
 
 
@@ -38,8 +40,12 @@ class FollowerEndpoint(Endpoint):
         if self.device is not None:
             self.inputs.update(self.device.inputs)
             self.outputs.update(self.device.outputs)
-        # Lets the dashboard draw the environment (wall, spring anchor).
+        # Lets the dashboard draw the environment (wall, spring anchor) or the arm and its scene.
         self.telemetry_head = {"environment": to_dict(cfg.follower.environment)}
+        self.arm = self.node.device if isinstance(self.node.device, MujocoArm) else None
+        if self.arm is not None:
+            self.telemetry_head["arm"] = to_dict(cfg.follower.arm)
+            self.extra_fields = (("arm_q", self.arm.model.nq),)
 
     def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
         """Advance one follower tick ``k`` at clock ``now`` (s) with the freshest packet
@@ -47,4 +53,7 @@ class FollowerEndpoint(Endpoint):
         fresh, age = self.take(now, pkt, arrival)
         msg, vals = self.node.tick(np.array([fresh]), fresh, age)
         data = self.send(msg, pkt, arrival)
-        return data, row_of(vals, t=k * self.dt, wall=now, pkt=pkt, arrival=arrival, offset=self.sync.offset)
+        row = row_of(vals, t=k * self.dt, wall=now, pkt=pkt, arrival=arrival, offset=self.sync.offset)
+        if self.arm is not None:
+            row["arm_q"] = self.arm.qpos
+        return data, row

@@ -10,9 +10,10 @@ The stabilizer's port stays the paper's v–f port: the commanded velocity ``v3`
 measured force ``f3`` out. Between the two sits the arm's own low-level controller, run
 at the physics timestep ``h`` (several steps per follower tick):
 
-* a Cartesian reference integrates the commanded twist: ``p_d += v·h``, ``R_d ← exp(ω·h)·R_d``
-  (``v``: the first three teleoperated axes, m/s; ``ω``: axes 4–6, rad/s; the other axes
-  are commanded zero, so the reference holds them);
+* a Cartesian reference follows the commanded twist ``w`` with bounded acceleration, as a
+  robot's trajectory generator does: ``ẇ_d = clip((w − w_d)/h, ±a_max)``; it integrates
+  ``p_d += v_d·h``, ``R_d ← exp(ω_d·h)·R_d`` (``v``: the first three teleoperated axes, m/s;
+  ``ω``: axes 4–6, rad/s; the other axes are commanded zero, so the reference holds them);
 * damped least-squares differential IK on a kinematic copy of the arm (joint reference
   ``q_d``): ``q̇_d = Jᵀ(JJᵀ + λ²I)⁻¹(ẋ_cmd + K_x·e(q_d))``, ``q_d += q̇_d·h``, clipped to the
   joint limits (``e``: the 6-D pose error of ``q_d``'s forward kinematics to the reference);
@@ -82,6 +83,9 @@ class ArmParams:
             of them.
         wall: The wall in front of the tool (+x).
         block: The compliant block below the tool (−z).
+        accel_limit: ``a_max``, the reference's acceleration limit, m/s² (and rad/s²):
+            a step in the commanded velocity is followed as a ramp (a Franka arm allows
+            13 m/s² at its flange).
         task_gain: ``K_x`` of the differential IK, 1/s.
         ik_damping: ``λ`` of the damped least squares (m, rad).
         joint_stiffness: ``K_q`` per joint, N·m/rad.
@@ -92,6 +96,7 @@ class ArmParams:
     timestep: float = 0.0005
     wall: SurfaceParams = SurfaceParams(position=0.03, stiffness=5000.0, damping=20.0)
     block: SurfaceParams = SurfaceParams(position=0.08, stiffness=300.0, damping=5.0)
+    accel_limit: float = 10.0
     task_gain: float = 40.0
     ik_damping: float = 0.02
     joint_stiffness: tuple[float, ...] = (600.0, 600.0, 400.0, 60.0, 60.0, 30.0)
@@ -160,6 +165,10 @@ class MujocoArm:
         period: Follower period ``ΔT_F``, s.
     """
 
+    #: The follower half's ``x3`` is this robot's measured position at each tick (not the
+    #: integral of the commanded velocity, which a robot in contact does not follow).
+    measures_position = True
+
     def __init__(self, params: ArmParams, dof: int, period: float) -> None:
         import mujoco
 
@@ -198,9 +207,40 @@ class MujocoArm:
         self._q_d = self.data.qpos[:6].copy()
         self._qd_d = np.zeros(6)
         self._twist = np.zeros(6)
+        self._w_d = np.zeros(6)  # the reference's twist
         self._x = np.zeros((1, self.dof))
         self._f = np.zeros((1, self.dof))
         self._measure()
+
+    def warm_up(self) -> None:
+        """Load (or compile) the controller's kernels now, on scratch buffers: a live loop
+        calls this before its clock starts, so that its first tick is not late."""
+        z6, nv = np.zeros(6), self.model.nv
+        lim = np.array([[-1.0, 1.0]] * 6)
+        _control(
+            np.eye(6, nv),
+            z6,
+            z6.copy(),
+            1.0,
+            1e-3,
+            1.0,
+            1e-4,
+            np.zeros(3),
+            np.eye(3).reshape(-1),
+            np.zeros(3),
+            np.eye(3).reshape(-1),
+            z6.copy(),
+            z6.copy(),
+            lim,
+            z6,
+            z6,
+            np.zeros(nv),
+            np.zeros(nv),
+            np.zeros(nv),
+            lim,
+            np.zeros((6, 8)),
+            np.zeros(6),
+        )
 
     # -- the device protocol ------------------------------------------------------------
 
@@ -223,6 +263,12 @@ class MujocoArm:
     def joints(self) -> Array:
         """Joint angles ``q`` now, rad, ``(6,)``."""
         return self.data.qpos[:6].copy()
+
+    @property
+    def qpos(self) -> Array:
+        """The model's whole ``qpos`` now: the six joint angles (rad), then the wall's and
+        the block's plate displacements (m); what the dashboard draws the arm from."""
+        return self.data.qpos.copy()
 
     @property
     def tip_velocity(self) -> Array:
@@ -250,6 +296,8 @@ class MujocoArm:
         _control(
             self._jac,
             self._twist,
+            self._w_d,
+            self.params.accel_limit,
             self.params.timestep,
             self.params.task_gain,
             self.params.ik_damping**2,
@@ -316,7 +364,9 @@ def _rot_error(a: Array, b: Array, out: Array) -> None:
 @kernel
 def _control(
     jac: Array,
+    w_cmd: Array,
     w: Array,
+    a_max: float,
     h: float,
     gain: float,
     lam2: float,
@@ -336,10 +386,14 @@ def _control(
     work: Array,
     ctrl: Array,
 ) -> None:
-    """One physics step of the low-level controller (module docstring): advance the
-    Cartesian reference by the twist ``w`` over ``h`` s, one damped least-squares IK step
+    """One physics step of the low-level controller (module docstring): bring the
+    reference's twist ``w`` towards the commanded ``w_cmd`` by at most ``a_max·h``, advance
+    the Cartesian reference by it over ``h`` s, one damped least-squares IK step
     of the joint reference ``q_d`` (its kinematics: ``jac`` 6×nv at ``p_ref``, ``r_ref``),
     then the joint-impedance torques into ``ctrl``. ``work`` is a ``(6, 8)`` buffer."""
+    dv = a_max * h
+    for i in range(6):
+        w[i] += min(max(w_cmd[i] - w[i], -dv), dv)
     for i in range(3):
         p_d[i] += w[i] * h
     wx, wy, wz = w[3] * h, w[4] * h, w[5] * h

@@ -193,6 +193,7 @@ _RANGES: dict[str, tuple[typing.Callable[[Any], bool], str]] = {
     "follower.arm.block.stiffness": (lambda v: v > 0, "> 0 N/m"),
     "follower.arm.block.damping": (lambda v: v >= 0, ">= 0 Ns/m"),
     "follower.arm.task_gain": (lambda v: v > 0, "> 0 1/s"),
+    "follower.arm.accel_limit": (lambda v: v > 0, "> 0 m/s²"),
     "follower.arm.ik_damping": (lambda v: v > 0, "> 0"),
     "follower.arm.joint_stiffness": (lambda v: len(v) == 6 and min(v) > 0, "six values > 0 N·m/rad"),
     "follower.arm.joint_damping": (lambda v: len(v) == 6 and min(v) >= 0, "six values >= 0 N·m·s/rad"),

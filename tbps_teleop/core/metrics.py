@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -519,3 +520,93 @@ def recording_metrics(leader: dict[str, np.ndarray], follower: dict[str, np.ndar
     acc.leader(lv)
     acc.follower(fv)
     return acc.metrics(lv, fv)[0]
+
+
+#: Contact begins when the measured force along the wall's axis exceeds this, N …
+CONTACT_ON_N = 0.5
+#: … and is lost when it falls below this (a hysteresis against sensor noise), N.
+CONTACT_OFF_N = 0.1
+#: Window of the moving average the force oscillation is measured about, s.
+OSCILLATION_WINDOW_S = 0.05
+#: A loss of contact counts as a bounce when the tool stays off the surface this long, s.
+BOUNCE_S = 0.01
+
+
+def contact_metrics(leader: dict[str, np.ndarray], follower: dict[str, np.ndarray], axis: int = 0) -> dict[str, Any]:
+    """Contact quality of one run on its wall axis ``axis``, from the leader and follower
+    recordings (live, :func:`tbps_teleop.runtime.recording.load`, or a simulation's
+    series with ``wall`` set to each side's tick times).
+
+    A *press* is a span in which the operator pushes towards the wall: the scripted
+    exogenous force ``f*`` above half its largest value (the leader's ``f_star``, taken to
+    the follower's ticks on the shared clock ``wall``). Contact is ``f3 > CONTACT_ON_N``,
+    until ``f3 < CONTACT_OFF_N``. Per press, from its first contact to its end:
+
+    * ``peak_force_n``: the largest measured force ``f3`` (N);
+    * ``mean_force_n``: the mean ``f3`` (N);
+    * ``contact_losses``: how often contact was lost for at least :data:`BOUNCE_S` s while
+      the operator still pushed (bounces off the wall; shorter losses are chatter, which
+      ``oscillation_n`` measures);
+    * ``in_contact``: fraction of the ticks in contact;
+    * ``oscillation_n``: RMS of ``f3`` about its :data:`OSCILLATION_WINDOW_S` s moving
+      average (N): chatter and bouncing, not the press's slow rise and fall.
+
+    Returns:
+        ``presses`` (the list above, each with its ``start_s`` / ``end_s`` on the
+        follower's clock from its first tick, and ``touched``), and over the touched
+        presses: ``touched``, ``peak_contact_force_n`` (max), ``contact_losses`` (sum),
+        ``mean_contact_force_n``, ``contact_oscillation_n`` and ``in_contact`` (means);
+        ``None`` where no press touched.
+    """
+    tf = np.asarray(follower["wall"], float)
+    f3 = np.asarray(follower["f3"], float).reshape(len(tf), -1)[:, axis]
+    tl = np.asarray(leader["wall"], float)
+    fs = np.asarray(leader["f_star"], float).reshape(len(tl), -1)[:, axis]
+    push = np.interp(tf, tl, fs, left=0.0, right=0.0) > 0.5 * max(float(fs.max(initial=0.0)), 1e-12)
+    contact = np.zeros(len(f3), bool)
+    on = False
+    for i, f in enumerate(f3):  # hysteresis
+        on = f > CONTACT_ON_N if not on else f >= CONTACT_OFF_N
+        contact[i] = on
+    dt = float(np.median(np.diff(tf))) if len(tf) > 1 else 1.0
+    width = max(1, round(OSCILLATION_WINDOW_S / dt))
+    smooth = np.convolve(f3, np.ones(width) / width, mode="same")
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], push.astype(np.int8), [0]])))
+    presses = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        row: dict[str, Any] = {"start_s": float(tf[a] - tf[0]), "end_s": float(tf[b - 1] - tf[0])}
+        hit = np.flatnonzero(contact[a:b])
+        row["touched"] = bool(hit.size)
+        if hit.size:
+            s = slice(a + int(hit[0]), b)
+            c = contact[s]
+            row |= {
+                "peak_force_n": float(f3[s].max()),
+                "mean_force_n": float(f3[s].mean()),
+                "contact_losses": _bounces(c, max(1, round(BOUNCE_S / dt))),
+                "in_contact": float(c.mean()),
+                "oscillation_n": float(np.sqrt(np.mean((f3[s] - smooth[s]) ** 2))),
+            }
+        presses.append(row)
+    touched = [p for p in presses if p["touched"]]
+
+    def over(key: str, how: Any) -> float | int | None:
+        return how([p[key] for p in touched]) if touched else None
+
+    return {
+        "presses": presses,
+        "touched": len(touched),
+        "peak_contact_force_n": over("peak_force_n", max),
+        "contact_losses": over("contact_losses", sum),
+        "mean_contact_force_n": over("mean_force_n", lambda v: float(np.mean(v))),
+        "contact_oscillation_n": over("oscillation_n", lambda v: float(np.mean(v))),
+        "in_contact": over("in_contact", lambda v: float(np.mean(v))),
+    }
+
+
+def _bounces(contact: np.ndarray, ticks: int) -> int:
+    """Losses of contact (``True`` → ``False``) that last at least ``ticks`` ticks (a loss
+    still running at the end counts if it has lasted that long)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[1], contact.astype(np.int8), [1]])))  # off spans
+    starts, ends = edges[::2], edges[1::2]
+    return int(np.count_nonzero((ends - starts) >= ticks))

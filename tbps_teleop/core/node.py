@@ -546,7 +546,9 @@ class FollowerNode:
                 (recorded only).
         """
         shape = (self.state.shape[0], self.dof)
-        _, f3 = self.device.read()
+        x_meas, f3 = self.device.read()
+        if getattr(self.device, "measures_position", False):  # a robot with dynamics: the half sees where it is
+            self.state[:, X3] = _batch_array(x_meas, shape)
         f3 = _batch_array(f3, shape)
         rows = np.empty((shape[0], len(FOLLOWER_SERIES), self.dof))
         _follower_tick_all(self.half.params, self.state, self.ints, np.asarray(fresh, bool), f3, rows)

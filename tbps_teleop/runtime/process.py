@@ -110,6 +110,7 @@ class Endpoint:
         self.seq = 0
         self.held = Held()
         self.telemetry_head: dict[str, Any] = {}
+        self.extra_fields: tuple[tuple[str, int], ...] = ()
         self.inputs: dict[str, Callable[[bytes], None]] = {}
         self.outputs: dict[str, Callable[[], bytes | None]] = {}
         self.sync = OffsetEstimator()  # the peer's clock − ours, from the echo stamps
@@ -165,6 +166,8 @@ class LiveEndpoint(Protocol):
         device: The device driver link, or None (simulated device).
         telemetry_head: Extra fields of every telemetry message (e.g. the follower's
             environment, for the dashboard's scene).
+        extra_fields: Recorded fields beyond the role's, ``(name, width)`` (e.g. the
+            arm's ``arm_q``); each row carries them.
         inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
             the leader's gizmo target, a device driver's state).
         outputs: Further publications, Zenoh key → what to publish after each tick
@@ -177,6 +180,7 @@ class LiveEndpoint(Protocol):
     sync: OffsetEstimator
     device: ZenohDevice | None
     telemetry_head: dict[str, Any]
+    extra_fields: tuple[tuple[str, int], ...]
     inputs: dict[str, Callable[[bytes], None]]
     outputs: dict[str, Callable[[], bytes | None]]
 
@@ -341,7 +345,7 @@ def open_recorder(
         "clock": clock_stamp(),
         "config": cfgmod.to_dict(cfg),
     }
-    widths = [(n, endpoint.dof if per_dof else 0) for n, per_dof in fields]
+    widths = [(n, endpoint.dof if per_dof else 0) for n, per_dof in fields] + list(endpoint.extra_fields)
     try:
         return Recorder(args.record, widths, meta, flush_interval=cfg.live.flush_interval, before_write=raiser)
     except OSError as e:

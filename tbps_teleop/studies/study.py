@@ -38,9 +38,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import ConfigError
-from tbps_teleop.core.metrics import recording_metrics
+from tbps_teleop.core.metrics import contact_metrics, recording_metrics
 from tbps_teleop.netem import scenario as netem_scenario
 from tbps_teleop.netem import settings as netem_settings
 from tbps_teleop.runtime.launch import free_port, spawn, terminate
@@ -298,6 +300,13 @@ def run_one(
 
 #: Series of each run kept in memory for the figures (the recordings hold everything).
 KEPT_SERIES = {"leader": ("t", "wall", "x0", "rtt"), "follower": ("wall", "x3")}
+#: Also kept when the follower is the MuJoCo arm in contact (the contact figure).
+CONTACT_SERIES = {"leader": ("f_star", "f0"), "follower": ("f3", "xr")}
+
+
+def is_contact(scn: StudyScenario) -> bool:
+    """Whether the scenario's follower is the MuJoCo arm (contact metrics and figure)."""
+    return scn.config.get("follower", {}).get("device", {}).get("kind") == "mujoco"
 
 
 def run_job(scn: StudyScenario, stabilizer: str, run: int, workdir: str, tag: str) -> dict[str, Any]:
@@ -317,12 +326,20 @@ def run_job(scn: StudyScenario, stabilizer: str, run: int, workdir: str, tag: st
             f"{stabilizer} run {run}: recordings are empty (leader {len(lrec['t'])}, follower {len(frec['t'])})"
         )
     recs = {"leader": lrec, "follower": frec}
-    return {
+    contact = is_contact(scn)
+    kept = {side: {k: recs[side][k] for k in keys} for side, keys in KEPT_SERIES.items()}
+    if contact:
+        for side, keys in CONTACT_SERIES.items():
+            kept[side] |= {k: recs[side][k] for k in keys}
+    out = {
         "metrics": recording_metrics(lrec, frec),
         "events": event_metrics(files, scn.events, scn.duration),
-        "series": {side: {k: recs[side][k] for k in keys} for side, keys in KEPT_SERIES.items()},
+        "series": kept,
         "dir": str(workdir),
     }
+    if contact:
+        out["contact"] = contact_metrics(lrec, frec)
+    return out
 
 
 @dataclass
@@ -461,6 +478,7 @@ def results_json(result: StudyResult) -> dict[str, Any]:
                 "seed": r["seed"],
                 **r["metrics"],
                 "events": r["events"],
+                **({"contact": r["contact"]} if "contact" in r else {}),
             }
         )
     return {
@@ -502,4 +520,29 @@ def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     fig.suptitle(f"live study {result.scenario.name}: round trip seen by the leader (run 0)")
     paths += save(fig, out, "rtt")
+    if is_contact(result.scenario):
+        paths += contact_figure(result, first, out)
     return paths
+
+
+def contact_figure(result: StudyResult, first: dict[str, Any], out: Path) -> list[Path]:
+    """Measured contact force ``f3`` and the operator's push ``f*`` over time, one panel
+    per stabilizer (run 0 of the first condition), on the wall axis."""
+    from tbps_teleop.studies.figures import color, panels, save
+
+    names = list(result.stabilizers)
+    fig, axes = panels(len(names))
+    top = max(float(np.max(first[s]["follower"]["f3"][:, 0], initial=0.0)) for s in names)
+    for ax, s in zip(axes, names, strict=False):
+        lead, fol = first[s]["leader"], first[s]["follower"]
+        t0 = lead["wall"][0]
+        ax.plot(lead["wall"] - t0, lead["f_star"][:, 0], "k--", lw=0.8, label="operator push f* [N]")
+        ax.plot(fol["wall"] - t0, fol["f3"][:, 0], color=color(s), lw=0.8, label="contact force f3 [N]")
+        ax.set_ylim(min(-1.0, -0.05 * top), 1.05 * top)
+        ax.set_title(s, fontsize=10)
+        ax.set_xlabel("t [s] from the leader's start (wall clock)")
+        ax.set_ylabel("force along x [N]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"live study {result.scenario.name}: force on the wall (run 0)")
+    return save(fig, out, "contact")

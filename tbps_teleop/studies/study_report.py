@@ -114,6 +114,8 @@ def markdown(result: Any) -> str:
                 shown = "all" if v is None else f"{v}"
                 lines.append(f"| {shown} | `{s}` | " + " | ".join(cells) + " |")
         lines.append("")
+    if any("contact" in r for r in runs):
+        lines += _contact_section(runs, stabs)
     if scn.events:
         lines += [
             "## Per event",
@@ -167,6 +169,37 @@ def markdown(result: Any) -> str:
             lines.append(f"| `{o}` | {labels[m]} | {d.size} | {med}{ci_s} | {test} |")
         lines.append("")
     return "\n".join(lines)
+
+
+#: Contact metrics of a run in the report (:func:`tbps_teleop.core.metrics.contact_metrics`): key, label.
+CONTACT_METRICS = (
+    ("touched", "presses touching"),
+    ("peak_contact_force_n", "peak f3 [N]"),
+    ("mean_contact_force_n", "mean f3 in a press [N]"),
+    ("contact_losses", "bounces (≥ 10 ms off)"),
+    ("in_contact", "time in contact"),
+    ("contact_oscillation_n", "f3 oscillation RMS [N]"),
+)
+
+
+def _contact_section(runs: Sequence[dict[str, Any]], stabs: Sequence[str]) -> list[str]:
+    """The contact table: per stabilizer, median [Q1, Q3] (runs) of each contact metric."""
+    lines = [
+        "## Contact",
+        "",
+        "Per press of the operator (scripted push f* above half its peak), from its first contact "
+        "(f3 > 0.5 N, lost below 0.1 N) to its end, on the wall's axis; median [Q1, Q3] (runs) "
+        "(`tbps_teleop/core/metrics.py`, `contact_metrics`).",
+        "",
+        "| stabilizer | " + " | ".join(lab for _, lab in CONTACT_METRICS) + " |",
+        "|---|" + "---|" * len(CONTACT_METRICS),
+    ]
+    for s in stabs:
+        sel = [r["contact"] for r in runs if r["stabilizer"] == s and "contact" in r]
+        cells = [_cell([_num(c.get(k)) for c in sel]) for k, _ in CONTACT_METRICS]
+        lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
 
 
 def figures(result: Any, out: Path) -> list[Path]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import socket
 import subprocess
@@ -18,8 +19,9 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
-from tbps_teleop.core.config import ConfigError, find, load_live
+from tbps_teleop.core.config import ConfigError, find, load_live, read_yaml
 from tbps_teleop.core.stabilizers import REGISTRY
 from tbps_teleop.runtime.args import output_dir
 from tbps_teleop.runtime.auth import ENV_KEY, ENV_KEY_FILE, generate_key, load_key, store_session_key
@@ -95,6 +97,27 @@ def _wait_for_page(
     return False
 
 
+def _scenario_netem(args: argparse.Namespace) -> list[str]:
+    """Proxy arguments from the ``channel`` of the ``--config`` scenario (its delay, jitter,
+    loss… as the proxy's settings, ``--set`` each), or none if it sets no channel."""
+    if args.config is None:
+        return []
+    channel = read_yaml(args.config).get("channel")
+    if not isinstance(channel, dict):
+        return []
+    out: list[str] = []
+
+    def walk(prefix: str, tree: Any) -> None:
+        if isinstance(tree, dict):
+            for k, v in tree.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            out.extend(["--set", f"{prefix}={json.dumps(tree)}"])
+
+    walk("", channel)
+    return out
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     if args.config is not None:
         args.config = str(find(args.config, "--config"))
@@ -108,7 +131,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = ["--config", args.config] if args.config else []
     # live.realtime: off in the scenario applies to the proxies too (validated before anything starts).
     rt = ["--realtime", "off"] if load_live(args.config).live.realtime == "off" else []
-    net = [*(["--config", args.netem] if args.netem else DEMO_NETEM), *rt]
+    scenario_net = _scenario_netem(args)
+    net = [*(["--config", args.netem] if args.netem else scenario_net or DEMO_NETEM), *rt]
+    delay_text = (
+        "the proxy settings of --netem"
+        if args.netem
+        else "the scenario's channel through the proxy"
+        if scenario_net
+        else "delay 100 + 20 sin(t) ms each way"
+    )
     dash = ["--port", str(args.port), "--host", args.host]
     dash += ["--token-file", args.token_file] if args.token_file else []
     stabs = [args.stabilizer]
@@ -165,7 +196,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for name, a in specs:
             procs[name] = spawn(a, env=env, die_with_parent=True)
         url = f"http://{args.host}:{args.port}/"
-        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, delay 100 + 20 sin(t) ms each way")
+        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay_text}")
         answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
         note = "" if answered else " (not answering yet)"
         print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)

@@ -68,14 +68,14 @@
     <!-- A plate on a slide joint along x: a wall of the joint's stiffness and damping. -->
     <body name="wall" pos="0.6 0 0.6">
       <joint name="wall" type="slide" axis="1 0 0" stiffness="5000" damping="20" armature="0" range="-0.05 0.2"/>
-      <inertial pos="0 0 0" mass="0.3" diaginertia="0.002 0.002 0.002"/>
-      <geom name="wall" class="scene" type="box" size="0.01 0.2 0.15" pos="0.01 0 0" rgba="0.45 0.6 0.8 0.9"/>
+      <inertial pos="0.05 0 0" mass="0.3" diaginertia="0.002 0.002 0.002"/>
+      <geom name="wall" class="scene" type="box" size="0.05 0.2 0.15" pos="0.05 0 0" rgba="0.45 0.6 0.8 0.9"/>
     </body>
     <!-- A compliant block on a slide joint along z, below the tool. -->
     <body name="block" pos="0.45 0 0.4">
       <joint name="block" type="slide" axis="0 0 1" stiffness="300" damping="5" armature="0" range="-0.1 0.05"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.001 0.001 0.001"/>
-      <geom name="block" class="scene" type="box" size="0.06 0.06 0.03" pos="0 0 -0.03" rgba="0.5 0.75 0.45 0.9"/>
+      <geom name="block" class="scene" type="box" size="0.06 0.06 0.05" pos="0 0 -0.05" rgba="0.5 0.75 0.45 0.9"/>
     </body>
   </worldbody>
 
