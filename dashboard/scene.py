@@ -27,7 +27,7 @@ FOLLOWER_ORIGIN = np.array([0.0, -1.0, 0.0])
 TRAIL = 60
 BLUE, GREEN, RED = (31, 119, 180), (44, 160, 44), (214, 39, 40)
 #: Camera position and target for the arm, from the follower's origin, m.
-ARM_EYE, ARM_LOOK_AT = np.array([0.55, -1.05, 0.62]), np.array([0.32, 0.0, 0.4])
+ARM_EYE, ARM_LOOK_AT = np.array([0.5, -0.85, 0.57]), np.array([0.32, 0.0, 0.38])
 
 
 def xyz(x: np.ndarray) -> np.ndarray:
