@@ -117,6 +117,11 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
     assert config.to_dict(config.from_dict(F["meta"]["config"])) == config.to_dict(cfg)
     r = replay(cfg, Schedule.of_recording(L), Schedule.of_recording(F))
     assert (F["fresh"] > 0).mean() > 0.5 and np.abs(F["x2"] - F["x3"]).max() > 0.05  # linked; the PCs act
+    assert_reproduced(L, F, r)
+
+
+def assert_reproduced(L: dict[str, Any], F: dict[str, Any], r: Any) -> None:
+    """Every series the replay ``r`` recorded equals the live one to rounding."""
     for side, live, sim in (("leader", L, r.leader), ("follower", F, r.follower)):
         for name, arr in sim.items():
             if name == "rx_age":  # the live one is measured from the sender's send stamp
@@ -124,6 +129,17 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
             got = live[name] if live[name].ndim == 2 else live[name][:, None]
             scale = 1.0 + np.nanmax(np.abs(got))
             np.testing.assert_allclose(got, arr[:, 0], rtol=1e-6, atol=1e-9 * scale, err_msg=f"{side}.{name}")
+
+
+def test_live_arm_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
+    """The same with the MuJoCo arm as the follower pressing on its wall (100 ms each way
+    in-process): its physics, controller and force sensor replay to rounding too."""
+    sets = ["--config", "arm-wall", "--set", "live.rx_delay=0.1", "--set", "leader.force.start=0.2"]
+    L, F = pair(tmp_path, 4.0, *sets)
+    cfg = config.from_dict(L["meta"]["config"])
+    r = replay(cfg, Schedule.of_recording(L), Schedule.of_recording(F))
+    assert (F["fresh"] > 0).mean() > 0.5 and F["f3"][:, 0].max() > 1.0  # linked, and pressing on the wall
+    assert_reproduced(L, F, r)
 
 
 def gain_zero_time(L: dict[str, Any], after: float) -> float:
