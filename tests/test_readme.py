@@ -50,6 +50,7 @@ RULES = (
     Rule(r"pip install", "skip", "installs the checkout; this test runs the installed wheel"),
     Rule(r"python -m pytest", "skip", "the test suite itself"),
     Rule(r"teleop demo$", "run", "--duration 8"),
+    Rule(r"teleop demo --config arm-wall$", "run", "--duration 8"),
     Rule(r"teleop (sim|configs) ", "run"),
     Rule(r"teleop grid --out", "run", "--n 2 --duration 1 --stabilizers tbps2 --workers 1 --no-figures --no-showcases"),
     Rule(r"teleop experiment --out", "run", "--stabilizers tbps2 --set duration=2"),
