@@ -121,3 +121,21 @@ def test_invariants_hold_with_the_arm_in_contact(name: str, t: dict[str, Any]) -
     tree = config.to_dict(cfg)
     tree["channel"] = {"l2f": t["l2f"], "f2l": t["f2l"]}
     check_invariants(name, simulate([config.from_dict(tree)]))
+
+
+def test_a_touch_device_saturates_and_stops_at_its_workspace() -> None:
+    """With the Touch preset the rendered force never exceeds its 3.3 N peak (it does
+    with the ideal device) and the handle stops at ±35 mm (the operator pushes it to 5 cm)."""
+    runs = {
+        p: simulate([config.load_live("arm-wall", ["duration=3", f"leader.device.preset={p}"])])
+        for p in ("point", "touch")
+    }
+    free, touch = runs["point"].leader, runs["touch"].leader
+    assert np.abs(free["f0"]).max() > 3.3 and free["x0"].max() > 0.04
+    assert np.abs(touch["f0"]).max() <= 3.3 + 1e-12
+    assert touch["x0"].max() == pytest.approx(0.035) and np.abs(touch["x0"]).max() <= 0.035
+
+
+def test_a_follower_preset_is_refused() -> None:
+    with pytest.raises(config.ConfigError, match=r"follower\.device\.preset"):
+        config.load_live("arm-wall", ["follower.device.preset=touch"])

@@ -41,7 +41,7 @@ def add(sub: argparse._SubParsersAction) -> None:
 
 def cmd_device(args: argparse.Namespace) -> int:
     from tbps_teleop.core import config as cfgmod
-    from tbps_teleop.core.devices import SimulatedHand, SimulatedRobot
+    from tbps_teleop.core.devices import DEVICE_PRESETS, SimulatedHand, SimulatedRobot
     from tbps_teleop.core.models import Environment
     from tbps_teleop.runtime.auth import session_auth
     from tbps_teleop.runtime.device_link import STATE, run_driver
@@ -57,7 +57,8 @@ def cmd_device(args: argparse.Namespace) -> int:
     conf = session_config(args, (), connect)
     shape = (1, cfg.dof)
     if role == "leader":
-        device: SimulatedHand | SimulatedRobot = SimulatedHand(cfg.leader.operator, shape, cfg.leader.period)
+        reach = DEVICE_PRESETS[cfg.leader.device.preset].reach
+        device: SimulatedHand | SimulatedRobot = SimulatedHand(cfg.leader.operator, shape, cfg.leader.period, reach)
         period = cfg.leader.period
     else:
         env = Environment.stack([cfg.follower.environment])

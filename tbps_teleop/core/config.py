@@ -68,10 +68,15 @@ class DeviceConfig:
             :mod:`tbps_teleop.core.arm`).
         timeout: Seconds without a device state before it counts as lost (``zenoh``):
             the leader then reads zero velocity, the follower holds the last state.
+        preset: The leader's haptic device and its limits
+            (:data:`tbps_teleop.core.devices.DEVICE_PRESETS`: ``point``, no limits;
+            ``touch``; ``sigma7``): its peak force caps the rendered force and its
+            workspace stops the handle. The follower's is always ``point``.
     """
 
     kind: Literal["simulated", "zenoh", "mujoco"] = "simulated"
     timeout: float = 0.05
+    preset: Literal["point", "touch", "sigma7"] = "point"
 
 
 @dataclass(frozen=True)
@@ -368,6 +373,8 @@ def from_dict(data: dict[str, Any]) -> Config:
         raise ConfigError("leader.device.kind: mujoco is a follower device (the arm); a leader's is simulated or zenoh")
     if cfg.follower.device.kind == "mujoco":
         _check_arm(cfg)
+    if cfg.follower.device.preset != "point":
+        raise ConfigError("follower.device.preset: presets are haptic devices, the leader's; the follower's is point")
     traces = [("leader.force.path", cfg.leader.force.kind, cfg.leader.force.path)]
     for d in ("l2f", "f2l"):
         link = getattr(cfg.channel, d)

@@ -17,6 +17,8 @@ process instead (the Zenoh device protocol, ``docs/devices.md``).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -62,19 +64,50 @@ class FollowerDevice(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class HapticDevice:
+    """What a leader device can do, as its datasheet gives it.
+
+    Attributes:
+        peak_force: Largest force it renders, N (the rendered ``f0`` saturates there:
+            ``stabilizer.options.f_max`` becomes the smaller of the two).
+        continuous_force: Force it sustains indefinitely, N (reported, not enforced).
+        reach: Half the workspace along each axis, m: the handle stops at ``±reach``
+            from the workspace centre (mechanical end stops).
+        max_velocity: Fastest handle motion it tracks, m/s (reported, not enforced).
+    """
+
+    peak_force: float
+    continuous_force: float
+    reach: float
+    max_velocity: float
+
+
+#: Leader device presets (``leader.device.preset``): ``point``, the paper's ideal device
+#: (no limits); ``touch``, a 3D Systems Touch (3.3 N peak, 0.88 N continuous, a
+#: 160 × 120 × 70 mm workspace: ±35 mm along its narrowest axis, taken on every axis);
+#: ``sigma7``, a Force Dimension sigma.7 (20 N, a ∅190 × 130 mm workspace: ±65 mm).
+DEVICE_PRESETS: dict[str, HapticDevice] = {
+    "point": HapticDevice(math.inf, math.inf, math.inf, math.inf),
+    "touch": HapticDevice(3.3, 0.88, 0.035, 1.0),
+    "sigma7": HapticDevice(20.0, 20.0, 0.065, 2.0),
+}
+
+
 class SimulatedHand:
     """The operator's hand on a haptic device (:func:`tbps_teleop.core.models.hand_element`):
     mass–damper–spring driven by the exogenous force f* and the rendered force f0,
-    semi-implicit Euler with period ``dt``."""
+    semi-implicit Euler with period ``dt``, stopped at the device's end stops ``±reach``
+    (m; :func:`tbps_teleop.core.models.end_stop`)."""
 
-    def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float) -> None:
-        self.params, self.dt, self.shape = params, float(dt), shape
+    def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float, reach: float = math.inf) -> None:
+        self.params, self.dt, self.shape, self.reach = params, float(dt), shape, float(reach)
         self._s = np.zeros((2, shape[0] * shape[1]))  # position, velocity
 
     def warm_up(self) -> None:
         """Load (or compile) the hand's kernel now, on no element (before a live loop starts)."""
         e, p = np.zeros(0), self.params
-        hand_batch(p.mass, p.damping, p.stiffness, e, e, e, e, self.dt, np.zeros((2, 0)))
+        hand_batch(p.mass, p.damping, p.stiffness, e, e, e, e, self.dt, self.reach, np.zeros((2, 0)))
 
     @property
     def state(self) -> OperatorState:
@@ -101,6 +134,7 @@ class SimulatedHand:
             _flat(f_star, self.shape),
             _flat(f0, self.shape),
             self.dt,
+            self.reach,
             out,
         )
         self._s = out

@@ -61,12 +61,35 @@ def hand_element(
 
 
 @kernel
+def end_stop(x: float, v: float, reach: float) -> tuple[float, float]:
+    """A device's mechanical end stops at ``±reach`` (m from the workspace centre): a
+    handle driven past one stops on it (position held there, velocity zero); ``reach =
+    inf`` is no stop (and changes nothing, to the bit)."""
+    if x > reach:
+        return reach, 0.0
+    if x < -reach:
+        return -reach, 0.0
+    return x, v
+
+
+@kernel
 def hand_batch(
-    mass: float, damping: float, stiffness: float, x: Array, v: Array, f_star: Array, f0: Array, dt: float, out: Array
+    mass: float,
+    damping: float,
+    stiffness: float,
+    x: Array,
+    v: Array,
+    f_star: Array,
+    f0: Array,
+    dt: float,
+    reach: float,
+    out: Array,
 ) -> None:
-    """:func:`hand_element` over flat arrays; ``out`` is ``(2, n)``: position, velocity."""
+    """:func:`hand_element` then :func:`end_stop` over flat arrays; ``out`` is ``(2, n)``:
+    position, velocity."""
     for i in range(x.shape[0]):
-        out[0, i], out[1, i] = hand_element(mass, damping, stiffness, x[i], v[i], f_star[i], f0[i], dt)
+        xi, vi = hand_element(mass, damping, stiffness, x[i], v[i], f_star[i], f0[i], dt)
+        out[0, i], out[1, i] = end_stop(xi, vi, reach)
 
 
 def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array, dt: float) -> OperatorState:
@@ -84,7 +107,7 @@ def operator_step(p: OperatorParams, s: OperatorState, f_star: Array, f0: Array,
     b = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (s.x, s.v, f_star, f0)))
     flat = [np.ascontiguousarray(a).reshape(-1) for a in b]
     out = np.empty((2, flat[0].size))
-    hand_batch(p.mass, p.damping, p.stiffness, *flat, float(dt), out)
+    hand_batch(p.mass, p.damping, p.stiffness, *flat, float(dt), math.inf, out)
     return OperatorState(out[0].reshape(b[0].shape), out[1].reshape(b[0].shape))
 
 

@@ -28,6 +28,7 @@ is ``(series, dof)`` in series order (a per-trial scalar repeated over the DoF).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -36,7 +37,7 @@ import numpy as np
 from tbps_teleop.core.arm import MujocoArm
 from tbps_teleop.core.compiler import Array, kernel
 from tbps_teleop.core.config import Config
-from tbps_teleop.core.devices import FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
+from tbps_teleop.core.devices import DEVICE_PRESETS, FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.core.models import Environment
 from tbps_teleop.core.stabilizers import get
@@ -410,9 +411,15 @@ class LeaderNode:
     def __init__(self, cfg: Config, batch: int = 1, device: LeaderDevice | None = None) -> None:
         self.dof = cfg.dof
         self.dt = cfg.leader.period
-        self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, cfg.stabilizer.build_options())
+        limits = DEVICE_PRESETS[cfg.leader.device.preset]
+        opts = cfg.stabilizer.build_options()
+        if limits.peak_force < opts.f_max:  # the device saturates first
+            opts = dataclasses.replace(opts, f_max=limits.peak_force)
+        self.half = get(cfg.stabilizer.name).leader(self.dt, cfg.leader.xi, opts)
         shape = (batch, self.dof)
-        self.device: LeaderDevice = device if device is not None else SimulatedHand(cfg.leader.operator, shape, self.dt)
+        self.device: LeaderDevice = (
+            device if device is not None else SimulatedHand(cfg.leader.operator, shape, self.dt, limits.reach)
+        )
         self.state = np.zeros((batch, len(LEADER_STATE), self.dof))
         self.run = np.full(batch, -1, np.int64)
         self.gain = np.zeros(batch)

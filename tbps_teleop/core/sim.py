@@ -28,6 +28,7 @@ import numpy as np
 from tbps_teleop.core.channel import NEVER, LinkParams, freshest_index
 from tbps_teleop.core.compiler import kernel
 from tbps_teleop.core.config import Config
+from tbps_teleop.core.devices import DEVICE_PRESETS
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.core.metrics import (
     RF_DRIFT_SUM,
@@ -41,7 +42,7 @@ from tbps_teleop.core.metrics import (
     fold_follower,
     fold_leader,
 )
-from tbps_teleop.core.models import Environment, env_force, env_step, hand_element
+from tbps_teleop.core.models import Environment, end_stop, env_force, env_step, hand_element
 from tbps_teleop.core.node import (
     E1IN,
     EHAND,
@@ -394,6 +395,7 @@ def _events(
                         row_l[b, R_F0, d],
                         dtl,
                     )
+                    x, v = end_stop(x, v, hand_p[3])
                     hand[b, 0, d], hand[b, 1, d] = x, v
                     row_l[b, R_X0, d] = x
                     row_l[b, R_FSTAR, d] = f_star[k_l, w, d]
@@ -681,7 +683,7 @@ def _run(
             follower.state,
             follower.ints,
             hand,
-            np.array([op.mass, op.damping, op.stiffness]),
+            np.array([op.mass, op.damping, op.stiffness, DEVICE_PRESETS[c0.leader.device.preset].reach]),
             env.code,
             env_p,
             float(env.yield_tau),
