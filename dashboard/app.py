@@ -246,7 +246,7 @@ class Dashboard:
             self.plots.push(frames)
             if self.updates % SCENE_EVERY == 0 and self.scene.on:
                 had_arm = self.scene.arm is not None
-                self.scene.draw(frame, self.store.meta.get("follower") or {})
+                self.scene.draw(frame, dict(self.store.meta))
                 if self.scene.arm is not None and not had_arm:  # the arm needs room: the wide view
                     self.wide_view.value = True
                     self.plots_panel.set_width(PLOTS_WIDTH_NARROW)

@@ -43,12 +43,21 @@ class ArmView:
         server: The viser server.
         arm: The follower's ``arm`` telemetry head (``ArmParams`` fields).
         origin: Where the arm's world origin sits in the scene, m.
+        root: The scene path its nodes live under.
+        label: Text shown above the arm (e.g. its stabilizer), or None.
 
     Raises:
         ConfigError: the mapping is not a valid ``follower.arm``.
     """
 
-    def __init__(self, server: viser.ViserServer, arm: dict[str, Any], origin: np.ndarray) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        arm: dict[str, Any],
+        origin: np.ndarray,
+        root: str = "/arm",
+        label: str | None = None,
+    ) -> None:
         import mujoco
 
         self._mj = mujoco
@@ -64,7 +73,7 @@ class ArmView:
         m = self.model
         for g in range(m.ngeom):
             kind, size, color = int(m.geom_type[g]), m.geom_size[g], _rgb(m.geom_rgba[g])
-            name = f"/arm/geom{g}"
+            name = f"{root}/geom{g}"
             if kind == SPHERE:
                 self.nodes.append((g, sc.add_icosphere(name, radius=float(size[0]), color=color), np.zeros(3)))
             elif kind == BOX:
@@ -76,8 +85,11 @@ class ArmView:
                     for end in (-1.0, 1.0):
                         cap = sc.add_icosphere(f"{name}_cap{int(end)}", radius=r, color=color)
                         self.nodes.append((g, cap, np.array([0.0, 0.0, end * half])))
-        self.handle = sc.add_icosphere("/arm/leader_handle", radius=0.012, color=BLUE, opacity=0.6)
-        self.force = sc.add_line_segments("/arm/force", np.zeros((1, 2, 3)), colors=RED, thickness=0.008)
+        self.handle = sc.add_icosphere(f"{root}/leader_handle", radius=0.012, color=BLUE, opacity=0.6)
+        self.force = sc.add_line_segments(f"{root}/force", np.zeros((1, 2, 3)), colors=RED, thickness=0.008)
+        self.label = None
+        if label is not None:
+            self.label = sc.add_label(f"{root}/label", label, position=tuple(self.origin + np.array([0.2, 0.0, 0.9])))
         self.draw(None, None, None)
 
     def set_visible(self, on: bool) -> None:
@@ -86,6 +98,8 @@ class ArmView:
             node.visible = on
         self.handle.visible = on
         self.force.visible = on
+        if self.label is not None:
+            self.label.visible = on
 
     def draw(self, qpos: np.ndarray | None, x0_rx: np.ndarray | None, f3: np.ndarray | None) -> None:
         """Pose the geoms at joint and plate positions ``qpos`` (None: the home pose),

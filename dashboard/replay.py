@@ -120,7 +120,10 @@ class Replay:
             "dof": int(cfg.get("dof", 1)),
         }
         if role == "follower":
-            meta["environment"] = cfg.get("follower", {}).get("environment", {})
+            fol = cfg.get("follower", {})
+            meta["environment"] = fol.get("environment", {})
+            if fol.get("device", {}).get("kind") == "mujoco":  # the arm, drawn from its recorded arm_q
+                meta["arm"] = fol.get("arm", {})
         self.roles[role] = (t, {k: np.asarray(r[k][::every], float) for k in names}, meta)
 
     def seek(self, cursor: float) -> None:

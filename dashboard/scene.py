@@ -19,7 +19,7 @@ import viser
 
 from tbps_teleop.core.config import ConfigError
 from tbps_teleop.dashboard.arm_view import ArmView, arm_of
-from tbps_teleop.dashboard.plots import Frame
+from tbps_teleop.dashboard.plots import COMPARE, Frame
 
 LEADER_ORIGIN = np.array([0.0, 1.0, 0.0])
 FOLLOWER_ORIGIN = np.array([0.0, -1.0, 0.0])
@@ -28,6 +28,11 @@ TRAIL = 60
 BLUE, GREEN, RED = (31, 119, 180), (44, 160, 44), (214, 39, 40)
 #: Camera position and target for the arm, from the follower's origin, m.
 ARM_EYE, ARM_LOOK_AT = np.array([0.5, -0.85, 0.57]), np.array([0.32, 0.0, 0.38])
+#: Where the compared pair's arm stands, from the first's (m), and the camera for both.
+COMPARE_ARM = np.array([-1.0, 0.0, 0.0])
+BOTH_EYE, BOTH_LOOK_AT = np.array([-0.1, -1.75, 0.85]), np.array([-0.15, 0.0, 0.35])
+#: The follower roles that may carry an arm: the session's, and the compared pair's.
+ARM_ROLES = ("follower", "follower" + COMPARE)
 
 
 def xyz(x: np.ndarray) -> np.ndarray:
@@ -48,7 +53,7 @@ class Scene:
 
     def __init__(self, server: viser.ViserServer, on_gizmo: Callable[[Any], None]) -> None:
         self.server = server
-        self.arm: ArmView | None = None
+        self.arms: dict[str, ArmView] = {}  # follower role → its arm, once its telemetry says it has one
         sc = server.scene
         server.initial_camera.position = (0.0, -5.0, 4.0)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
@@ -93,46 +98,62 @@ class Scene:
         """Show or hide the moving parts (hidden, they cost the browser no rendering)."""
         self.on = on
         for node in self.moving:
-            node.visible = on and not (self.arm is not None and node in self.point_robot)
-        if self.arm is not None:
-            self.arm.set_visible(on)
+            node.visible = on and not (self.arms and node in self.point_robot)
+        for view in self.arms.values():
+            view.set_visible(on)
+
+    @property
+    def arm(self) -> ArmView | None:
+        """The session's follower arm, or None (the point robot)."""
+        return self.arms.get(ARM_ROLES[0])
+
+    def camera(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Camera position and target that frame the arms drawn, m."""
+        eye, at = (BOTH_EYE, BOTH_LOOK_AT) if len(self.arms) > 1 else (ARM_EYE, ARM_LOOK_AT)
+        return tuple(FOLLOWER_ORIGIN + eye), tuple(FOLLOWER_ORIGIN + at)
 
     def on_connect(self, client: viser.ClientHandle) -> None:
-        """A page opened: aim its camera at the arm if one is drawn."""
-        if self.arm is not None:
-            eye, at = FOLLOWER_ORIGIN + ARM_EYE, FOLLOWER_ORIGIN + ARM_LOOK_AT
-            client.camera.position, client.camera.look_at = tuple(eye), tuple(at)
+        """A page opened: aim its camera at the arms if any are drawn."""
+        if self.arms:
+            client.camera.position, client.camera.look_at = self.camera()
 
-    def show_arm(self, arm: dict[str, Any]) -> None:
-        """Replace the point robot by the follower's arm (:class:`tbps_teleop.dashboard.arm_view.ArmView`)
-        and bring the camera to it, on every page and for pages still to come."""
+    def show_arm(self, role: str, meta: dict[str, Any]) -> None:
+        """Draw ``role``'s arm (:class:`tbps_teleop.dashboard.arm_view.ArmView`) in place of the
+        point robot and bring the camera to the arms, on every page and for pages to come."""
+        arm = arm_of(meta)
+        assert arm is not None
+        origin = FOLLOWER_ORIGIN + (COMPARE_ARM if role != ARM_ROLES[0] else 0.0)
+        label = str(meta.get("stabilizer", ""))
         try:
-            self.arm = ArmView(self.server, arm, FOLLOWER_ORIGIN)
+            self.arms[role] = ArmView(self.server, arm, origin, "/arm" + role.removeprefix("follower"), label)
         except (ConfigError, ValueError) as e:  # a follower of another version: keep the point view
-            print(f"teleop dashboard: cannot draw the follower's arm: {e}")
-            self.arm = None
+            print(f"teleop dashboard: cannot draw the {role} arm: {e}")
             return
         for node in self.point_robot:
             node.visible = False
         self.wall.visible = False
-        eye, at = FOLLOWER_ORIGIN + ARM_EYE, FOLLOWER_ORIGIN + ARM_LOOK_AT
-        self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(eye), tuple(at)
+        eye, at = self.camera()
+        self.server.initial_camera.position, self.server.initial_camera.look_at = eye, at
         for client in self.server.get_clients().values():
-            client.camera.position, client.camera.look_at = tuple(eye), tuple(at)
-        self.arm.set_visible(self.on)
+            client.camera.position, client.camera.look_at = eye, at
+        self.arms[role].set_visible(self.on)
 
-    def draw(self, frame: Frame, follower_meta: dict[str, Any]) -> None:
+    def draw(self, frame: Frame, metas: dict[str, Any]) -> None:
         """Move the nodes to the newest samples of ``frame``; show the wall the follower's
-        telemetry describes (``environment.kind: wall``), or its arm (``arm``)."""
+        telemetry head ``metas[role]`` describes (``environment.kind: wall``), or its arm
+        (``arm``; the compared pair's too)."""
         _, lf = frame.role("leader")
         _, ff = frame.role("follower")
-        arm = arm_of(follower_meta)
-        if arm is not None and self.arm is None:
-            self.show_arm(arm)
-        if self.arm is not None:
-            if "arm_q" in ff and len(ff["arm_q"]):
-                last = {k: ff[k][-1] if k in ff and len(ff[k]) else None for k in ("arm_q", "x0_rx", "f3")}
-                self.arm.draw(last["arm_q"], last["x0_rx"], last["f3"])
+        for role in ARM_ROLES:
+            meta = metas.get(role) or {}
+            if arm_of(meta) is not None and role not in self.arms:
+                self.show_arm(role, meta)
+        if self.arms:
+            for role, view in self.arms.items():
+                _, f = frame.role(role)
+                if "arm_q" in f and len(f["arm_q"]):
+                    last = {k: f[k][-1] if k in f and len(f[k]) else None for k in ("arm_q", "x0_rx", "f3")}
+                    view.draw(last["arm_q"], last["x0_rx"], last["f3"])
             return
         if "x0" in lf and len(lf["x0"]):
             self.handle.position = tuple(LEADER_ORIGIN + xyz(lf["x0"][-1]))
@@ -150,7 +171,7 @@ class Scene:
                 seg = np.stack([pts[:-1], pts[1:]], axis=1)
                 pad = np.repeat(seg[:1], TRAIL - len(seg), axis=0) if len(seg) < TRAIL else seg[:0]
                 self.trail.points = np.concatenate([pad, seg[-TRAIL:]]).astype(np.float32)
-        env = follower_meta.get("environment")
+        env = (metas.get("follower") or {}).get("environment")
         if isinstance(env, dict) and env.get("kind") == "wall" and not self.wall.visible:
             self.wall.position = tuple(FOLLOWER_ORIGIN + np.array([float(env.get("position", 0.0)), 0.0, 0.0]))
             self.wall.visible = True
