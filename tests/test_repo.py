@@ -9,8 +9,10 @@ from .conftest import ROOT
 
 
 def readme_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    return re.findall(r"```sh\n(.+?)\n```", text)[:2]
+    """The README's two commands: the first ``sh`` block (run the demo) and the first
+    that runs the tests."""
+    blocks = re.findall(r"```sh\n(.+?)\n```", (ROOT / "README.md").read_text())
+    return [blocks[0], next(b for b in blocks if "pytest" in b)]
 
 
 def test_ci_runs_the_readme_test_command_verbatim() -> None:
