@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -24,7 +22,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_health import cpu_seconds, wait_for
+from demo_health import cpu_seconds, stop_demo, wait_for
 
 
 def measure(config: str, settle: float, window: float, port: int) -> dict[str, dict[str, float | None]]:
@@ -68,13 +66,7 @@ def measure(config: str, settle: float, window: float, port: int) -> dict[str, d
                 out_rows[name]["p99_ms"] = 1e3 * p99
         return out_rows
     finally:
-        os.killpg(demo.pid, signal.SIGINT)
-        try:
-            demo.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(demo.pid, signal.SIGKILL)
-            demo.wait()
-        log.unlink(missing_ok=True)
+        stop_demo(demo, log)
 
 
 def main() -> int:

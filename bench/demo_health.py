@@ -83,13 +83,19 @@ def main() -> int:
             print("status: no answer", file=sys.stderr)
         return 0
     finally:
-        os.killpg(demo.pid, signal.SIGINT)
-        try:
-            demo.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(demo.pid, signal.SIGKILL)
-            demo.wait()
-        log.unlink(missing_ok=True)
+        stop_demo(demo, log)
+
+
+def stop_demo(demo: subprocess.Popen[bytes], log: Path, timeout: float = 15.0) -> None:
+    """Stop a demo started in its own session: SIGINT to its process group, SIGKILL after
+    ``timeout`` s; remove its log."""
+    os.killpg(demo.pid, signal.SIGINT)
+    try:
+        demo.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(demo.pid, signal.SIGKILL)
+        demo.wait()
+    log.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

@@ -503,10 +503,7 @@ def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
         t0 = lead["wall"][0]  # both sides on the wall clock, from the leader's first tick
         ax.plot(lead["wall"] - t0, lead["x0"][:, 0], color="k", lw=1, label="leader x0")
         ax.plot(fol["wall"] - t0, fol["x3"][:, 0], color=color(s), lw=1, label="follower x3")
-        ax.set_title(s, fontsize=10)
-        ax.set_xlabel("t [s] from the leader's start (wall clock)")
-        ax.set_ylabel("position [m]")
-        ax.grid(alpha=0.3)
+        _time_panel(ax, s, "position [m]")
     axes[0].legend(fontsize=8)
     fig.suptitle(f"live study {result.scenario.name}: positions (axis 0, run 0)")
     paths += save(fig, out, "tracking")
@@ -525,6 +522,14 @@ def tracking_figures(result: StudyResult, out: Path) -> list[Path]:
     return paths
 
 
+def _time_panel(ax: Any, title: str, ylabel: str) -> None:
+    """Title, axis labels and grid of one stabilizer's panel over wall-clock time."""
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("t [s] from the leader's start (wall clock)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+
+
 def contact_figure(result: StudyResult, first: dict[str, Any], out: Path) -> list[Path]:
     """Measured contact force ``f3`` and the operator's push ``f*`` over time, one panel
     per stabilizer (run 0 of the first condition), on the wall axis."""
@@ -539,10 +544,7 @@ def contact_figure(result: StudyResult, first: dict[str, Any], out: Path) -> lis
         ax.plot(lead["wall"] - t0, lead["f_star"][:, 0], "k--", lw=0.8, label="operator push f* [N]")
         ax.plot(fol["wall"] - t0, fol["f3"][:, 0], color=color(s), lw=0.8, label="contact force f3 [N]")
         ax.set_ylim(min(-1.0, -0.05 * top), 1.05 * top)
-        ax.set_title(s, fontsize=10)
-        ax.set_xlabel("t [s] from the leader's start (wall clock)")
-        ax.set_ylabel("force along x [N]")
-        ax.grid(alpha=0.3)
+        _time_panel(ax, s, "force along x [N]")
     axes[0].legend(fontsize=8)
     fig.suptitle(f"live study {result.scenario.name}: force on the wall (run 0)")
     return save(fig, out, "contact")
