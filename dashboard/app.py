@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import sys
 import threading
@@ -48,7 +47,7 @@ from tbps_teleop.dashboard.status import StatusView
 from tbps_teleop.runtime.args import entry_parser
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
-from tbps_teleop.runtime.signals import stop_on_signals
+from tbps_teleop.runtime.signals import stop_on_signals, wait_until_stopped
 
 #: Environment variable holding the control token (alternative to ``--token-file``).
 ENV_TOKEN = "TELEOP_TOKEN"
@@ -367,9 +366,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         )  # type: ignore[arg-type]
         if not args.quiet:
             print(f"teleop dashboard: http://{args.host}:{server.get_port()}/ (session {args.session!r})", flush=True)
-        end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-        while not stop.wait(0.2) and time.monotonic() < end:
-            pass
+        wait_until_stopped(stop, args.duration)
     finally:
         if dash is not None:
             dash.close()

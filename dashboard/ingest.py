@@ -89,8 +89,7 @@ class Ingest:
         seen goes or comes back."""
         role = str(sample.key_expr).rsplit("/", 1)[-1]
         up_now = sample.kind == zenoh.SampleKind.PUT
-        was = self.presence.tokens.get(role)
-        self.presence.token(role, up_now)
+        was = self.presence.token(role, up_now)
         if was and not up_now:
             self.notify(f"{role} disappeared", f"The {role} of session {self.session!r} is gone.", "red")
         elif up_now and was is False:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -16,7 +18,7 @@ from tbps_teleop.runtime.recording import load
 
 from .conftest import ROOT
 
-__all__ = ["finish", "free_port", "poll", "rows", "start", "stop"]
+__all__ = ["finish", "free_port", "json_lines", "poll", "rows", "start", "stop"]
 
 
 def start(role: str, *args: str, prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
@@ -65,3 +67,17 @@ def last_before(t_sender: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.n
     k = np.searchsorted(t_sender, t, side="right") - 1
     v = values[np.maximum(k, 0)]
     return np.where((k >= 0)[:, None], v, 0.0) if v.ndim == 2 else np.where(k >= 0, v, 0.0)
+
+
+def json_lines(proc: subprocess.Popen[str]) -> list[dict[str, Any]]:
+    """The JSON lines ``proc`` prints (e.g. ``teleop status --json``), appended as they
+    come by a reader thread: the list grows while the process runs."""
+    out: list[dict[str, Any]] = []
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            out.append(json.loads(line))
+
+    threading.Thread(target=read, daemon=True).start()
+    return out

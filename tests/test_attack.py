@@ -22,7 +22,7 @@ from tbps_teleop.runtime.launch import spawn
 from tbps_teleop.runtime.link import Keys, zenoh_config
 from tbps_teleop.runtime.wire import encode, new_run
 
-from .live import finish, free_port, poll, rows, start, stop
+from .live import finish, free_port, json_lines, poll, rows, start, stop
 
 pytestmark = pytest.mark.live
 
@@ -146,14 +146,7 @@ def test_forged_packets_targets_and_requests_change_nothing(tmp_path: Path) -> N
             stdout=subprocess.PIPE,
             text=True,
         )
-        reports: list[dict[str, Any]] = []
-
-        def read_reports() -> None:
-            assert status.stdout is not None
-            for line in status.stdout:
-                reports.append(json.loads(line))
-
-        threading.Thread(target=read_reports, daemon=True).start()
+        reports = json_lines(status)
         poll(lambda: reports and "leader" in reports[-1]["processes"], 60, "teleop status reporting")
         t_forged = time.monotonic()
         send = attack_packets(z, keys, forger, new_run())
@@ -285,14 +278,7 @@ def test_a_forged_liveliness_token_does_not_make_a_dead_role_look_alive(tmp_path
                 stdout=subprocess.PIPE,
                 text=True,
             )
-            reports: list[dict[str, Any]] = []
-
-            def read() -> None:
-                assert status.stdout is not None
-                for line in status.stdout:
-                    reports.append(json.loads(line))
-
-            threading.Thread(target=read, daemon=True).start()
+            reports = json_lines(status)
             try:
 
                 def settled() -> dict[str, Any] | None:

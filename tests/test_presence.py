@@ -23,7 +23,8 @@ def test_presence_needs_a_token_and_recent_tagged_telemetry() -> None:
 
 def test_roles_without_telemetry_are_up_on_their_token() -> None:
     p = Presence()
-    p.token("dashboard", True)
+    assert p.token("dashboard", True) is None  # the previous state: never seen
     assert p.state("dashboard") == "up" and p.roles() == ["dashboard"]
-    p.token("dashboard", False)
+    assert p.token("dashboard", False) is True
     assert p.state("dashboard") == "down"
+    assert p.token("dashboard", True) is False

@@ -414,12 +414,18 @@ SHIPPED_SUFFIXES = (".yaml", ".json5")
 def shipped_files() -> dict[str, Path]:
     """Every shipped scenario and template by name: its path under the package's
     ``configs`` without the suffix (``case``, ``study-faults``, ``zenoh/leader-tls``)."""
+    return dict(_shipped_files())
+
+
+@functools.cache
+def _shipped_files() -> tuple[tuple[str, Path], ...]:
+    """The package's shipped files, walked once per process (they do not change under it)."""
     root = Path(str(importlib.resources.files("tbps_teleop.configs")))
-    out = {}
+    out = []
     for p in sorted(root.rglob("*")):
         if p.is_file() and p.suffix in SHIPPED_SUFFIXES:
-            out[p.relative_to(root).with_suffix("").as_posix()] = p
-    return out
+            out.append((p.relative_to(root).with_suffix("").as_posix(), p))
+    return tuple(out)
 
 
 def shipped_name(value: str | Path) -> str | None:
@@ -526,15 +532,16 @@ def to_dict(cfg: Any) -> Any:
 
 
 def shipped(name: str) -> Path:
-    """Path of a shipped scenario (package data of :mod:`configs`), e.g. ``"case.yaml"``.
+    """Path of a shipped scenario (package data of :mod:`configs`), e.g. ``"case.yaml"``
+    (:func:`shipped_files`, by its name with the suffix).
 
     Raises:
         ConfigError: no such shipped file.
     """
-    p = Path(str(importlib.resources.files("tbps_teleop.configs").joinpath(name)))
-    if not p.is_file():
-        raise ConfigError(f"no shipped configuration {name!r}")
-    return p
+    for key, p in _shipped_files():
+        if f"{key}{p.suffix}" == Path(name).as_posix():
+            return p
+    raise ConfigError(f"no shipped configuration {name!r}")
 
 
 def live_defaults(stabilizer: str | None = None) -> dict[str, Any]:

@@ -37,10 +37,13 @@ class Presence:
         self.seen: dict[str, float] = {}
         self.lock = threading.Lock()
 
-    def token(self, role: str, up: bool) -> None:
-        """A liveliness token of ``role`` was declared (``up``) or undeclared."""
+    def token(self, role: str, up: bool) -> bool | None:
+        """A liveliness token of ``role`` was declared (``up``) or undeclared; returns
+        the token's previous state (None: never seen)."""
         with self.lock:
+            was = self.tokens.get(role)
             self.tokens[role] = up
+            return was
 
     def evidence(self, role: str) -> None:
         """Telemetry of ``role`` that passed the tag check arrived now."""

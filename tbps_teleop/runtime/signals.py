@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
+import time
 from collections.abc import Callable
 
 
@@ -22,3 +24,11 @@ def stop_on_signals() -> tuple[threading.Event, Callable[[], None]]:
             signal.signal(s, h)
 
     return stop, restore
+
+
+def wait_until_stopped(stop: threading.Event, duration: float = 0.0, poll: float = 0.2) -> None:
+    """Block until ``stop`` is set or ``duration`` s have passed (0: no limit), waking
+    every ``poll`` s so that signal handlers run promptly."""
+    end = time.monotonic() + duration if duration > 0 else math.inf
+    while not stop.wait(poll) and time.monotonic() < end:
+        pass

@@ -14,11 +14,9 @@ refuses to start without the key. TLS goes through ``--zenoh-config`` (a JSON5 f
 from __future__ import annotations
 
 import argparse
-import math
-import time
 
 from tbps_teleop.runtime.link import open_session, zenoh_config
-from tbps_teleop.runtime.signals import stop_on_signals
+from tbps_teleop.runtime.signals import stop_on_signals, wait_until_stopped
 
 #: Where the router listens without ``--listen`` or ``--zenoh-config``.
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
@@ -50,9 +48,7 @@ def cmd_router(args: argparse.Namespace) -> int:
         if not args.quiet:
             shown = ", ".join(listen) or "the endpoints of --zenoh-config"
             print(f"teleop router: listening on {shown}; clients: --zenoh-mode client --connect ENDPOINT", flush=True)
-        end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-        while not stop.wait(0.2) and time.monotonic() < end:
-            pass
+        wait_until_stopped(stop, args.duration)
     finally:
         session.close()
         restore_signals()
