@@ -120,15 +120,25 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
     assert_reproduced(L, F, r)
 
 
+#: The PCs' damping gains, ``α = E/(ΔT·v²)``: a small energy deficit ``E`` (a difference
+#: of large cumulative energies) over a small ``v²`` turns a one-ulp difference in those
+#: energies into a relative ~1e-6 one. They are compared as the power they dissipate,
+#: ``α·v²``, with the velocity they act on.
+GAINS = {"alpha": "v0", "beta": "v2"}
+
+
 def assert_reproduced(L: dict[str, Any], F: dict[str, Any], r: Any) -> None:
     """Every series the replay ``r`` recorded equals the live one to rounding."""
     for side, live, sim in (("leader", L, r.leader), ("follower", F, r.follower)):
         for name, arr in sim.items():
             if name == "rx_age":  # the live one is measured from the sender's send stamp
                 continue
-            got = live[name] if live[name].ndim == 2 else live[name][:, None]
+            got, want = (live[name] if live[name].ndim == 2 else live[name][:, None]), arr[:, 0]
+            if name in GAINS:
+                v = live[GAINS[name]]
+                got, want = got * v**2, want * v**2
             scale = 1.0 + np.nanmax(np.abs(got))
-            np.testing.assert_allclose(got, arr[:, 0], rtol=1e-6, atol=1e-9 * scale, err_msg=f"{side}.{name}")
+            np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9 * scale, err_msg=f"{side}.{name}")
 
 
 def test_live_arm_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
