@@ -260,11 +260,6 @@ class MujocoArm:
     # -- what the dashboard and the recordings show -------------------------------------
 
     @property
-    def joints(self) -> Array:
-        """Joint angles ``q`` now, rad, ``(6,)``."""
-        return self.data.qpos[:6].copy()
-
-    @property
     def qpos(self) -> Array:
         """The model's whole ``qpos`` now: the six joint angles (rad), then the wall's and
         the block's plate displacements (m); what the dashboard draws the arm from."""
