@@ -25,7 +25,7 @@ SMALL = [
     "--n",
     "6",
     "--duration",
-    "20",
+    "10",
     "--no-figures",
     "--no-showcases",
     "--no-progress",

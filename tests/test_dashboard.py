@@ -84,14 +84,31 @@ class Session:
             stop(p)
 
 
-@pytest.fixture
-def session(tmp_path: Path) -> Iterator[Session]:
-    s = Session(tmp_path, f"dash{os.getpid()}")
+#: A shared session and the URL of its dashboard.
+Viewed = tuple[Session, str]
+
+
+def running(tmp: Path, name: str) -> Iterator[Session]:
+    s = Session(tmp, name)
     try:
         poll(lambda: (r := rows(s.lrec)) is not None and r["fresh"][-300:].all(), 60, "teleoperation")
         yield s
     finally:
         s.close()
+
+
+@pytest.fixture
+def session(tmp_path: Path) -> Iterator[Session]:
+    """A session of its own, for a test that changes the proxy or the hand."""
+    yield from running(tmp_path, f"dash{os.getpid()}")
+
+
+@pytest.fixture(scope="class")
+def viewed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Viewed]:
+    """One session and its dashboard's URL, shared by the tests that only read the page
+    (each opens a page of its own)."""
+    for s in running(tmp_path_factory.mktemp("viewed"), f"view{os.getpid()}"):
+        yield s, s.dashboard()
 
 
 @pytest.fixture
@@ -164,76 +181,6 @@ def set_number(page: Any, label: str, value: float) -> None:
     field(page, label).fill(str(value))  # the number box sends its value on input
 
 
-def test_page_connects_and_plots_receive_new_data(session: Session, browser: Any) -> None:
-    page = open_page(browser, session.dashboard())
-    show_tab(page, "Energy & force")
-    title = "Leader energies over the window"
-    first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 60, "leader energies")
-    later = poll(
-        lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p, 60, "new samples"
-    )
-    hand = np.array(later["series"]["Ê_hand"])
-    # What flowed in the window: from 0 at its start (the first drawn point is at most one
-    # decimation step, 50 ms, later), never decreasing.
-    assert 0.0 <= hand[0] <= 0.02 * hand[-1] and np.all(np.diff(hand) >= -1e-12)
-    show_tab(page, "Motion")
-    pos = plot(page, "Position")
-    assert np.ptp(np.array(pos["series"]["leader x0"], dtype=float)) > 0.1
-    show_tab(page, "Stabilizer")
-    margins = plot(page, "Margins")
-    assert min(margins["series"]["leader margin"] + margins["series"]["follower margin"]) >= -1e-9
-    assert set(margins["series"]["0"]) == {0.0}  # the zero line
-    if os.environ.get("TELEOP_SCREENSHOTS"):  # refresh the README's pictures
-        page.keyboard.press("Escape")
-        time.sleep(2.0)
-        show_tab(page, "Stabilizer")
-        time.sleep(2.0)
-        page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
-        page.get_by_role("tab", name="Status").click(force=True)
-        time.sleep(1.0)
-        page.screenshot(path=str(ROOT / "docs" / "dashboard-status.png"))
-
-
-@pytest.mark.parametrize("size", [(1600, 1000), (1280, 800)], ids=["1600x1000", "1280x800"])
-def test_every_plot_is_visible_and_readable_at_both_window_sizes(
-    session: Session, browser: Any, size: tuple[int, int]
-) -> None:
-    """Each tab of the plots panel shows all its plots inside the window, each at least
-    400 × 120 px; the tracking plot keeps a millimetre-scale span."""
-    from tbps_teleop.dashboard.plots import MIN_SPAN, TABS
-
-    w, h = size
-    page = open_page(browser, session.dashboard(), viewport={"width": w, "height": h})
-    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
-    for tab, plots in TABS.items():
-        show_tab(page, tab)
-        for title in plots:
-
-            def laid_out(t: str = title) -> dict[str, float] | None:  # a freshly mounted plot may be narrow for a frame
-                b = visible_box(page, t)
-                return b if b is not None and b["w"] >= 400 and b["h"] >= 120 else None
-
-            box = poll(laid_out, 60, f"{tab} / {title} drawn at 400 × 120 px or more")
-            assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["w"] <= w and box["y"] + box["h"] <= h, (
-                title,
-                box,
-            )
-        if os.environ.get("TELEOP_SCREENSHOTS") and size == (1600, 1000):
-            time.sleep(1.0)
-            slug = tab.lower().replace(" & ", "-").replace(" ", "-")
-            page.screenshot(path=str(ROOT / "docs" / f"dashboard-{slug}.png"))
-    show_tab(page, "Motion")  # remounted: its scales follow its data on a later animation frame
-
-    def span() -> float | None:
-        if not ((p := plot(page, "Tracking")) and len(p["x"]) > 50):
-            return None
-        y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
-                                      return [c.scales.y.min, c.scales.y.max]; }}""")
-        return y[1] - y[0] if y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12 else None
-
-    poll(span, 60, "the tracking plot drawn over at least its minimum span")
-
-
 def x_views(page: Any) -> list[dict[str, Any]]:
     """Per visible plot: its x scale (``min``, ``max``, s) and its data's x extent (``lo``, ``hi``)."""
     return page.evaluate(
@@ -241,32 +188,6 @@ def x_views(page: Any) -> list[dict[str, Any]]:
             title: c.root.textContent.slice(0, 30), min: c.scales.x.min, max: c.scales.x.max,
             lo: c.data[0][0], hi: c.data[0][c.data[0].length - 1]}}))"""
     )
-
-
-def test_plots_show_the_window_after_tab_switches_and_a_window_change(session: Session, browser: Any) -> None:
-    """A plot updated while its tab was hidden shows the last ``window`` seconds as soon as
-    its tab is shown again (its x scale is ``[−window, 0]``, over its data), and the
-    window dropdown changes every plot's range."""
-    from tbps_teleop.dashboard.plots import TABS
-
-    page = open_page(browser, session.dashboard())
-    poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
-
-    def on_window(window: float, n_plots: int) -> list[dict[str, Any]] | None:
-        views = x_views(page)
-        ok = len(views) == n_plots and all(
-            abs(v["min"] + window) < 1e-9 and abs(v["max"]) < 1e-9 and v["lo"] < v["max"] and v["hi"] > v["min"]
-            for v in views
-        )
-        return views if ok else None
-
-    for tab in [*TABS, *TABS]:  # every tab shown twice, each time after the others updated hidden
-        show_tab(page, tab)
-        poll(lambda t=tab: on_window(10.0, len(TABS[t])), 10, f"{tab}: every plot on [-10 s, 0] over its data")
-    field(page, "Window (s)").click(force=True)
-    page.get_by_role("option", name="30", exact=True).click(force=True)
-    last = list(TABS)[-1]
-    poll(lambda: on_window(30.0, len(TABS[last])), 30, "every plot on [-30 s, 0] after the window change")
 
 
 def visible_box(page: Any, title: str) -> dict[str, float] | None:
@@ -281,6 +202,125 @@ def visible_box(page: Any, title: str) -> dict[str, float] | None:
         }}""",
         title,
     )
+
+
+class TestPagesOfOneSession:
+    """Pages opened one after the other on one session and its dashboard (the last test
+    changes the dashboard's window); the session stops when the class ends."""
+
+    def test_page_connects_and_plots_receive_new_data(self, viewed: Viewed, browser: Any) -> None:
+        page = open_page(browser, viewed[1])
+        show_tab(page, "Energy & force")
+        title = "Leader energies over the window"
+        first = poll(lambda: (p := plot(page, title)) and len(p["x"]) > 50 and p, 60, "leader energies")
+        later = poll(
+            lambda: (p := plot(page, title)) and p["series"]["Ê_hand"] != first["series"]["Ê_hand"] and p,
+            60,
+            "new samples",
+        )
+        hand = np.array(later["series"]["Ê_hand"])
+        # What flowed in the window: from 0 at its start (the first drawn point is at most one
+        # decimation step, 50 ms, later), never decreasing.
+        assert 0.0 <= hand[0] <= 0.02 * hand[-1] and np.all(np.diff(hand) >= -1e-12)
+        show_tab(page, "Motion")
+        pos = plot(page, "Position")
+        assert np.ptp(np.array(pos["series"]["leader x0"], dtype=float)) > 0.1
+        show_tab(page, "Stabilizer")
+        margins = plot(page, "Margins")
+        assert min(margins["series"]["leader margin"] + margins["series"]["follower margin"]) >= -1e-9
+        assert set(margins["series"]["0"]) == {0.0}  # the zero line
+        if os.environ.get("TELEOP_SCREENSHOTS"):  # refresh the README's pictures
+            page.keyboard.press("Escape")
+            time.sleep(2.0)
+            show_tab(page, "Stabilizer")
+            time.sleep(2.0)
+            page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
+            page.get_by_role("tab", name="Status").click(force=True)
+            time.sleep(1.0)
+            page.screenshot(path=str(ROOT / "docs" / "dashboard-status.png"))
+
+    @pytest.mark.parametrize("size", [(1600, 1000), (1280, 800)], ids=["1600x1000", "1280x800"])
+    def test_every_plot_is_visible_and_readable_at_both_window_sizes(
+        self, viewed: Viewed, browser: Any, size: tuple[int, int]
+    ) -> None:
+        """Each tab of the plots panel shows all its plots inside the window, each at least
+        400 × 120 px; the tracking plot keeps a millimetre-scale span."""
+        from tbps_teleop.dashboard.plots import MIN_SPAN, TABS
+
+        w, h = size
+        page = open_page(browser, viewed[1], viewport={"width": w, "height": h})
+        poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
+        for tab, plots in TABS.items():
+            show_tab(page, tab)
+            for title in plots:
+
+                def laid_out(
+                    t: str = title,
+                ) -> dict[str, float] | None:  # a freshly mounted plot may be narrow for a frame
+                    b = visible_box(page, t)
+                    return b if b is not None and b["w"] >= 400 and b["h"] >= 120 else None
+
+                box = poll(laid_out, 60, f"{tab} / {title} drawn at 400 × 120 px or more")
+                assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["w"] <= w and box["y"] + box["h"] <= h, (
+                    title,
+                    box,
+                )
+            if os.environ.get("TELEOP_SCREENSHOTS") and size == (1600, 1000):
+                time.sleep(1.0)
+                slug = tab.lower().replace(" & ", "-").replace(" ", "-")
+                page.screenshot(path=str(ROOT / "docs" / f"dashboard-{slug}.png"))
+        show_tab(page, "Motion")  # remounted: its scales follow its data on a later animation frame
+
+        def span() -> float | None:
+            if not ((p := plot(page, "Tracking")) and len(p["x"]) > 50):
+                return None
+            y = page.evaluate(f"""() => {{ const c = ({UPLOTS})().find(c => c.root.textContent.startsWith("Tracking"));
+                                          return [c.scales.y.min, c.scales.y.max]; }}""")
+            return y[1] - y[0] if y[1] - y[0] >= MIN_SPAN["Tracking (m)"] - 1e-12 else None
+
+        poll(span, 60, "the tracking plot drawn over at least its minimum span")
+
+    def test_csv_download_contains_the_window(self, viewed: Viewed, browser: Any) -> None:
+        page = open_page(browser, viewed[1])
+        show_tab(page, "Motion")
+        poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 60, "5 s of data")
+        with page.expect_download() as dl:
+            press(page, "Download CSV of the window")
+        text = Path(dl.value.path()).read_text()
+        lines = text.strip().splitlines()
+        header = lines[0].split(",")
+        # The names of every flat table (docs/formats.md): per-DoF series carry their axis.
+        assert header[0] == "t_s" and "leader.x0[0]" in header and "follower.x3[0]" in header
+        assert "leader.margin[0]" in header and "leader.gain" in header and "follower.fresh" in header
+        t = np.array([float(x.split(",")[0]) for x in lines[1:]])
+        # Every leader sample of the window (100 Hz telemetry), not the plots' decimated points.
+        assert len(t) > 450 and t.min() >= -10.0 - 0.05 and t.max() <= 0.0 and t.min() < -4.5
+
+    def test_plots_show_the_window_after_tab_switches_and_a_window_change(self, viewed: Viewed, browser: Any) -> None:
+        """A plot updated while its tab was hidden shows the last ``window`` seconds as soon as
+        its tab is shown again (its x scale is ``[−window, 0]``, over its data), and the
+        window dropdown changes every plot's range (the last of the shared session's tests:
+        the window is the dashboard's, not the page's)."""
+        from tbps_teleop.dashboard.plots import TABS
+
+        page = open_page(browser, viewed[1])
+        poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 50, 60, "data")
+
+        def on_window(window: float, n_plots: int) -> list[dict[str, Any]] | None:
+            views = x_views(page)
+            ok = len(views) == n_plots and all(
+                abs(v["min"] + window) < 1e-9 and abs(v["max"]) < 1e-9 and v["lo"] < v["max"] and v["hi"] > v["min"]
+                for v in views
+            )
+            return views if ok else None
+
+        for tab in [*TABS, *TABS]:  # every tab shown twice, each time after the others updated hidden
+            show_tab(page, tab)
+            poll(lambda t=tab: on_window(10.0, len(TABS[t])), 10, f"{tab}: every plot on [-10 s, 0] over its data")
+        field(page, "Window (s)").click(force=True)
+        page.get_by_role("option", name="30", exact=True).click(force=True)
+        last = list(TABS)[-1]
+        poll(lambda: on_window(30.0, len(TABS[last])), 30, "every plot on [-30 s, 0] after the window change")
 
 
 def test_netem_control_changes_the_proxy_and_the_round_trip_follows(session: Session, browser: Any) -> None:
@@ -356,23 +396,6 @@ def test_gizmo_drives_the_leader(session: Session, browser: Any) -> None:
     # The scripted sines are gone: the hand moved towards the target, held by the spring
     # against its own stiffness and the rendered environment force.
     assert r["x0"][-1, 0] > 0.3
-
-
-def test_csv_download_contains_the_window(session: Session, browser: Any) -> None:
-    page = open_page(browser, session.dashboard())
-    show_tab(page, "Motion")
-    poll(lambda: (p := plot(page, "Position")) and len(p["x"]) > 1 and p["x"][0] < -5.0, 60, "5 s of data")
-    with page.expect_download() as dl:
-        press(page, "Download CSV of the window")
-    text = Path(dl.value.path()).read_text()
-    lines = text.strip().splitlines()
-    header = lines[0].split(",")
-    # The names of every flat table (docs/formats.md): per-DoF series carry their axis.
-    assert header[0] == "t_s" and "leader.x0[0]" in header and "follower.x3[0]" in header
-    assert "leader.margin[0]" in header and "leader.gain" in header and "follower.fresh" in header
-    t = np.array([float(x.split(",")[0]) for x in lines[1:]])
-    # Every leader sample of the window (100 Hz telemetry), not the plots' decimated points.
-    assert len(t) > 450 and t.min() >= -10.0 - 0.05 and t.max() <= 0.0 and t.min() < -4.5
 
 
 def test_token_is_enforced_when_bound_publicly(session: Session, browser: Any, tmp_path: Path) -> None:

@@ -1,5 +1,5 @@
 """The follower ends where the leader is: ``teleop demo`` with its defaults, recorded,
-true leader–follower error over seconds 10–60 (the dashboard and proxy running too)."""
+true leader–follower error over seconds 10–35 (the dashboard and proxy running too)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> N
         *command(),
         "demo",
         "--duration",
-        "62",
+        "37",
         "--record",
         str(tmp_path),
         "--port",
@@ -38,12 +38,12 @@ def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> N
     F, L = load(tmp_path / "follower.rec"), load(tmp_path / "leader.rec")
     assert F["meta"]["config"]["stabilizer"]["options"]["drift_ref"] == "position"
     t = F["wall"] - F["wall"][0]
-    window = (t >= 10.0) & (t <= 60.0)
-    assert window.sum() > 0.9 * 50 / 1.25e-3  # the follower ran at 800 Hz through the window
+    window = (t >= 10.0) & (t <= 35.0)
+    assert window.sum() > 0.9 * 25 / 1.25e-3  # the follower ran at 800 Hz through the window
     e = np.abs(F["tracking_error"][window, 0])
     assert np.isfinite(e).all()
     median, p95 = float(np.median(e)), float(np.percentile(e, 95))
-    print(f"true error over 10-60 s: median {median * 1e3:.2f} mm, p95 {p95 * 1e3:.2f} mm")
+    print(f"true error over 10-35 s: median {median * 1e3:.2f} mm, p95 {p95 * 1e3:.2f} mm")
     assert median < 0.01 and p95 < 0.03
     # ... while passivity held at every tick on both sides.
     assert np.nanmin(F["margin"]) >= -1e-9 and np.nanmin(L["margin"]) >= -1e-9

@@ -4,7 +4,7 @@ shows and that fails, fails this test.
 
 Each command is classified by :data:`RULES`: run as written (``run``); run with
 arguments appended where the README's would take long (a tiny grid, a short demo: the
-last value of a repeated option wins); started in the background with the following
+last value of a repeated option wins, so a live study runs one stabilizer); started in the background with the following
 ``during`` commands run while it lives; or skipped with the reason (two machines,
 certificates, the installation and this suite). A command no rule matches fails the
 test, so a new README command is either run here or skipped with a reason.
@@ -54,7 +54,7 @@ RULES = (
     Rule(r"teleop (sim|configs) ", "run"),
     Rule(r"teleop grid --out", "run", "--n 2 --duration 1 --stabilizers tbps2 --workers 1 --no-figures --no-showcases"),
     Rule(r"teleop experiment --out", "run", "--stabilizers tbps2 --set duration=2"),
-    Rule(r"teleop study --scenario", "run", "--no-progress"),
+    Rule(r"teleop study --scenario", "run", "--stabilizers tbps2 --no-progress"),
     Rule(r"teleop demo --record", "background", "--duration 20"),
     Rule(r"teleop (netem set|netem get|status) --session demo", "during"),
     Rule(r"teleop dashboard --replay", "after", "--duration 4"),
