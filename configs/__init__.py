@@ -1,7 +1,8 @@
 """The shipped scenarios, installed with the package (:func:`tbps_teleop.core.config.shipped`).
 
 ``sim.yaml`` (every key at its default), ``live.yaml`` (the live processes' defaults,
-which ``--config FILE`` is layered on), the paper's showcases (``case.yaml``,
+which ``--config FILE`` is layered on), ``demo.yaml`` (what ``teleop demo`` runs: a
+desktop device's scale), the paper's showcases (``case.yaml``,
 ``assistive-impulse.yaml``), ``experiment.yaml`` (Sec. V), ``multirate-lossy.yaml``,
 ``study-faults.yaml`` and the TLS templates under ``zenoh/``.
 """

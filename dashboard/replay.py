@@ -119,7 +119,10 @@ class Replay:
             "dt": float(np.median(np.diff(r["t"]))),
             "dof": int(cfg.get("dof", 1)),
         }
-        if role == "follower":
+        head = r["meta"].get("telemetry_head")
+        if isinstance(head, dict):  # what the process's live telemetry carried (environment, arm, device)
+            meta.update(head)
+        elif role == "follower":  # a recording from before the header was kept: its configuration
             fol = cfg.get("follower", {})
             meta["environment"] = fol.get("environment", {})
             if fol.get("device", {}).get("kind") == "mujoco":  # the arm, drawn from its recorded arm_q

@@ -6,7 +6,9 @@ Frame: x to the right, y away from the viewer, z up, m. The leader's handle is d
 at :data:`LEADER_ORIGIN` plus its position ``x0``; the follower's end effector at
 :data:`FOLLOWER_ORIGIN` plus ``xr``, with the desired position ``x2`` and the leader
 position as received ``x0,rx`` as fainter spheres. A sphere turns red while its side's
-passivity controller acts.
+passivity controller acts. Positions are drawn ×:func:`magnification` of the leader's
+device (×10 for a desktop device's centimetres, ×1 for the paper's ideal one), and the
+labels say so.
 """
 
 from __future__ import annotations
@@ -35,6 +37,18 @@ BOTH_EYE, BOTH_LOOK_AT = np.array([-0.1, -1.75, 0.85]), np.array([-0.15, 0.0, 0.
 ARM_ROLES = ("follower", "follower" + COMPARE)
 
 
+#: Magnification of the drawn positions when the leader's workspace is at most this wide
+#: (half-width, m): a desktop haptic device's few centimetres, drawn over the metre-sized scene.
+SMALL_REACH, SMALL_GAIN = 0.1, 10.0
+
+
+def magnification(leader_meta: dict[str, Any]) -> float:
+    """How much the point robot's positions are magnified on screen, from the leader's
+    telemetry head (``device.reach``, m, half the workspace; absent or None: no end stops)."""
+    reach = (leader_meta.get("device") or {}).get("reach")
+    return SMALL_GAIN if isinstance(reach, (int, float)) and 0 < reach <= SMALL_REACH else 1.0
+
+
 def xyz(x: np.ndarray) -> np.ndarray:
     """The first three axes of ``x``, zero-padded to three."""
     out = np.zeros(3)
@@ -58,11 +72,14 @@ class Scene:
         server.initial_camera.position = (0.0, -5.0, 4.0)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.on = True
+        self.gain = 1.0  # magnification of the drawn positions (:func:`magnification`)
         sc.add_grid("/grid", width=12, height=6, cell_size=0.5)
         self.leader_label = sc.add_label(
             "/leader_label", "leader", position=tuple(LEADER_ORIGIN + np.array([0, 0.4, 0]))
         )
-        sc.add_label("/follower_label", "follower", position=tuple(FOLLOWER_ORIGIN + np.array([0, -0.4, 0])))
+        self.follower_label = sc.add_label(
+            "/follower_label", "follower", position=tuple(FOLLOWER_ORIGIN + np.array([0, -0.4, 0]))
+        )
         self.anchor = sc.add_box(
             "/env_anchor", color=(120, 120, 120), dimensions=(0.1, 0.1, 0.3), position=tuple(FOLLOWER_ORIGIN)
         )
@@ -91,8 +108,15 @@ class Scene:
         self.point_robot += [self.leader_label, self.gizmo]
 
     def target(self) -> np.ndarray:
-        """The gizmo's position in the leader's frame, m."""
-        return np.asarray(self.gizmo.position, dtype=float) - LEADER_ORIGIN
+        """The gizmo's position in the leader's frame, m (undoing the drawing's magnification)."""
+        return (np.asarray(self.gizmo.position, dtype=float) - LEADER_ORIGIN) / self.gain
+
+    def magnify(self, gain: float) -> None:
+        """Draw the point robot's positions ×``gain`` from now on, and say so in the labels."""
+        self.gain = gain
+        note = "" if gain == 1.0 else f" (positions ×{gain:g})"
+        self.leader_label.text = "leader" + note
+        self.follower_label.text = "follower" + note
 
     def show(self, on: bool) -> None:
         """Show or hide the moving parts (hidden, they cost the browser no rendering)."""
@@ -148,6 +172,9 @@ class Scene:
             meta = metas.get(role) or {}
             if arm_of(meta) is not None and role not in self.arms:
                 self.show_arm(role, meta)
+        gain = magnification(metas.get("leader") or {})
+        if gain != self.gain:
+            self.magnify(gain)
         if self.arms:
             for role, view in self.arms.items():
                 _, f = frame.role(role)
@@ -156,15 +183,15 @@ class Scene:
                     view.draw(last["arm_q"], last["x0_rx"], last["f3"])
             return
         if "x0" in lf and len(lf["x0"]):
-            self.handle.position = tuple(LEADER_ORIGIN + xyz(lf["x0"][-1]))
+            self.handle.position = tuple(LEADER_ORIGIN + gain * xyz(lf["x0"][-1]))
             active = len(lf.get("alpha", [])) and np.any(lf["alpha"][-1] > 0)
             self.handle.color = RED if active else BLUE
         if "xr" in ff and len(ff["xr"]):
-            pts = np.array([FOLLOWER_ORIGIN + xyz(x) for x in ff["xr"][-TRAIL - 1 :]])
+            pts = np.array([FOLLOWER_ORIGIN + gain * xyz(x) for x in ff["xr"][-TRAIL - 1 :]])
             self.effector.position = tuple(pts[-1])
-            self.desired.position = tuple(FOLLOWER_ORIGIN + xyz(ff["x2"][-1]))
+            self.desired.position = tuple(FOLLOWER_ORIGIN + gain * xyz(ff["x2"][-1]))
             if "x0_rx" in ff and np.isfinite(ff["x0_rx"][-1]).all():  # the leader as the follower sees it
-                self.received.position = tuple(FOLLOWER_ORIGIN + xyz(ff["x0_rx"][-1]))
+                self.received.position = tuple(FOLLOWER_ORIGIN + gain * xyz(ff["x0_rx"][-1]))
             active = len(ff.get("v_fc", [])) and np.any(ff["v_fc"][-1] != 0)
             self.effector.color = RED if active else GREEN
             if len(pts) >= 2:
@@ -173,5 +200,5 @@ class Scene:
                 self.trail.points = np.concatenate([pad, seg[-TRAIL:]]).astype(np.float32)
         env = (metas.get("follower") or {}).get("environment")
         if isinstance(env, dict) and env.get("kind") == "wall" and not self.wall.visible:
-            self.wall.position = tuple(FOLLOWER_ORIGIN + np.array([float(env.get("position", 0.0)), 0.0, 0.0]))
+            self.wall.position = tuple(FOLLOWER_ORIGIN + gain * np.array([float(env.get("position", 0.0)), 0.0, 0.0]))
             self.wall.visible = True

@@ -15,6 +15,7 @@ import msgpack
 import numpy as np
 
 from tbps_teleop.core.config import Config
+from tbps_teleop.core.devices import DEVICE_PRESETS
 from tbps_teleop.core.node import LEADER_SERIES, LeaderNode
 from tbps_teleop.runtime.auth import Authenticator, ReplayGuard, open_request
 from tbps_teleop.runtime.device_link import zenoh_device
@@ -48,6 +49,10 @@ class LeaderEndpoint(Endpoint):
         device = zenoh_device("leader", cfg, auth)  # None: the simulated one
         super().__init__(cfg, auth, LeaderNode(cfg, device=device), cfg.leader.period, "l2f")
         self.device = device
+        # The device the dashboard draws (its reach, m, half the workspace; None: no end stops).
+        preset = cfg.leader.device.preset
+        reach = DEVICE_PRESETS[preset].reach
+        self.telemetry_head = {"device": {"preset": preset, "reach": reach if math.isfinite(reach) else None}}
         self.replay = ReplayGuard()
         self.rtt = math.nan
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).

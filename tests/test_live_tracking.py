@@ -1,5 +1,6 @@
-"""The follower ends where the leader is: ``teleop demo`` with its defaults, recorded,
-true leader–follower error over seconds 10–35 (the dashboard and proxy running too)."""
+"""The follower ends where the leader is: ``teleop demo`` with its defaults (``configs/demo.yaml``:
+a sigma.7-class device moved a few centimetres), recorded, true leader–follower error over
+seconds 10–35 (the dashboard and proxy running too)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from .live import free_port
 pytestmark = pytest.mark.live
 
 
-def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> None:
+def test_demo_defaults_track_the_leader_within_a_millimetre(tmp_path: Path) -> None:
     cmd = [
         *command(),
         "demo",
@@ -44,7 +45,9 @@ def test_demo_defaults_track_the_leader_within_a_centimetre(tmp_path: Path) -> N
     assert np.isfinite(e).all()
     median, p95 = float(np.median(e)), float(np.percentile(e, 95))
     print(f"true error over 10-35 s: median {median * 1e3:.2f} mm, p95 {p95 * 1e3:.2f} mm")
-    assert median < 0.01 and p95 < 0.03
+    assert median < 1e-3 and p95 < 3e-3
     # ... while passivity held at every tick on both sides.
     assert np.nanmin(F["margin"]) >= -1e-9 and np.nanmin(L["margin"]) >= -1e-9
-    assert np.abs(L["x0"][:, 0]).max() > 0.2  # the hand really moved
+    # The hand really moved, centimetres, inside the device's workspace (±65 mm).
+    assert L["meta"]["config"]["leader"]["device"]["preset"] == "sigma7"
+    assert 0.01 < np.abs(L["x0"][:, 0]).max() <= 0.065

@@ -344,6 +344,7 @@ def open_recorder(
         "run": endpoint.run,
         "clock": clock_stamp(),
         "config": cfgmod.to_dict(cfg),
+        "telemetry_head": endpoint.telemetry_head,  # what the dashboard draws from, as live
     }
     widths = [(n, endpoint.dof if per_dof else 0) for n, per_dof in fields] + list(endpoint.extra_fields)
     try:

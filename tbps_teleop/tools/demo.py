@@ -1,8 +1,9 @@
 """``teleop demo``: leader, follower, netem proxy and dashboard on this machine.
 
-Starts the four processes with the default scenario (``configs/live.yaml``, TBPS²,
-leader 1 kHz / follower 800 Hz, through the proxy with the Sec. V delay 100 + 20·sin(t)
-ms each way), prints the dashboard URL, and on Ctrl-C (or SIGTERM, or ``--duration``)
+Starts the four processes with the default scenario (``configs/demo.yaml`` on
+``configs/live.yaml``: TBPS², leader 1 kHz / follower 800 Hz, a sigma.7-class device moved
+a few centimetres, through the proxy with the Sec. V delay 100 + 20·sin(t) ms each way),
+prints the dashboard URL, and on Ctrl-C (or SIGTERM, or ``--duration``)
 stops all of them cleanly. Children also get SIGTERM if the demo itself dies
 (``PR_SET_PDEATHSIG``), so nothing is left behind.
 """
@@ -57,7 +58,12 @@ def add_args(p: argparse.ArgumentParser) -> None:
         help="two stabilizers side by side: two leader/follower pairs, the same operator script, two "
         "proxies with the same settings and seed, one dashboard overlaying both",
     )
-    p.add_argument("--config", metavar="FILE", help="scenario YAML or shipped name for leader and follower")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default="demo",
+        help="scenario YAML or shipped name for leader and follower (its channel, if any, sets the proxy)",
+    )
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
     p.add_argument(
@@ -100,8 +106,6 @@ def _wait_for_page(
 def _scenario_netem(args: argparse.Namespace) -> list[str]:
     """Proxy arguments from the ``channel`` of the ``--config`` scenario (its delay, jitter,
     loss… as the proxy's settings, ``--set`` each), or none if it sets no channel."""
-    if args.config is None:
-        return []
     channel = read_yaml(args.config).get("channel")
     if not isinstance(channel, dict):
         return []
@@ -118,9 +122,27 @@ def _scenario_netem(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def delay_text(channel: dict[str, Any]) -> str:
+    """The scenario's delay each way in words, e.g. ``delay 100 + 20 sin(t) ms each way``
+    (``the scenario's channel`` for what it does not spell out)."""
+
+    def one(d: Any) -> str | None:
+        if not isinstance(d, dict) or d.get("jitter") or d.get("kind") not in ("constant", "sine"):
+            return None
+        base = 1e3 * float(d.get("base", 0.0))
+        if d["kind"] == "constant":
+            return f"{base:g} ms"
+        amp, freq = 1e3 * float(d.get("amplitude", 0.0)), d.get("frequency")
+        return f"{base:g} + {amp:g} sin(t) ms" if freq is None else None
+
+    ways = [one((channel.get(w) or {}).get("delay")) for w in ("l2f", "f2l")]
+    if ways[0] is not None and ways[0] == ways[1]:
+        return f"delay {ways[0]} each way through the proxy"
+    return "the scenario's channel through the proxy"
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    if args.config is not None:
-        args.config = str(find(args.config, "--config"))
+    args.config = str(find(args.config, "--config"))
     if args.netem is not None:
         args.netem = str(find(args.netem, "--netem"))
     s = ["--session", args.session]
@@ -128,15 +150,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.record is not None:
         output_dir("--record", args.record)
         rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
-    cfg = ["--config", args.config] if args.config else []
+    cfg = ["--config", args.config]
     # live.realtime: off in the scenario applies to the proxies too (validated before anything starts).
     rt = ["--realtime", "off"] if load_live(args.config).live.realtime == "off" else []
     scenario_net = _scenario_netem(args)
     net = [*(["--config", args.netem] if args.netem else scenario_net or DEMO_NETEM), *rt]
-    delay_text = (
+    delay = (
         "the proxy settings of --netem"
         if args.netem
-        else "the scenario's channel through the proxy"
+        else delay_text(read_yaml(args.config)["channel"])
         if scenario_net
         else "delay 100 + 20 sin(t) ms each way"
     )
@@ -196,7 +218,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for name, a in specs:
             procs[name] = spawn(a, env=env, die_with_parent=True)
         url = f"http://{args.host}:{args.port}/"
-        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay_text}")
+        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay}")
         answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
         note = "" if answered else " (not answering yet)"
         print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)

@@ -1,0 +1,33 @@
+"""What ``teleop demo`` runs by default (``configs/demo.yaml``): a desktop device's scale,
+offline through the same nodes, and how the page and the banner present it (no processes)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tbps_teleop.core.config import load_live, read_yaml, shipped
+from tbps_teleop.core.sim import simulate
+from tbps_teleop.dashboard.scene import SMALL_GAIN, magnification
+from tbps_teleop.tools.demo import delay_text
+
+
+def test_the_demo_moves_centimetres_within_the_device_and_tracks_under_a_millimetre() -> None:
+    cfg = load_live(str(shipped("demo.yaml")))
+    assert cfg.leader.device.preset == "sigma7" and (cfg.leader.period, cfg.follower.period) == (1e-3, 1.25e-3)
+    res = simulate([load_live(str(shipped("demo.yaml")), ["duration=30"])])
+    x0, v0, f0 = (res.leader[k][:, 0, 0] for k in ("x0", "v0", "f0"))
+    assert 0.02 < np.abs(x0).max() <= 0.065  # centimetres, inside the sigma.7's ±65 mm
+    assert 0.05 < np.abs(v0).max() < 0.5  # tenths of a metre per second
+    assert np.abs(f0).max() <= 20.0  # the device's peak force
+    err = np.abs(res.follower["tracking_error"][:, 0, 0])
+    assert np.nanpercentile(err, 95) < 1e-3
+    assert np.nanmin(res.leader["margin"]) >= -1e-9 and np.nanmin(res.follower["margin"]) >= -1e-9
+
+
+def test_the_page_magnifies_a_desktop_workspace_and_the_banner_names_the_delay() -> None:
+    assert magnification({"device": {"preset": "sigma7", "reach": 0.065}}) == SMALL_GAIN
+    assert magnification({"device": {"preset": "point", "reach": None}}) == 1.0
+    assert magnification({}) == 1.0  # a leader of another version: drawn as it is
+    channel = read_yaml(str(shipped("demo.yaml")))["channel"]
+    assert delay_text(channel) == "delay 100 + 20 sin(t) ms each way through the proxy"
+    assert delay_text(read_yaml(str(shipped("arm-wall.yaml")))["channel"]) == "the scenario's channel through the proxy"
