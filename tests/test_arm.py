@@ -99,6 +99,32 @@ def test_the_arm_run_is_deterministic_and_touches_the_wall() -> None:
     check_invariants("tbps2", a)
 
 
+def test_the_arm_follows_the_leader_in_rotation() -> None:
+    """Six teleoperated axes (the shipped ``arm-6dof``, its turns only, in free space at
+    50 ms each way): the operator turns the handle about x, y and z in turn with 4 N·m
+    sines; the tool's orientation follows each rotation to within a tenth of its swing,
+    without translating."""
+    cfg = config.load_live(
+        "arm-6dof",
+        [
+            "duration=2.4",
+            "channel.l2f.delay.base=0.05",
+            "channel.f2l.delay.base=0.05",
+            "follower.arm.wall.position=0.5",
+            "follower.arm.block.position=0.6",
+            "leader.force={kind: axes, amplitude: 4.0, segment: 0.8, frequency: 1.25, order: [3, 4, 5]}",
+        ],
+    )
+    r = simulate([cfg])
+    x0, x3 = r.leader["x0"][:, 0, 3:], r.follower["x3"][:, 0, 3:]  # rad: rotation vectors
+    lag = round(0.05 / cfg.leader.period)  # leader and follower ticks are 1 ms each here
+    swing = np.abs(x0).max(axis=0)
+    assert (swing > 0.02).all()  # rad: each axis turned
+    assert (np.abs(x3[lag:] - x0[:-lag]).max(axis=0) < 0.1 * swing).all()
+    assert np.abs(r.follower["x3"][-200:, 0, :3]).max() < 1e-3  # m: no translation on the way
+    check_invariants("tbps2", r)
+
+
 arm_trial = st.fixed_dictionaries({"seed": st.integers(0, 2**31 - 1), "l2f": link, "f2l": link})
 
 

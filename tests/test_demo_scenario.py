@@ -30,4 +30,10 @@ def test_the_page_magnifies_a_desktop_workspace_and_the_banner_names_the_delay()
     assert magnification({}) == 1.0  # a leader of another version: drawn as it is
     channel = read_yaml(str(shipped("demo.yaml")))["channel"]
     assert delay_text(channel) == "delay 100 + 20 sin(t) ms each way through the proxy"
-    assert delay_text(read_yaml(str(shipped("arm-wall.yaml")))["channel"]) == "the scenario's channel through the proxy"
+    assert (
+        delay_text(read_yaml(str(shipped("arm-wall.yaml")))["channel"])
+        == "delay 200 ms ± 5 ms each way through the proxy"
+    )
+    assert (
+        delay_text({"l2f": {"delay": {"kind": "trace", "path": "d.csv"}}}) == "the scenario's channel through the proxy"
+    )

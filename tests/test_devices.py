@@ -10,6 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from tbps_teleop.core.config import load_live
 from tbps_teleop.runtime.auth import Authenticator
 from tbps_teleop.runtime.device_link import ZenohDevice, decode, encode
 from tbps_teleop.runtime.launch import command
@@ -96,5 +97,12 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     # measured force comes back, and the session keeps its invariants.
     assert np.isin(R["cmd"][:, 0][R["cmd"][:, 0] != 0], F["v3"][:, 0]).mean() > 0.99
     assert np.isin(F["f3"][:, 0][F["f3"][:, 0] != 0], R["f"][:, 0]).mean() > 0.99
+    # Its position is measured: each tick the follower half starts from a position the robot
+    # published (the recorded x3 is that plus the tick's own v3·ΔT_F).
+    moved = F["x3"][:, 0] != 0
+    began = (F["x3"][:, 0] - F["v3"][:, 0] * load_live().follower.period)[moved]
+    pub = np.sort(R["x"][:, 0])
+    near = pub[np.clip(np.searchsorted(pub, began), 1, len(pub) - 1) - np.array([[1], [0]])]
+    assert moved.mean() > 0.5 and (np.abs(near - began).min(axis=0) < 1e-12).mean() > 0.99
     assert F["fresh"].mean() > 0.8
     check_live_invariants(L, F)

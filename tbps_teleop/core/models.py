@@ -128,7 +128,7 @@ class ForceProfile:
       uniformly in ``[hold_min, hold_max]`` s from ``seed`` (independent per axis).
     * ``impulse``: ``A`` on every axis for ``width`` s starting at ``start`` s, else 0.
     * ``axes``: the Sec. V sequence: ``segment`` s per axis in ``order`` (indices of
-      X, Y, Z, rot X, rot Y), each a sine ``A·sin(2π·frequency·t)``; others zero.
+      X, Y, Z, rot X, rot Y, rot Z), each a sine ``A·sin(2π·frequency·t)``; others zero.
     * ``presses``: reach, press and withdraw, repeatedly, on the first axis: from
       ``start`` s, every ``segment`` s a press of ``width`` s, ``A`` held between
       raised-cosine edges of ``width/4`` each; 0 between presses and on the other axes.

@@ -92,10 +92,16 @@ class ZenohDevice:
         auth: Tags and checks device messages.
         dof: Degrees of freedom.
         timeout: Seconds without a state before the device counts as lost.
+
+    Attributes:
+        measures_position: True for the follower: the robot's published position is
+            measured, so the follower half is given it each tick (as for the arm), and
+            drift compensation pulls the real robot, not the integral of ``v3``.
     """
 
     def __init__(self, role: str, keys: Keys, auth: Authenticator, dof: int, timeout: float) -> None:
         self.role, self.auth, self.dof, self.timeout = role, auth, dof, timeout
+        self.measures_position = role == "follower"
         self.clock: Callable[[], float] = time.monotonic
         self._lock = threading.Lock()
         a, b = STATE[role]

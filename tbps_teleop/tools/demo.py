@@ -124,16 +124,21 @@ def _scenario_netem(args: argparse.Namespace) -> list[str]:
 
 def delay_text(channel: dict[str, Any]) -> str:
     """The scenario's delay each way in words, e.g. ``delay 100 + 20 sin(t) ms each way``
-    (``the scenario's channel`` for what it does not spell out)."""
+    or ``delay 200 ms ± 5 ms each way`` (jitter's scale after ``±``), and ``the scenario's
+    channel`` for what it does not spell out."""
 
     def one(d: Any) -> str | None:
-        if not isinstance(d, dict) or d.get("jitter") or d.get("kind") not in ("constant", "sine"):
+        if not isinstance(d, dict) or d.get("kind") not in ("constant", "sine"):
             return None
+        jitter = d.get("jitter") or {}
+        if not isinstance(jitter, dict) or (jitter and set(jitter) - {"dist", "scale", "corr"}):
+            return None
+        spread = f" ± {1e3 * float(jitter.get('scale', 0.0)):g} ms" if jitter else ""
         base = 1e3 * float(d.get("base", 0.0))
         if d["kind"] == "constant":
-            return f"{base:g} ms"
+            return f"{base:g} ms{spread}"
         amp, freq = 1e3 * float(d.get("amplitude", 0.0)), d.get("frequency")
-        return f"{base:g} + {amp:g} sin(t) ms" if freq is None else None
+        return f"{base:g} + {amp:g} sin(t) ms{spread}" if freq is None else None
 
     ways = [one((channel.get(w) or {}).get("delay")) for w in ("l2f", "f2l")]
     if ways[0] is not None and ways[0] == ways[1]:
