@@ -3,7 +3,7 @@
 # by a 4 N script that moves the handle ±4 cm at up to 0.2 m/s, a soft spring–damper at the
 # follower, and the Sec. V network: 100 + 20 sin(t) ms each way through the proxy. Layered on
 # live.yaml like any --config; `teleop sim --config demo` runs it offline.
-stabilizer: {name: tbps2, options: {f_max: 20.0, v_max: 2.0, drift_ref: position}}
+stabilizer: {name: tbps2, options: {f_max: 20.0, v_max: 2.0}}  # options every stabilizer has (--compare)
 leader:
   xi: 15.0              # the hand margin, Ns/m: below the hand's 20 Ns/m damping
   operator: {mass: 0.3, damping: 20.0, stiffness: 100.0}

@@ -509,22 +509,12 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
         stop(dash)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="two pairs, two proxies and a software-rendered page on two cores: the page may not get the CPU "
-    "to build and answer its controls within 120 s (docs/benchmarks.md, the browser tests and SCHED_FIFO)",
-)
 def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(tmp_path: Path, browser: Any) -> None:
     """``teleop demo --compare tbps2,tdpa-cf``: two pairs, two proxies; each plot shows both
     stabilizers (one colour each), and a network control changes both proxies."""
     from tbps_teleop.runtime.auth import load_key, write_key_file
 
     key_file = write_key_file(tmp_path / "cmp.key")
-    # Seven processes and a browser on two cores: the pairs run at 250 / 200 Hz and normal
-    # scheduling here so that the page is less starved (what is tested is the overlay and
-    # the controls, not timing).
-    scenario = tmp_path / "quarter-rate.yaml"
-    scenario.write_text("leader: {period: 0.004}\nfollower: {period: 0.005}\nlive: {realtime: 'off'}\n")
     port = free_port()
     name = f"cmp{os.getpid()}"
     base = 27000 + (os.getpid() % 1000) * 20  # not the standard 7447: a user's own demo may hold it
@@ -540,8 +530,6 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
             str(port),
             "--key-file",
             str(key_file),
-            "--config",
-            str(scenario),
             "--zenoh-port",
             str(base),
         ],
@@ -559,8 +547,8 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
                 and max(p["series"]["tdpa-cf leader margin"]) > 0
                 and p
             ),
-            120,
-            "both pairs plotted (seven processes start on two cores)",
+            45,
+            "both pairs plotted (on two cores the demo runs them at 250 / 200 Hz: docs/benchmarks.md)",
         )
         assert max(margins["series"]["tbps2 leader margin"]) > 0
         colors = page.evaluate(f"""() => ({UPLOTS})().find(c => c.root.textContent.startsWith("Margins"))
@@ -573,10 +561,8 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
             page.screenshot(path=str(ROOT / "docs" / "dashboard-compare.png"))
             show_tab(page, "Stabilizer")
         box = field(page, "l2f delay (ms)")
-        # The page builds its controls after the plots; drawing two pairs on two loaded
-        # cores, that has taken over 90 s (once, beside a CPU hog): wait for it as such.
-        poll(lambda: box.count() > 0, 120, "the page's netem controls")
-        box.focus(timeout=120_000)  # typed as a user would (no actionability wait: the page is busy drawing two pairs)
+        poll(lambda: box.count() > 0, 30, "the page's netem controls")
+        box.focus(timeout=30_000)  # typed as a user would
         page.keyboard.press("Control+A")
         page.keyboard.type("150")
         key = load_key(str(key_file))
@@ -589,10 +575,10 @@ def test_compare_mode_overlays_both_stabilizers_and_controls_reach_both_proxies(
                         return float(json.loads(r.ok.payload.to_bytes())["settings"]["l2f"]["delay"]["base"])
                 return None
 
-            # The page sends the change when it gets the CPU to handle the typing: as long
-            # as it took to build its controls.
-            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 120, "both proxies at 150 ms")
+            poll(lambda: base(name) == 0.15 and base(f"{name}-b") == 0.15, 30, "both proxies at 150 ms")
     finally:
         demo.send_signal(2)
-        _, err = demo.communicate(timeout=30)
+        out, err = demo.communicate(timeout=30)
     assert demo.returncode == 0, err
+    if len(os.sched_getaffinity(0)) < 4:  # a small machine: said at start
+        assert "both pairs run at 250 / 200 Hz instead of 1000 / 800 Hz" in out

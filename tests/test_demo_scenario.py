@@ -7,8 +7,9 @@ import numpy as np
 
 from tbps_teleop.core.config import load_live, read_yaml, shipped
 from tbps_teleop.core.sim import simulate
+from tbps_teleop.core.stabilizers import REGISTRY
 from tbps_teleop.dashboard.scene import SMALL_GAIN, magnification
-from tbps_teleop.tools.demo import delay_text
+from tbps_teleop.tools.demo import compare_rates, delay_text
 
 
 def test_the_demo_moves_centimetres_within_the_device_and_tracks_under_a_millimetre() -> None:
@@ -24,6 +25,14 @@ def test_the_demo_moves_centimetres_within_the_device_and_tracks_under_a_millime
     assert np.nanmin(res.leader["margin"]) >= -1e-9 and np.nanmin(res.follower["margin"]) >= -1e-9
 
 
+def test_the_demo_runs_with_every_stabilizer() -> None:
+    """``teleop demo --stabilizer S`` and ``--compare A,B`` give each side ``--stabilizer``
+    over the demo scenario: it sets no option that only some stabilizers have."""
+    for name in REGISTRY:
+        cfg = load_live(str(shipped("demo.yaml")), [f"stabilizer.name={name}"])
+        assert cfg.stabilizer.name == name and cfg.leader.device.preset == "sigma7"
+
+
 def test_the_page_magnifies_a_desktop_workspace_and_the_banner_names_the_delay() -> None:
     assert magnification({"device": {"preset": "sigma7", "reach": 0.065}}) == SMALL_GAIN
     assert magnification({"device": {"preset": "point", "reach": None}}) == 1.0
@@ -37,3 +46,11 @@ def test_the_page_magnifies_a_desktop_workspace_and_the_banner_names_the_delay()
     assert (
         delay_text({"l2f": {"delay": {"kind": "trace", "path": "d.csv"}}}) == "the scenario's channel through the proxy"
     )
+
+
+def test_compare_slows_both_pairs_on_a_small_machine_and_says_so() -> None:
+    sets, line = compare_rates(0.001, 0.00125, cores=2, full_rate=False)
+    assert sets == ["--set", "leader.period=0.004", "--set", "follower.period=0.005"]
+    assert "2 cores" in line and "250 / 200 Hz instead of 1000 / 800 Hz" in line and "--full-rate" in line
+    assert compare_rates(0.001, 0.00125, cores=4, full_rate=False) == ([], "")
+    assert compare_rates(0.001, 0.00125, cores=2, full_rate=True) == ([], "")

@@ -32,6 +32,10 @@ from tbps_teleop.runtime.signals import stop_on_signals
 
 #: Port offset of the second pair's endpoints in ``--compare`` (7457–7459).
 COMPARE_PORT_OFFSET = 10
+#: Cores below which ``--compare`` slows both pairs' loops by :data:`SMALL_MACHINE_SLOWDOWN`.
+SMALL_MACHINE_CORES = 4
+#: Period factor of the two pairs on a small machine (1000 / 800 Hz become 250 / 200 Hz).
+SMALL_MACHINE_SLOWDOWN = 4
 #: The demo's network: the paper's hardware-experiment delay each way.
 DEMO_NETEM = [
     "--set",
@@ -63,6 +67,12 @@ def add_args(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         default="demo",
         help="scenario YAML or shipped name for leader and follower (its channel, if any, sets the proxy)",
+    )
+    p.add_argument(
+        "--full-rate",
+        action="store_true",
+        help=f"with --compare on fewer than {SMALL_MACHINE_CORES} cores, keep the scenario's loop rates "
+        f"(by default both pairs run {SMALL_MACHINE_SLOWDOWN}x slower there, so that the page gets the CPU)",
     )
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
@@ -146,63 +156,34 @@ def delay_text(channel: dict[str, Any]) -> str:
     return "the scenario's channel through the proxy"
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    args.config = str(find(args.config, "--config"))
-    if args.netem is not None:
-        args.netem = str(find(args.netem, "--netem"))
-    s = ["--session", args.session]
-    rec: dict[str, list[str]] = {"leader": [], "follower": []}
-    if args.record is not None:
-        output_dir("--record", args.record)
-        rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
-    cfg = ["--config", args.config]
-    # live.realtime: off in the scenario applies to the proxies too (validated before anything starts).
-    rt = ["--realtime", "off"] if load_live(args.config).live.realtime == "off" else []
-    scenario_net = _scenario_netem(args)
-    net = [*(["--config", args.netem] if args.netem else scenario_net or DEMO_NETEM), *rt]
-    delay = (
-        "the proxy settings of --netem"
-        if args.netem
-        else delay_text(read_yaml(args.config)["channel"])
-        if scenario_net
-        else "delay 100 + 20 sin(t) ms each way"
+def compare_rates(leader_period: float, follower_period: float, cores: int, full_rate: bool) -> tuple[list[str], str]:
+    """The ``--set`` arguments that slow both compare pairs on a machine of fewer than
+    :data:`SMALL_MACHINE_CORES` cores (unless ``full_rate``), and the line that says so.
+
+    Measured on two cores with a page open (``bench/compare_page.py``, ``docs/benchmarks.md``):
+    six real-time loops at 1000 / 800 Hz take about 1.7 cores, the page needs a minute to
+    draw and the leaders' p99 lateness is ~3 ms; at 250 / 200 Hz they take 0.6 cores, the
+    page draws in ~5 s and every loop's p99 is under 0.25 ms. Periods in s.
+    """
+    if full_rate or cores >= SMALL_MACHINE_CORES:
+        return [], ""
+    lp, fp = SMALL_MACHINE_SLOWDOWN * leader_period, SMALL_MACHINE_SLOWDOWN * follower_period
+    line = (
+        f"teleop demo: {cores} cores: both pairs run at {1 / lp:g} / {1 / fp:g} Hz instead of "
+        f"{1 / leader_period:g} / {1 / follower_period:g} Hz (measured on 2 cores: six real-time loops at "
+        f"full rate take ~1.7 cores and leave the page a minute to draw; --full-rate keeps them)"
     )
-    dash = ["--port", str(args.port), "--host", args.host]
-    dash += ["--token-file", args.token_file] if args.token_file else []
-    stabs = [args.stabilizer]
-    if args.compare is not None:
-        stabs = [x.strip() for x in args.compare.split(",")]
-        if len(stabs) != 2 or any(x not in REGISTRY for x in stabs) or stabs[0] == stabs[1]:
-            raise ConfigError(f"--compare {args.compare}: give two different stabilizers of {sorted(REGISTRY)}")
-        if args.record is not None:
-            raise ConfigError("--record: not with --compare (record each pair with teleop study)")
-    specs = []
-    bases = [args.zenoh_port, args.zenoh_port + COMPARE_PORT_OFFSET][: len(stabs)]
-    for base in bases:
-        one_machine_ports(base)  # checked before anything starts
-    sessions = [args.session, f"{args.session}-b"][: len(stabs)]  # one per pair
-    for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
-        sess = sessions[i]
-        s_i = ["--session", sess]
-        zp = ["--zenoh-port", str(bases[i])]
-        side = [*s_i, *cfg, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
-        tag = "" if i == 0 else "-b"
-        specs += [
-            (f"leader{tag}", ["leader", *side, *rec["leader"]]),
-            (f"follower{tag}", ["follower", *side, *rec["follower"]]),
-            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet"]),
-        ]
-    if len(stabs) == 2:
-        every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
-        dash += [a for e in every for a in ("--connect", e)]
-        dash += ["--compare", sessions[1], "--names", ",".join(stabs)]
-    else:
-        dash += ["--zenoh-port", str(bases[0])]
-    specs.append(("dashboard", ["dashboard", *s, *dash]))
-    # One session key per run (unless the user gave one): every packet, gizmo target and
-    # netem request of the demo is authenticated, with nothing to set up.
-    # The key is also stored as the sessions' key in the user's key directory while the
-    # demo runs, so `teleop status` / `teleop netem` from another terminal reach it.
+    return ["--set", f"leader.period={lp!r}", "--set", f"follower.period={fp!r}"], line
+
+
+def _session_env(args: argparse.Namespace, sessions: list[str]) -> tuple[dict[str, str], list[tuple[Path, bytes]]]:
+    """The children's environment with the session key, and the key files stored for them.
+
+    One session key per run (unless the user gave one): every packet, gizmo target and
+    netem request of the demo is authenticated, with nothing to set up. The key is also
+    stored as the sessions' key in the user's key directory while the demo runs, so
+    ``teleop status`` / ``teleop netem`` from another terminal reach it.
+    """
     env = dict(os.environ)
     stored: list[tuple[Path, bytes]] = []
     if args.key_file is not None:
@@ -217,6 +198,71 @@ def cmd_demo(args: argparse.Namespace) -> int:
             except (OSError, ConfigError) as e:
                 print(f"teleop demo: session key not stored ({e}): `teleop status` will not read it", file=sys.stderr)
         env[ENV_KEY] = key.hex()
+    return env, stored
+
+
+def _stabilizers(args: argparse.Namespace) -> list[str]:
+    """The stabilizer of each pair: ``--stabilizer``, or the two of ``--compare``."""
+    if args.compare is None:
+        return [args.stabilizer]
+    stabs = [x.strip() for x in args.compare.split(",")]
+    if len(stabs) != 2 or any(x not in REGISTRY for x in stabs) or stabs[0] == stabs[1]:
+        raise ConfigError(f"--compare {args.compare}: give two different stabilizers of {sorted(REGISTRY)}")
+    if args.record is not None:
+        raise ConfigError("--record: not with --compare (record each pair with teleop study)")
+    return stabs
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    args.config = str(find(args.config, "--config"))
+    if args.netem is not None:
+        args.netem = str(find(args.netem, "--netem"))
+    rec: dict[str, list[str]] = {"leader": [], "follower": []}
+    if args.record is not None:
+        output_dir("--record", args.record)
+        rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
+    scenario = load_live(args.config)  # validated before anything starts
+    # live.realtime: off in the scenario applies to the proxies too.
+    rt = ["--realtime", "off"] if scenario.live.realtime == "off" else []
+    scenario_net = _scenario_netem(args)
+    net = [*(["--config", args.netem] if args.netem else scenario_net or DEMO_NETEM), *rt]
+    delay = (
+        "the proxy settings of --netem"
+        if args.netem
+        else delay_text(read_yaml(args.config)["channel"])
+        if scenario_net
+        else "delay 100 + 20 sin(t) ms each way"
+    )
+    stabs = _stabilizers(args)
+    slow: list[str] = []
+    slow_line = ""
+    if len(stabs) == 2:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        slow, slow_line = compare_rates(scenario.leader.period, scenario.follower.period, cores, args.full_rate)
+    bases = [args.zenoh_port, args.zenoh_port + COMPARE_PORT_OFFSET][: len(stabs)]
+    for base in bases:
+        one_machine_ports(base)  # checked before anything starts
+    sessions = [args.session, f"{args.session}-b"][: len(stabs)]  # one per pair
+    specs = []
+    for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
+        s_i, zp = ["--session", sessions[i]], ["--zenoh-port", str(bases[i])]
+        side = [*s_i, "--config", args.config, *slow, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
+        tag = "" if i == 0 else "-b"
+        specs += [
+            (f"leader{tag}", ["leader", *side, *rec["leader"]]),
+            (f"follower{tag}", ["follower", *side, *rec["follower"]]),
+            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet"]),
+        ]
+    dash = ["--session", args.session, "--port", str(args.port), "--host", args.host]
+    dash += ["--token-file", args.token_file] if args.token_file else []
+    if len(stabs) == 2:
+        every = [f"tcp/127.0.0.1:{p}" for b in bases for p in one_machine_ports(b).values()]
+        dash += [a for e in every for a in ("--connect", e)]
+        dash += ["--compare", sessions[1], "--names", ",".join(stabs)]
+    else:
+        dash += ["--zenoh-port", str(bases[0])]
+    specs.append(("dashboard", ["dashboard", *dash]))
+    env, stored = _session_env(args, sessions)
     stop, restore_signals = stop_on_signals()
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
@@ -224,6 +270,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
             procs[name] = spawn(a, env=env, die_with_parent=True)
         url = f"http://{args.host}:{args.port}/"
         print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay}")
+        if slow_line:
+            print(slow_line)
         answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
         note = "" if answered else " (not answering yet)"
         print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)
