@@ -286,8 +286,8 @@ def load_token(path: str | None) -> str | None:
     return text.splitlines()[0].strip()
 
 
-def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or entry_parser("teleop-dashboard", __doc__ or "")
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop dashboard`` on ``p``."""
     p.add_argument("--session", default="default", help="session name")
     p.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: public, needs a control token)")
     p.add_argument("--port", type=int, default=8080, help="HTTP port (0: any free port)")
@@ -314,7 +314,6 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="do not print the URL")
     p.set_defaults(func=cmd_dashboard)
-    return p
 
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
@@ -379,7 +378,9 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    p = entry_parser("teleop-dashboard", __doc__ or "")
+    add_args(p)
+    args = p.parse_args(argv)
     try:
         return cmd_dashboard(args)
     except ConfigError as e:

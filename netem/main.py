@@ -34,8 +34,8 @@ def _zenoh_args(p: argparse.ArgumentParser) -> None:
     add_key_args(p)
 
 
-def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = p or entry_parser("teleop-netem", __doc__ or "")
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop netem`` (and its ``set`` / ``get``) on ``p``."""
     _zenoh_args(p)
     p.add_argument("--config", metavar="FILE", help="netem settings YAML (see netem/settings.py)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a setting")
@@ -67,7 +67,6 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     g = sub.add_parser("get", help="print the running proxy's settings and statistics")
     _zenoh_args(g)
     g.set_defaults(func=cmd_get)
-    return p
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -187,7 +186,9 @@ def cmd_get(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    p = entry_parser("teleop-netem", __doc__ or "")
+    add_args(p)
+    args = p.parse_args(argv)
     try:
         return int(args.func(args))
     except ConfigError as e:

@@ -1,6 +1,7 @@
-"""The ``teleop`` command: every subcommand, one module each (:mod:`tbps_teleop.commands`),
-the live processes' own parsers (:mod:`tbps_teleop.leader.main`, :mod:`tbps_teleop.follower.main`,
-:mod:`tbps_teleop.netem.main`, :mod:`tbps_teleop.dashboard.app`), ``demo`` and ``status``.
+"""The ``teleop`` command: every subcommand, one module each (:data:`COMMANDS`): the offline
+ones in :mod:`tbps_teleop.commands`, the live processes (:mod:`tbps_teleop.leader.main`,
+:mod:`tbps_teleop.follower.main`, :mod:`tbps_teleop.netem.main`, :mod:`tbps_teleop.dashboard.app`)
+and the tools around them (:mod:`tbps_teleop.tools`).
 
 Exit codes: 0 success, 2 bad input (the message names the key, flag or file).
 """
@@ -14,43 +15,65 @@ from collections.abc import Sequence
 from tbps_teleop.core.config import ConfigError
 from tbps_teleop.runtime.args import Parser, add_version
 
-#: The live processes and tools with parsers of their own: name → (summary, module,
-#: the module's function that adds its options to a subparser).
-PROCESSES: dict[str, tuple[str, str, str]] = {
-    "leader": ("run the leader process (operator + leader half)", "tbps_teleop.leader.main", "build_parser"),
-    "follower": ("run the follower process (robot + follower half)", "tbps_teleop.follower.main", "build_parser"),
-    "netem": ("run the impairment proxy (or: netem set / netem get)", "tbps_teleop.netem.main", "build_parser"),
-    "dashboard": ("run the live web dashboard (viser)", "tbps_teleop.dashboard.app", "build_parser"),
-    "demo": ("leader + follower + netem + dashboard on this machine", "tbps_teleop.tools.demo", "add_args"),
-    "status": ("who is alive in a session, live (like ros2 topic echo)", "tbps_teleop.tools.status", "add_args"),
-    "router": ("a zenoh router joining sites that cannot reach each other", "tbps_teleop.tools.router", "add_args"),
+#: Every subcommand, in ``teleop --help``'s order: name → (summary, module). Each module
+#: has ``add_args(p)``, which adds the subcommand's options to its parser ``p`` and sets
+#: ``func``; its ``--help`` description is the module's ``DESCRIPTION`` or docstring.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("run one offline trial and print its metrics", "tbps_teleop.commands.sim"),
+    "grid": (
+        "run the paper's delay × B_e grids: results, statistics, claims, figures",
+        "tbps_teleop.commands.grid",
+    ),
+    "experiment": (
+        "the paper's Sec. V 6-DoF experiment, simulated (TBPS² vs TDPA-CF)",
+        "tbps_teleop.commands.experiment",
+    ),
+    "report": ("re-render report.md and figures of a finished teleop grid run", "tbps_teleop.commands.report"),
+    "compare": (
+        "check a teleop grid run against another (e.g. the committed one) within a tolerance",
+        "tbps_teleop.commands.compare",
+    ),
+    "study": (
+        "live fault/jitter study: real leader, follower and proxy through a scenario and its sweep",
+        "tbps_teleop.commands.study",
+    ),
+    "export": ("convert live recordings to MCAP or CSV", "tbps_teleop.commands.export"),
+    "device": (
+        "run a device driver (simulated hand or robot) over the Zenoh device protocol",
+        "tbps_teleop.commands.device",
+    ),
+    "configs": ("list the shipped scenarios, or copy one to edit", "tbps_teleop.commands.configs"),
+    "leader": ("run the leader process (operator + leader half)", "tbps_teleop.leader.main"),
+    "follower": ("run the follower process (robot + follower half)", "tbps_teleop.follower.main"),
+    "netem": ("run the impairment proxy (or: netem set / netem get)", "tbps_teleop.netem.main"),
+    "dashboard": ("run the live web dashboard (viser)", "tbps_teleop.dashboard.app"),
+    "demo": ("leader + follower + netem + dashboard on this machine", "tbps_teleop.tools.demo"),
+    "status": ("who is alive in a session, live (like ros2 topic echo)", "tbps_teleop.tools.status"),
+    "router": ("a zenoh router joining sites that cannot reach each other", "tbps_teleop.tools.router"),
+    "keygen": ("write a new session key file (hex, mode 0600)", "tbps_teleop.commands.keygen"),
 }
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The ``teleop`` argument parser with all subcommands.
 
-    A live process's module (Zenoh, the dashboard's web stack) is imported only when
-    its subcommand is ``only`` or ``only`` is None (the full parser, as ``teleop
-    --help`` shows it); otherwise it is listed by name and summary. So ``teleop grid``
-    starts without importing the live processes, and a live process without the others.
+    A subcommand's module is imported only when the subcommand is ``only`` or ``only``
+    is None (the full parser, as ``teleop --help`` shows it); otherwise it is listed by
+    name and summary. So ``teleop grid`` starts without importing the live processes
+    (Zenoh, the dashboard's web stack), and a live process without the others.
     """
     import importlib
 
     parser = Parser(prog="teleop", description="TBPS² networked teleoperation: simulation and tools.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, metavar="COMMAND")
-    from tbps_teleop.commands import compare, configs, device, experiment, export, grid, keygen, report, sim, study
-
-    for command in (sim, grid, experiment, report, compare, study, export, device, configs):
-        command.add(sub)
-    for name, (summary, module_name, adder) in PROCESSES.items():
+    for name, (summary, module_name) in COMMANDS.items():
         if only is not None and name != only:
             sub.add_parser(name, help=summary, add_help=False)
             continue
         module = importlib.import_module(module_name)
-        getattr(module, adder)(sub.add_parser(name, help=summary, description=(module.__doc__ or summary).strip()))
-    keygen.add(sub)
+        description = getattr(module, "DESCRIPTION", None) or (module.__doc__ or summary).strip()
+        module.add_args(sub.add_parser(name, help=summary, description=description))
     return parser
 
 

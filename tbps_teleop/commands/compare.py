@@ -5,19 +5,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+#: ``teleop compare --help``'s description.
+DESCRIPTION = (
+    "Compare every trial metric of two teleop grid runs (their directories or results.json). "
+    "Exit 0 when each value is equal or within the relative tolerance, 1 when one is beyond it, 2 when "
+    "the two are not the same study. Runs on one machine are identical; across machines the math "
+    "library's dispatch moves the last digit (docs/install.md)."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop compare`` on the subcommand parsers ``sub``."""
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop compare`` on ``p``."""
     from tbps_teleop.studies.compare import RTOL
 
-    p = sub.add_parser(
-        "compare",
-        help="check a teleop grid run against another (e.g. the committed one) within a tolerance",
-        description="Compare every trial metric of two teleop grid runs (their directories or results.json). "
-        "Exit 0 when each value is equal or within the relative tolerance, 1 when one is beyond it, 2 when "
-        "the two are not the same study. Runs on one machine are identical; across machines the math "
-        "library's dispatch moves the last digit (docs/install.md).",
-    )
     p.add_argument("a", metavar="RUN", help="a teleop grid --out directory or its results.json")
     p.add_argument("b", metavar="REFERENCE", help="the run to compare with, e.g. docs/results")
     p.add_argument("--rtol", type=float, default=RTOL, help="relative tolerance")

@@ -13,14 +13,12 @@ from pathlib import Path
 
 from tbps_teleop.core.config import ConfigError, shipped_files, shipped_name, unknown_name
 
+#: ``teleop configs --help``'s description.
+DESCRIPTION = (__doc__ or "").strip()
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop configs list`` and ``teleop configs copy`` on ``sub``."""
-    p = sub.add_parser(
-        "configs",
-        help="list the shipped scenarios, or copy one to edit",
-        description=(__doc__ or "").strip(),
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop configs list`` and ``teleop configs copy`` on ``p``."""
     verbs = p.add_subparsers(dest="verb", required=True, metavar="VERB")
     verbs.add_parser("list", help="one line per shipped file: its name and what it is").set_defaults(func=cmd_list)
     c = verbs.add_parser("copy", help="write a copy of a shipped file to edit")

@@ -13,14 +13,12 @@ import sys
 
 from tbps_teleop.core.config import ConfigError
 
+#: ``teleop device --help``'s description.
+DESCRIPTION = (__doc__ or "").strip()
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop device`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "device",
-        help="run a device driver (simulated hand or robot) over the Zenoh device protocol",
-        description=(__doc__ or "").strip(),
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop device`` on ``p``."""
     from tbps_teleop.runtime.auth import add_key_args
     from tbps_teleop.runtime.link import add_zenoh_args
 

@@ -7,17 +7,17 @@ import argparse
 from tbps_teleop.commands.paths import out_dir, parse_list
 from tbps_teleop.core.config import ConfigError
 
+#: ``teleop experiment --help``'s description.
+DESCRIPTION = (
+    "Simulate the paper's Sec. V experiment (configs/experiment.yaml): 6 DoF at 1 kHz, "
+    "delay 100 + 20·sin(t) ms, ξ = 6.8 Ns/m, moves along X, Y, Z and rotations about X and Y, "
+    "10 s each, a resisting second operator at the follower. Writes experiment.json, "
+    "experiment.md and position-tracking and drift figures per axis."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop experiment`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "experiment",
-        help="the paper's Sec. V 6-DoF experiment, simulated (TBPS² vs TDPA-CF)",
-        description="Simulate the paper's Sec. V experiment (configs/experiment.yaml): 6 DoF at 1 kHz, "
-        "delay 100 + 20·sin(t) ms, ξ = 6.8 Ns/m, moves along X, Y, Z and rotations about X and Y, "
-        "10 s each, a resisting second operator at the follower. Writes experiment.json, "
-        "experiment.md and position-tracking and drift figures per axis.",
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop experiment`` on ``p``."""
     p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core)")

@@ -7,17 +7,17 @@ from pathlib import Path
 
 from tbps_teleop.core.config import ConfigError
 
+#: ``teleop export --help``'s description.
+DESCRIPTION = (
+    "Convert recordings of the live processes (--record files, or directories holding leader.rec / "
+    "follower.rec as teleop demo --record and teleop study write them) to MCAP (one file per run; channels "
+    "/leader/tick, /follower/tick, /leader/meta, /follower/meta; JSON schemas; log times in epoch ns) or CSV "
+    "(leader.csv, follower.csv per run). See docs/formats.md."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop export`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "export",
-        help="convert live recordings to MCAP or CSV",
-        description="Convert recordings of the live processes (--record files, or directories holding leader.rec / "
-        "follower.rec as teleop demo --record and teleop study write them) to MCAP (one file per run; channels "
-        "/leader/tick, /follower/tick, /leader/meta, /follower/meta; JSON schemas; log times in epoch ns) or CSV "
-        "(leader.csv, follower.csv per run). See docs/formats.md.",
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop export`` on ``p``."""
     p.add_argument("runs", nargs="+", metavar="RUN", help="a run directory, or recording files of one run")
     p.add_argument("--to", choices=("mcap", "csv"), required=True, help="output format")
     p.add_argument(

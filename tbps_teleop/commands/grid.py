@@ -12,19 +12,19 @@ from tbps_teleop.commands.report import write_report
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import ConfigError
 
+#: ``teleop grid --help``'s description.
+DESCRIPTION = (
+    "Run the paper's Sec. IV delay × B_e grids for each stabilizer (paper Table I settings "
+    "by default) on all cores, then write results.json, arrays.npz, report.md (medians/IQR, "
+    "Lilliefors normality, Wilcoxon TBPS² vs each with Holm-adjusted p, the paper's claims) and figures/ "
+    "(PNG and SVG)."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop grid`` on the subcommand parsers ``sub``."""
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop grid`` on ``p``."""
     from tbps_teleop.studies.grid import ENV_RANGES, STABILIZERS
 
-    p = sub.add_parser(
-        "grid",
-        help="run the paper's delay × B_e grids: results, statistics, claims, figures",
-        description="Run the paper's Sec. IV delay × B_e grids for each stabilizer (paper Table I settings "
-        "by default) on all cores, then write results.json, arrays.npz, report.md (medians/IQR, "
-        "Lilliefors normality, Wilcoxon TBPS² vs each with Holm-adjusted p, the paper's claims) and figures/ "
-        "(PNG and SVG).",
-    )
     p.add_argument(
         "--env",
         default="resistive,assistive",

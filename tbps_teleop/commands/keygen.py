@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+#: ``teleop keygen --help``'s description.
+DESCRIPTION = (
+    "Write a new random 32-byte session key to FILE (hex, readable by its owner only). Copy it to "
+    "every machine of the session and give it to each process with --key-file FILE or TELEOP_KEY_FILE."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop keygen`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "keygen",
-        help="write a new session key file (hex, mode 0600)",
-        description="Write a new random 32-byte session key to FILE (hex, readable by its owner only). Copy it to "
-        "every machine of the session and give it to each process with --key-file FILE or TELEOP_KEY_FILE.",
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop keygen`` on ``p``."""
     p.add_argument("file", metavar="FILE", help="key file to create (refused if it exists)")
     p.set_defaults(func=cmd_keygen)
 

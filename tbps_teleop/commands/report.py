@@ -6,15 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+#: ``teleop report --help``'s description.
+DESCRIPTION = (
+    "Rebuild DIR/report.md and DIR/figures from DIR/results.json, arrays.npz and showcases.npz (no simulation)."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop report`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "report",
-        help="re-render report.md and figures of a finished teleop grid run",
-        description="Rebuild DIR/report.md and DIR/figures from DIR/results.json, arrays.npz and "
-        "showcases.npz (no simulation).",
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop report`` on ``p``."""
     p.add_argument("dir", metavar="DIR", help="the --out directory of teleop grid")
     p.add_argument("--no-figures", action="store_true", help="only report.md")
     p.set_defaults(func=cmd_report)

@@ -18,14 +18,15 @@ from tbps_teleop.core.stabilizers import REGISTRY
 ENV_PRESETS = {"resistive": 12.0, "assistive": -100.0}
 
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop sim`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "sim",
-        help="run one offline trial and print its metrics",
-        description="Run one offline trial of leader and follower halves through a simulated "
-        "channel (paper Sec. IV benchmark by default) and print its metrics.",
-    )
+#: ``teleop sim --help``'s description.
+DESCRIPTION = (
+    "Run one offline trial of leader and follower halves through a simulated "
+    "channel (paper Sec. IV benchmark by default) and print its metrics."
+)
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop sim`` on ``p``."""
     p.add_argument("--stabilizer", choices=sorted(REGISTRY), help="stabilizer (default: tbps2)")
     p.add_argument("--delay", type=float, metavar="S", help="base one-way delay D each way, s")
     p.add_argument("--be", type=float, metavar="NS_PER_M", help="environment damping B_e, Ns/m")

@@ -12,17 +12,17 @@ from tbps_teleop.commands.paths import out_dir, parse_list
 from tbps_teleop.core import config as cfgmod
 from tbps_teleop.core.config import ConfigError
 
+#: ``teleop study --help``'s description.
+DESCRIPTION = (
+    "Run the real leader, follower and netem proxy headless through a study scenario and every "
+    "condition of its sweep (see tbps_teleop/studies/study.py), per stabilizer and repeat, then write results.json "
+    "(with per-event metrics), report.md (per sweep axis, per event, TBPS² against each paired by condition "
+    "and seed) and figures. Each finished run is kept in DIR/partial/; --resume DIR runs the rest."
+)
 
-def add(sub: argparse._SubParsersAction) -> None:
-    """Register ``teleop study`` on the subcommand parsers ``sub``."""
-    p = sub.add_parser(
-        "study",
-        help="live fault/jitter study: real leader, follower and proxy through a scenario and its sweep",
-        description="Run the real leader, follower and netem proxy headless through a study scenario and every "
-        "condition of its sweep (see tbps_teleop/studies/study.py), per stabilizer and repeat, then write results.json "
-        "(with per-event metrics), report.md (per sweep axis, per event, TBPS² against each paired by condition "
-        "and seed) and figures. Each finished run is kept in DIR/partial/; --resume DIR runs the rest.",
-    )
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``teleop study`` on ``p``."""
     p.add_argument("--scenario", metavar="FILE", help="study scenario YAML or shipped name (study-faults, study-sweep)")
     p.add_argument("--stabilizers", default="tbps2,tdpa-cf", metavar="LIST", help="default: tbps2,tdpa-cf")
     p.add_argument(

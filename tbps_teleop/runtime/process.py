@@ -542,11 +542,12 @@ def role_entry(
     rx_kind: Kind,
     tx_kind: Kind,
     doc: str,
-) -> tuple[Callable[..., argparse.ArgumentParser], Callable[..., int]]:
-    """``build_parser`` and ``main`` of a live process (``teleop leader``, ``teleop follower``).
+) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[..., int]]:
+    """``add_args`` and ``main`` of a live process (``teleop leader``, ``teleop follower``).
 
-    ``build_parser(p=None)`` adds the options to ``p`` (a ``teleop`` subcommand) or a new
-    parser; ``main(argv)`` runs the process and returns its exit code (2: bad input).
+    ``add_args(p)`` adds the options to ``p`` (the ``teleop`` subcommand's parser);
+    ``main(argv)`` is the process's own entry point (``teleop-leader``): it runs the
+    process and returns its exit code (2: bad input).
     """
 
     def cmd(args: argparse.Namespace) -> int:
@@ -555,21 +556,21 @@ def role_entry(
         auth = session_auth(args, cfg.live.session, [*listen, *connect])
         return run_process(role, make_endpoint(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
 
-    def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-        p = p or entry_parser(f"teleop-{role}", doc)
+    def add_args(p: argparse.ArgumentParser) -> None:
         add_process_args(p, role)
         p.set_defaults(func=cmd)
-        return p
 
     def main(argv: Sequence[str] | None = None) -> int:
-        args = build_parser().parse_args(argv)
+        p = entry_parser(f"teleop-{role}", doc)
+        add_args(p)
+        args = p.parse_args(argv)
         try:
             return cmd(args)
         except ConfigError as e:
             print(f"teleop {role}: error: {e}", file=sys.stderr)
             return 2
 
-    return build_parser, main
+    return add_args, main
 
 
 def _cpu_seconds() -> float:
