@@ -13,6 +13,7 @@ one stored.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,15 +114,21 @@ class Store:
             self.meta[role] = {"settings": snap.get("settings"), "stats": stats}
 
 
+#: Per role, the series derived from two of its telemetry's: name → (inputs, function).
+ROLE_DERIVED: dict[str, dict[str, tuple[tuple[str, str], Callable[[np.ndarray, np.ndarray], np.ndarray]]]] = {
+    "follower": {"drift": (("x2", "x3"), np.subtract)},
+    "leader": {"f_lc": (("alpha", "v0"), np.multiply)},
+}
+
+
 def derived(role: str, v: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Series the plots show that the telemetry does not carry, from those it does
     (each ``(samples, width)``): the paper's drift ``x2 − x3`` (m) and the leader PC's
     force ``f_Lc = α·v0`` (N); delays in ms and loss in %."""
     out: dict[str, np.ndarray] = {}
-    if role == "follower" and "x2" in v and "x3" in v:
-        out["drift"] = v["x2"] - v["x3"]
-    if role == "leader" and "alpha" in v and "v0" in v:
-        out["f_lc"] = v["alpha"] * v["v0"]
+    for name, (inputs, f) in ROLE_DERIVED.get(role, {}).items():
+        if all(k in v for k in inputs):
+            out[name] = f(*(v[k] for k in inputs))
     for name in ("rtt", "rx_latency"):
         if name in v:
             out[f"{name}_ms"] = v[name] * 1e3

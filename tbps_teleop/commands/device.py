@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
 
 from tbps_teleop.core.config import ConfigError
 
@@ -37,12 +41,32 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_device)
 
 
+def _hand(cfg: Any) -> tuple[Any, float, Callable[[float], np.ndarray]]:
+    """The scenario's simulated hand on its device, its period (s) and its operator's force (N)."""
+    from tbps_teleop.core.devices import DEVICE_PRESETS, SimulatedHand
+
+    reach = DEVICE_PRESETS[cfg.leader.device.preset].reach
+    hand = SimulatedHand(cfg.leader.operator, (1, cfg.dof), cfg.leader.period, reach)
+    return hand, cfg.leader.period, lambda t: cfg.leader.force(t, cfg.dof)[None]
+
+
+def _robot(cfg: Any) -> tuple[Any, float, None]:
+    """The scenario's simulated robot in its environment and its period (s)."""
+    from tbps_teleop.core.devices import SimulatedRobot
+    from tbps_teleop.core.models import Environment
+
+    env = Environment.stack([cfg.follower.environment])
+    return SimulatedRobot(env, (1, cfg.dof), cfg.follower.period), cfg.follower.period, None
+
+
+#: The simulated device each role's driver drives: role → (device, period, force) of a scenario.
+SIMULATED = {"leader": _hand, "follower": _robot}
+
+
 def cmd_device(args: argparse.Namespace) -> int:
     from tbps_teleop.core import config as cfgmod
-    from tbps_teleop.core.devices import DEVICE_PRESETS, SimulatedHand, SimulatedRobot
-    from tbps_teleop.core.models import Environment
     from tbps_teleop.runtime.auth import session_auth
-    from tbps_teleop.runtime.device_link import STATE, run_driver
+    from tbps_teleop.runtime.device_link import DEVICE_ROLES, run_driver
     from tbps_teleop.runtime.link import Keys, endpoints, open_session, session_config
     from tbps_teleop.runtime.recording import Recorder
     from tbps_teleop.runtime.signals import stop_on_signals
@@ -53,17 +77,9 @@ def cmd_device(args: argparse.Namespace) -> int:
     _, connect = endpoints("dashboard", args)  # like an observer: connects to the one-machine endpoints
     auth = session_auth(args, cfg.live.session, connect)
     conf = session_config(args, (), connect)
-    shape = (1, cfg.dof)
-    if role == "leader":
-        reach = DEVICE_PRESETS[cfg.leader.device.preset].reach
-        device: SimulatedHand | SimulatedRobot = SimulatedHand(cfg.leader.operator, shape, cfg.leader.period, reach)
-        period = cfg.leader.period
-    else:
-        env = Environment.stack([cfg.follower.environment])
-        device = SimulatedRobot(env, shape, cfg.follower.period)
-        period = cfg.follower.period
+    device, period, force = SIMULATED[role](cfg)
     device.warm_up()  # its compiled model loaded before the driver's clock starts
-    other = STATE[role][1]
+    other = DEVICE_ROLES[role].state[1]
     recorder = None
     stop, restore = stop_on_signals()
     session = open_session(conf)
@@ -85,7 +101,7 @@ def cmd_device(args: argparse.Namespace) -> int:
             device,
             period,
             stop,
-            force=(lambda t: cfg.leader.force(t, cfg.dof)[None]) if role == "leader" else None,
+            force=force,
             duration=args.duration,
             on_tick=recorder.append_row if recorder is not None else None,
         )

@@ -32,6 +32,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -40,9 +41,34 @@ import numpy as np
 from tbps_teleop.runtime.auth import Authenticator
 from tbps_teleop.runtime.link import Keys
 
-#: The state fields of each role (the command field is the other one).
-STATE = {"leader": ("x", "v"), "follower": ("x", "f")}
-COMMAND = {"leader": "f", "follower": "v"}
+
+@dataclass(frozen=True)
+class DeviceRole:
+    """What one side's device exchanges with its process (``docs/devices.md``).
+
+    Attributes:
+        state: The state's fields: the position ``x`` (m), then the leader's handle
+            velocity ``v`` (m/s) or the follower's measured force ``f`` (N).
+        command: The command's field: the leader's force ``f`` (N) or the follower's
+            velocity ``v`` (m/s).
+        lost_zeroes_state: A lost device's second state field reads as zero (the
+            leader's velocity: a lost handle moves no energy into the port); else the
+            last state is held.
+        measures_position: The published position is measured, and the half is given
+            it each tick (the follower's robot).
+    """
+
+    state: tuple[str, str]
+    command: str
+    lost_zeroes_state: bool
+    measures_position: bool
+
+
+#: The two sides' device exchanges.
+DEVICE_ROLES = {
+    "leader": DeviceRole(("x", "v"), "f", lost_zeroes_state=True, measures_position=False),
+    "follower": DeviceRole(("x", "f"), "v", lost_zeroes_state=False, measures_position=True),
+}
 #: Largest accepted device message, bytes.
 MAX_SIZE = 512
 
@@ -65,7 +91,8 @@ def decode(auth: Authenticator, role: str, kind: str, data: bytes, dof: int) -> 
         return None
     try:
         msg = msgpack.unpackb(body, raw=False)
-        names = STATE[role] if kind == "state" else (COMMAND[role],)
+        spec = DEVICE_ROLES[role]
+        names = spec.state if kind == "state" else (spec.command,)
         out: dict[str, Any] = {"seq": int(msg["seq"])}
         if kind == "state":
             out["run"] = int(msg["run"])
@@ -101,11 +128,11 @@ class ZenohDevice:
 
     def __init__(self, role: str, keys: Keys, auth: Authenticator, dof: int, timeout: float) -> None:
         self.role, self.auth, self.dof, self.timeout = role, auth, dof, timeout
-        self.measures_position = role == "follower"
+        self.spec = DEVICE_ROLES[role]
+        self.measures_position = self.spec.measures_position
         self.clock: Callable[[], float] = time.monotonic
         self._lock = threading.Lock()
-        a, b = STATE[role]
-        self._state = {a: np.zeros((1, dof)), b: np.zeros((1, dof))}
+        self._state = {n: np.zeros((1, dof)) for n in self.spec.state}
         self._at = -math.inf
         self._last: tuple[int, int] | None = None  # (run, seq) of the newest state
         self._pending: bytes | None = None
@@ -126,25 +153,23 @@ class ZenohDevice:
                 self.refused += 1
                 return
             self._last = key
-            self._state = {n: msg[n] for n in STATE[self.role]}  # type: ignore[index]
+            self._state = {n: msg[n] for n in self.spec.state}  # type: ignore[index]
             self._at = self.clock()
             self.received += 1
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        a, b = STATE[self.role]
+        a, b = self.spec.state
         with self._lock:
             x, other, at = self._state[a], self._state[b], self._at
         if self.clock() - at > self.timeout:
             self.stale += 1
-            if self.role == "leader":
-                other = np.zeros_like(other)  # a lost handle moves no energy into the port
+            if self.spec.lost_zeroes_state:
+                other = np.zeros_like(other)
         self._x = x
         return x, other
 
     def _queue(self, value: np.ndarray) -> np.ndarray:
-        self._pending = encode(
-            self.auth, self.role, "command", {"seq": self.seq, COMMAND[self.role]: value[0].tolist()}
-        )
+        self._pending = encode(self.auth, self.role, "command", {"seq": self.seq, self.spec.command: value[0].tolist()})
         self.seq += 1
         return self._x
 
@@ -190,14 +215,16 @@ def run_driver(
     """Drive ``device`` (:class:`tbps_teleop.core.devices.SimulatedHand` or
     :class:`~tbps_teleop.core.devices.SimulatedRobot`) as a driver process would: every ``period``
     s, apply the newest command, step the device, publish its state. ``force(t)``
-    gives the hand's exogenous force (leader); ``on_tick`` receives each tick's
+    gives the hand's exogenous force (N): with it the device is a hand and is rendered
+    the command, without it a robot and is commanded; ``on_tick`` receives each tick's
     ``{"wall", "x", other state field, "cmd"}`` (e.g. to record it). Returns the counters
     ``ticks``, ``commands`` (accepted), ``refused``.
     """
     from tbps_teleop.runtime.realtime import Rate
 
     dof = int(device.read()[0].shape[1])
-    cmd_name = COMMAND[role]
+    spec = DEVICE_ROLES[role]
+    cmd_name, other_name = spec.command, spec.state[1]
     latest: dict[str, Any] = {"cmd": np.zeros((1, dof)), "seq": -1}
     counts = {"ticks": 0, "commands": 0, "refused": 0}
     lock = threading.Lock()
@@ -221,17 +248,14 @@ def run_driver(
         rate.wait()
         with lock:
             cmd = latest["cmd"]
-        if role == "leader":
-            t = k * period
-            device.render(cmd, force(t) if force is not None else np.zeros((1, dof)))
+        if force is not None:  # the leader's hand: the operator's force and the rendered one
+            device.render(cmd, force(k * period))
         else:
             device.command(cmd)
         x, other = device.read()
-        pub.put(
-            encode(auth, role, "state", {"run": run, "seq": k, "x": x[0].tolist(), STATE[role][1]: other[0].tolist()})
-        )
+        pub.put(encode(auth, role, "state", {"run": run, "seq": k, "x": x[0].tolist(), other_name: other[0].tolist()}))
         if on_tick is not None:
-            on_tick({"wall": time.monotonic(), "x": x[0], STATE[role][1]: other[0], "cmd": cmd[0]})
+            on_tick({"wall": time.monotonic(), "x": x[0], other_name: other[0], "cmd": cmd[0]})
         rate.done()
         k += 1
         counts["ticks"] = k

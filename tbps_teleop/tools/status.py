@@ -109,18 +109,37 @@ class Collector:
                     "fresh": _num(_last(samples, "fresh")),
                     "margin_j": _num(_last(samples, "margin")),
                 }
-                if role == "leader":
-                    entry["rtt_s"] = _num(_last(samples, "rtt"))
-                    entry["force_gain"] = _num(_last(samples, "gain"))
-                if role == "follower":
-                    x2, x3 = _last(samples, "x2"), _last(samples, "x3")
-                    entry["drift_m"] = [a - b for a, b in zip(x2, x3, strict=True)] if x2 and x3 else None
-                    err = _last(samples, "tracking_error")
-                    entry["tracking_error_m"] = [_num(e) for e in err] if err else None
-                if role == "netem":
-                    entry["netem"] = msg.get("netem")
+                entry.update(ROLE_FIELDS.get(role, _no_fields)(samples, msg))
                 out["processes"][role] = entry
             return out
+
+
+def _leader_fields(samples: Any, msg: dict[str, Any]) -> dict[str, Any]:
+    """The leader's own report fields: round trip (s) and force ramp gain."""
+    return {"rtt_s": _num(_last(samples, "rtt")), "force_gain": _num(_last(samples, "gain"))}
+
+
+def _follower_fields(samples: Any, msg: dict[str, Any]) -> dict[str, Any]:
+    """The follower's own report fields: drift ``x2 − x3`` and true tracking error, m per axis."""
+    x2, x3 = _last(samples, "x2"), _last(samples, "x3")
+    err = _last(samples, "tracking_error")
+    return {
+        "drift_m": [a - b for a, b in zip(x2, x3, strict=True)] if x2 and x3 else None,
+        "tracking_error_m": [_num(e) for e in err] if err else None,
+    }
+
+
+def _netem_fields(samples: Any, msg: dict[str, Any]) -> dict[str, Any]:
+    """The proxy's own report field: its settings and statistics."""
+    return {"netem": msg.get("netem")}
+
+
+def _no_fields(samples: Any, msg: dict[str, Any]) -> dict[str, Any]:
+    return {}
+
+
+#: What each role's report adds to the common fields, from its newest telemetry.
+ROLE_FIELDS = {"leader": _leader_fields, "follower": _follower_fields, "netem": _netem_fields}
 
 
 def _line(rep: dict[str, Any]) -> str:
