@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
+
+from tbps_teleop.core import config
 
 from .conftest import run_teleop
 
@@ -37,3 +40,18 @@ def test_not_the_same_study_exits_2_naming_it(tmp_path: Path) -> None:
     assert other.returncode == 2 and "args differ" in other.stderr
     missing = run_teleop("compare", str(tmp_path / "missing"), str(ref))
     assert missing.returncode == 2 and "missing" in missing.stderr and "Traceback" not in missing.stderr
+
+
+def test_a_run_from_before_a_key_existed_is_the_same_study(tmp_path: Path) -> None:
+    """A base scenario written without a key this version has (at its default) names the
+    same study; one that sets a value differently does not."""
+    tree = config.to_dict(config.from_dict({}))
+    older = copy.deepcopy(tree)
+    del older["follower"]["arm"], older["leader"]["device"]["preset"]
+    changed = copy.deepcopy(tree)
+    changed["leader"]["xi"] = 3.0
+    ref = results(tmp_path / "ref", 0.1, {"n": 2, "base": tree})
+    same = run_teleop("compare", str(results(tmp_path / "older", 0.1, {"n": 2, "base": older})), str(ref))
+    assert same.returncode == 0 and "0 beyond" in same.stdout, same.stderr
+    other = run_teleop("compare", str(results(tmp_path / "changed", 0.1, {"n": 2, "base": changed})), str(ref))
+    assert other.returncode == 2 and "args differ" in other.stderr

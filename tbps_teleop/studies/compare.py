@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tbps_teleop.core import config
 from tbps_teleop.core.config import ConfigError
 
 #: The default relative tolerance of :func:`compare`.
@@ -53,6 +54,20 @@ def _load(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: not a results.json ({e})") from None
 
 
+def study_args(results: dict[str, Any]) -> dict[str, Any]:
+    """A run's ``args`` with its base scenario filled in with this version's defaults: a run
+    written before a configuration key existed is the same study as one holding that key
+    at its default (a base this version cannot read is kept as written)."""
+    args = dict(results.get("args") or {})
+    base = args.get("base")
+    if isinstance(base, dict) and base:
+        try:
+            args["base"] = config.to_dict(config.from_dict(base))
+        except (ConfigError, TypeError, ValueError):
+            pass
+    return args
+
+
 def compare(a: Path, b: Path, rtol: float = RTOL) -> Comparison:
     """Compare the trial metrics of two ``results.json`` (or their directories).
 
@@ -61,9 +76,10 @@ def compare(a: Path, b: Path, rtol: float = RTOL) -> Comparison:
             (arguments, trial count, or a trial's scenario differ).
     """
     ra, rb = _load(a), _load(b)
-    for key in ("args", "format"):
-        if ra.get(key) != rb.get(key):
-            raise ConfigError(f"{a} and {b}: not the same study ({key} differ)")
+    if ra.get("format") != rb.get("format"):
+        raise ConfigError(f"{a} and {b}: not the same study (format differ)")
+    if study_args(ra) != study_args(rb):
+        raise ConfigError(f"{a} and {b}: not the same study (args differ)")
     ta, tb = ra.get("trials", []), rb.get("trials", [])
     if len(ta) != len(tb):
         raise ConfigError(f"{a} and {b}: {len(ta)} against {len(tb)} trials")

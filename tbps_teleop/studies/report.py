@@ -244,7 +244,11 @@ CLAIM_TESTS = (
 )
 
 
-def claim_tests(t: Table) -> dict[tuple[str, str], tuple[float | None, float | None]]:
+#: The claims' Wilcoxon tests: ``(metric, other) → (raw p, Holm-adjusted p)``.
+Tests = dict[tuple[str, str], tuple[float | None, float | None]]
+
+
+def claim_tests(t: Table) -> Tests:
     """The Wilcoxon tests of :data:`CLAIM_TESTS` on the resistive grid, as one family:
     ``(metric, other) → (raw p, Holm-adjusted p)`` (``None`` where not run)."""
     raw: dict[Hashable, float | None] = {}
@@ -266,129 +270,142 @@ def _p(test: tuple[float | None, float | None]) -> str:
 def claims(t: Table) -> list[Claim]:
     """Evaluate the paper's five claims on ``t`` (thresholds in the evidence text); the
     Wilcoxon tests are one family, judged on their Holm-adjusted p (:func:`claim_tests`)."""
+    tests = claim_tests(t)
+    return [
+        check(t, tests) for check in (_drift_claim, _velocity_claim, _force_claim, _impulse_claim, _assistive_claim)
+    ]
+
+
+def _significant(tests: Tests, metric: str, other: str) -> bool:
+    """TBPS² better than ``other`` on ``metric``: the Holm-adjusted p below :data:`ALPHA`."""
+    adj = tests[(metric, other)][1]
+    return adj is not None and adj < ALPHA
+
+
+def _drift_claim(t: Table, tests: Tests) -> Claim:
+    """Claim 1. Resistive drift: TBPS² ≈ 0, CF and PS growing with delay, TBPS² lower."""
     from scipy import stats
 
-    out: list[Claim] = []
     res = "resistive"
-    tests = claim_tests(t)
-
-    def significant(metric: str, other: str) -> bool:
-        adj = tests[(metric, other)][1]
-        return adj is not None and adj < ALPHA
-
     text = (
         "Resistive grid: TBPS² drift ≈ 0 everywhere; CF and PS drift grows roughly linearly with delay; "
         "TBPS² drift significantly lower than CF and PS (Wilcoxon, 5 %)."
     )
     miss = _need(t, res, ("tbps2", "tdpa-cf", "tdpa-ps"))
     if miss:
-        out.append(Claim(1, text, "not evaluated", miss))
-    else:
-        tb = t.get(res, "tbps2", "drift_mean_m")
-        assert tb is not None
-        p95 = float(np.nanpercentile(tb, 95))
-        parts = [
+        return Claim(1, text, "not evaluated", miss)
+    tb = t.get(res, "tbps2", "drift_mean_m")
+    assert tb is not None
+    p95 = float(np.nanpercentile(tb, 95))
+    parts = [
+        (
+            p95 < DRIFT_ZERO_M,
+            f"TBPS² drift ≈ 0 everywhere: 95th percentile {p95:.3g} m, max {np.nanmax(tb):.3g} m, "
+            f"median {np.nanmedian(tb):.3g} m (≈ 0: 95th percentile < {DRIFT_ZERO_M} m)",
+        )
+    ]
+    for o in ("tdpa-cf", "tdpa-ps"):
+        d = t.get(res, o, "drift_mean_m")
+        assert d is not None
+        by_delay = np.nanmean(d, axis=1)
+        lin = stats.linregress(t.delays, by_delay)
+        rho = stats.spearmanr(t.delays, by_delay).statistic
+        parts.append(
             (
-                p95 < DRIFT_ZERO_M,
-                f"TBPS² drift ≈ 0 everywhere: 95th percentile {p95:.3g} m, max {np.nanmax(tb):.3g} m, "
-                f"median {np.nanmedian(tb):.3g} m (≈ 0: 95th percentile < {DRIFT_ZERO_M} m)",
+                bool(lin.slope > 0 and lin.rvalue**2 > 0.8),
+                f"{o} drift grows roughly linearly with delay: slope {lin.slope:.3g} m/s, R² "
+                f"{lin.rvalue**2:.3f}, Spearman {rho:.3f} (needs slope > 0 and R² > 0.8)",
             )
-        ]
-        for o in ("tdpa-cf", "tdpa-ps"):
-            d = t.get(res, o, "drift_mean_m")
-            assert d is not None
-            by_delay = np.nanmean(d, axis=1)
-            lin = stats.linregress(t.delays, by_delay)
-            rho = stats.spearmanr(t.delays, by_delay).statistic
-            parts.append(
-                (
-                    bool(lin.slope > 0 and lin.rvalue**2 > 0.8),
-                    f"{o} drift grows roughly linearly with delay: slope {lin.slope:.3g} m/s, R² "
-                    f"{lin.rvalue**2:.3f}, Spearman {rho:.3f} (needs slope > 0 and R² > 0.8)",
-                )
+        )
+        parts.append(
+            (
+                _significant(tests, "drift_mean_m", o),
+                f"TBPS² drift lower than {o}: one-sided Wilcoxon {_p(tests[('drift_mean_m', o)])}",
             )
-            parts.append(
-                (
-                    significant("drift_mean_m", o),
-                    f"TBPS² drift lower than {o}: one-sided Wilcoxon {_p(tests[('drift_mean_m', o)])}",
-                )
-            )
-        out.append(_claim(1, text, parts))
+        )
+    return _claim(1, text, parts)
 
+
+def _velocity_claim(t: Table, tests: Tests) -> Claim:
+    """Claim 2. Velocity tracking: Spearman(v2, v3) of TBPS² ≈ 1, above CF and PS."""
+    res = "resistive"
     text = "Spearman(v2, v3) of TBPS² ≈ 1 and above CF and PS."
     miss = _need(t, res, ("tbps2", "tdpa-cf", "tdpa-ps"))
     if miss:
-        out.append(Claim(2, text, "not evaluated", miss))
-    else:
-        sv = _med(t, res, "tbps2", "spearman_v")
-        parts = [(sv > SPEARMAN_ONE, f"TBPS² median {sv:.3f} (≈ 1: > {SPEARMAN_ONE})")]
-        for o in ("tdpa-cf", "tdpa-ps"):
-            so = _med(t, res, o, "spearman_v")
-            ok = sv > so and significant("spearman_v", o)
-            parts.append((ok, f"above {o} (median {so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_v', o)])}"))
-        out.append(_claim(2, text, parts))
+        return Claim(2, text, "not evaluated", miss)
+    sv = _med(t, res, "tbps2", "spearman_v")
+    parts = [(sv > SPEARMAN_ONE, f"TBPS² median {sv:.3f} (≈ 1: > {SPEARMAN_ONE})")]
+    for o in ("tdpa-cf", "tdpa-ps"):
+        so = _med(t, res, o, "spearman_v")
+        ok = sv > so and _significant(tests, "spearman_v", o)
+        parts.append((ok, f"above {o} (median {so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_v', o)])}"))
+    return _claim(2, text, parts)
 
+
+def _force_claim(t: Table, tests: Tests) -> Claim:
+    """Claim 3. Force tracking: Spearman(f1, f0) of TBPS² above PS, Eng and Rad; Eng lowest of group 1."""
+    res = "resistive"
     text = "Spearman(f1, f0) of TBPS² above PS, Eng and Rad; Eng lowest of group 1 (TBPS², CF, PS, Eng)."
     miss = _need(t, res, ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng", "tdpa-rad"))
     if miss:
-        out.append(Claim(3, text, "not evaluated", miss))
-    else:
-        sf = _med(t, res, "tbps2", "spearman_f")
-        parts = []
-        for o in ("tdpa-ps", "tdpa-eng", "tdpa-rad"):
-            so = _med(t, res, o, "spearman_f")
-            ok = sf > so and significant("spearman_f", o)
-            parts.append(
-                (ok, f"TBPS² ({sf:.3f}) above {o} ({so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_f', o)])}")
-            )
-        group = {n: _med(t, res, n, "spearman_f") for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng")}
-        lowest = min(group, key=group.__getitem__)
-        parts.append((lowest == "tdpa-eng", f"lowest median of group 1: {lowest} ({group[lowest]:.3f})"))
-        out.append(_claim(3, text, parts))
+        return Claim(3, text, "not evaluated", miss)
+    sf = _med(t, res, "tbps2", "spearman_f")
+    parts = []
+    for o in ("tdpa-ps", "tdpa-eng", "tdpa-rad"):
+        so = _med(t, res, o, "spearman_f")
+        ok = sf > so and _significant(tests, "spearman_f", o)
+        parts.append((ok, f"TBPS² ({sf:.3f}) above {o} ({so:.3f}): one-sided Wilcoxon {_p(tests[('spearman_f', o)])}"))
+    group = {n: _med(t, res, n, "spearman_f") for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng")}
+    lowest = min(group, key=group.__getitem__)
+    parts.append((lowest == "tdpa-eng", f"lowest median of group 1: {lowest} ({group[lowest]:.3f})"))
+    return _claim(3, text, parts)
 
+
+def _impulse_claim(t: Table, tests: Tests) -> Claim:
+    """Claim 4. Assistive impulse showcase: CF, PS and Eng diverge, TBPS² converges."""
     text = "Assistive, B_e = −100, impulse, 100 ms: CF, PS, Eng diverge; TBPS² converges."
     imp = t.showcases.get("impulse", {})
     miss_imp = [n for n in ("tbps2", "tdpa-cf", "tdpa-ps", "tdpa-eng") if "metrics" not in imp.get(n, {})]
     if miss_imp:
-        out.append(Claim(4, text, "not evaluated", f"needs the impulse showcase of {', '.join(miss_imp)}"))
-    else:
-        parts = []
-        for o in ("tdpa-cf", "tdpa-ps", "tdpa-eng"):
-            x = imp[o]["metrics"]["max_abs_x3_m"]
-            shown = "overflow" if x is None else f"{x:.3g} m"
-            parts.append((x is None or x > DIVERGED_M, f"{o} diverges: max|x3| {shown} (> {DIVERGED_M:g} m)"))
-        m = imp["tbps2"]["metrics"]
-        x, v = m["max_abs_x3_m"], m["final_abs_v3_mps"]
-        conv = x is not None and v is not None and x < 1.0 and v < 0.01
-        parts.append(
-            (
-                conv,
-                f"TBPS² converges: max|x3| {x if x is None else f'{x:.3g}'} m (< 1 m), final |v3| "
-                f"{v if v is None else f'{v:.2g}'} m/s (< 0.01 m/s)",
-            )
+        return Claim(4, text, "not evaluated", f"needs the impulse showcase of {', '.join(miss_imp)}")
+    parts = []
+    for o in ("tdpa-cf", "tdpa-ps", "tdpa-eng"):
+        x = imp[o]["metrics"]["max_abs_x3_m"]
+        shown = "overflow" if x is None else f"{x:.3g} m"
+        parts.append((x is None or x > DIVERGED_M, f"{o} diverges: max|x3| {shown} (> {DIVERGED_M:g} m)"))
+    m = imp["tbps2"]["metrics"]
+    x, v = m["max_abs_x3_m"], m["final_abs_v3_mps"]
+    conv = x is not None and v is not None and x < 1.0 and v < 0.01
+    parts.append(
+        (
+            conv,
+            f"TBPS² converges: max|x3| {x if x is None else f'{x:.3g}'} m (< 1 m), final |v3| "
+            f"{v if v is None else f'{v:.2g}'} m/s (< 0.01 m/s)",
         )
-        out.append(_claim(4, text, parts))
+    )
+    return _claim(4, text, parts)
 
+
+def _assistive_claim(t: Table, tests: Tests) -> Claim:
+    """Claim 5. Assistive grid: TBPS² velocity tracking ≈ 1, drift small and largest at the largest delay."""
     text = "Assistive grid: TBPS² Spearman(v2, v3) ≈ 1; drift small, largest at max delay."
     miss = _need(t, "assistive", ("tbps2",))
     if miss:
-        out.append(Claim(5, text, "not evaluated", miss))
-    else:
-        sv = t.get("assistive", "tbps2", "spearman_v")
-        d = t.get("assistive", "tbps2", "drift_mean_m")
-        assert sv is not None and d is not None
-        sv_min = float(np.nanmin(sv))
-        d_max = float(np.nanmax(d))
-        by_delay = np.nanmax(d, axis=1)
-        at_max = bool(by_delay[-1] >= by_delay[:-1].max())
-        trivial = " (trivially: drift is 0 throughout)" if d_max == 0.0 else ""
-        parts = [
-            (sv_min > SPEARMAN_ONE, f"TBPS² Spearman(v2, v3) ≈ 1: min {sv_min:.4f} (> {SPEARMAN_ONE})"),
-            (d_max < DRIFT_ZERO_M, f"drift small: max {d_max:.3g} m (< {DRIFT_ZERO_M} m)"),
-            (at_max, f"largest at max delay{trivial}"),
-        ]
-        out.append(_claim(5, text, parts))
-    return out
+        return Claim(5, text, "not evaluated", miss)
+    sv = t.get("assistive", "tbps2", "spearman_v")
+    d = t.get("assistive", "tbps2", "drift_mean_m")
+    assert sv is not None and d is not None
+    sv_min = float(np.nanmin(sv))
+    d_max = float(np.nanmax(d))
+    by_delay = np.nanmax(d, axis=1)
+    at_max = bool(by_delay[-1] >= by_delay[:-1].max())
+    trivial = " (trivially: drift is 0 throughout)" if d_max == 0.0 else ""
+    parts = [
+        (sv_min > SPEARMAN_ONE, f"TBPS² Spearman(v2, v3) ≈ 1: min {sv_min:.4f} (> {SPEARMAN_ONE})"),
+        (d_max < DRIFT_ZERO_M, f"drift small: max {d_max:.3g} m (< {DRIFT_ZERO_M} m)"),
+        (at_max, f"largest at max delay{trivial}"),
+    ]
+    return _claim(5, text, parts)
 
 
 def _fmt(x: float) -> str:
