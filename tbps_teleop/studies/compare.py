@@ -12,6 +12,7 @@ model or its numbers. A library on other paths moves the sensitive trials far mo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -61,10 +62,8 @@ def study_args(results: dict[str, Any]) -> dict[str, Any]:
     args = dict(results.get("args") or {})
     base = args.get("base")
     if isinstance(base, dict) and base:
-        try:
+        with contextlib.suppress(ConfigError, TypeError, ValueError):
             args["base"] = config.to_dict(config.from_dict(base))
-        except (ConfigError, TypeError, ValueError):
-            pass
     return args
 
 

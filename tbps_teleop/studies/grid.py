@@ -380,22 +380,14 @@ def run(
     """
     from tqdm import tqdm
 
-    from tbps_teleop.studies.batches import Checkpoint, connect, dask_map, layout_digest
+    from tbps_teleop.studies.batches import Checkpoint, dask_map, layout_digest
 
     all_trials = trials(spec)
     store = Checkpoint(checkpoint) if checkpoint is not None else None
+    if resume and store is None:
+        raise ValueError("resume needs the checkpoint directory of the partial run")
     workers = workers or os.cpu_count() or 1
-    if resume:  # the batches of the partial run, whatever runs them now
-        assert store is not None
-        planned = int(store.plan()["args"].get("planned_workers", workers))
-    elif scheduler is not None:
-        client = connect(scheduler)
-        try:
-            planned = 2 * max(1, sum(client.nthreads().values()))
-        finally:
-            client.close()
-    else:
-        planned = workers
+    planned = _planned_workers(workers, store if resume else None, scheduler)
     jobs = plan(spec, all_trials, planned)
     kind_args = {**spec.args(), "planned_workers": planned}
     layout = layout_digest([[*job.trial_ids, *job.showcases] for job in jobs])
@@ -446,29 +438,55 @@ def run(
             for jid, job in todo:
                 collect(*_run_job(job, jid))
         else:
-            ctx = mp.get_context("spawn")
-            q = ctx.Queue()
-            with ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,)
-            ) as pool:
-                futures = {jid: pool.submit(_run_job, job, jid) for jid, job in todo}
-                pending = set(futures)
-                while pending:
-                    try:
-                        jid, d, tot = q.get(timeout=0.2)
-                        if jid in pending and tot:
-                            advance(jid, min(d / tot, 0.999))
-                    except queue.Empty:
-                        pass
-                    for jid in list(pending):
-                        if futures[jid].done():
-                            pending.discard(jid)
-                            collect(*futures[jid].result())
+            _run_pool(todo, workers, collect, advance)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
     assert all(r is not None for r in rows)
     return GridResult(spec, all_trials, rows, shows, wall, workers)  # type: ignore[arg-type]
+
+
+def _planned_workers(workers: int, partial: Any | None, scheduler: str | None) -> int:
+    """How many workers the batches are planned for: as the ``partial`` run was (a
+    :class:`~tbps_teleop.studies.batches.Checkpoint` being resumed), twice the Dask
+    cluster's worker threads with a ``scheduler``, else ``workers``."""
+    if partial is not None:  # the batches of the partial run, whatever runs them now
+        return int(partial.plan()["args"].get("planned_workers", workers))
+    if scheduler is None:
+        return workers
+    from tbps_teleop.studies.batches import connect
+
+    client = connect(scheduler)
+    try:
+        return 2 * max(1, sum(client.nthreads().values()))
+    finally:
+        client.close()
+
+
+def _run_pool(
+    todo: list[tuple[int, Any]],
+    workers: int,
+    collect: Callable[..., None],
+    advance: Callable[[int, float], None],
+) -> None:
+    """Run the ``todo`` jobs ``(id, job)`` on ``workers`` spawned processes, handing each
+    result to ``collect`` as it finishes and the workers' progress to ``advance``."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,)) as pool:
+        futures = {jid: pool.submit(_run_job, job, jid) for jid, job in todo}
+        pending = set(futures)
+        while pending:
+            try:
+                jid, d, tot = q.get(timeout=0.2)
+                if jid in pending and tot:
+                    advance(jid, min(d / tot, 0.999))
+            except queue.Empty:
+                pass
+            for jid in list(pending):
+                if futures[jid].done():
+                    pending.discard(jid)
+                    collect(*futures[jid].result())
 
 
 def _json_value(v: float | None) -> float | None:
