@@ -213,6 +213,48 @@ def _stabilizers(args: argparse.Namespace) -> list[str]:
     return stabs
 
 
+def _supervise(
+    specs: list[tuple[str, list[str]]],
+    env: dict[str, str],
+    stored: list[tuple[Path, bytes]],
+    args: argparse.Namespace,
+    banner: list[str],
+) -> int:
+    """Start every process of ``specs`` (name, ``teleop`` arguments) with ``env``, print
+    ``banner`` and the URL once the page answers, and run until Ctrl-C, SIGTERM,
+    ``--duration`` or a process's exit; stop them all and remove the ``stored`` session
+    keys. Returns 0, or 1 if every process that exited failed."""
+    stop, restore_signals = stop_on_signals()
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for name, a in specs:
+            procs[name] = spawn(a, env=env, die_with_parent=True)
+        url = f"http://{args.host}:{args.port}/"
+        for line in banner:
+            print(line)
+        answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
+        note = "" if answered else " (not answering yet)"
+        print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)
+        print(f"teleop demo: pids {' '.join(f'{n}={p.pid}' for n, p in procs.items())}", flush=True)
+        end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
+        while not stop.wait(0.2) and time.monotonic() < end:
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                for n in dead:
+                    err = procs[n].stderr.read().decode(errors="replace") if procs[n].stderr else ""
+                    print(f"teleop demo: {n} exited with {procs[n].returncode}: {err.strip()}", file=sys.stderr)
+                return 1 if all(procs[n].returncode not in (0, None) for n in dead) else 0
+        return 0
+    finally:
+        terminate(procs.values())
+        for path, key in stored:  # ours, unless another demo of the same session replaced it
+            with contextlib.suppress(OSError, ConfigError):
+                if load_key(path) == key:
+                    path.unlink()
+        restore_signals()
+        print("teleop demo: stopped", flush=True)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     args.config = str(find(args.config, "--config"))
     if args.netem is not None:
@@ -263,33 +305,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         dash += ["--zenoh-port", str(bases[0])]
     specs.append(("dashboard", ["dashboard", *dash]))
     env, stored = _session_env(args, sessions)
-    stop, restore_signals = stop_on_signals()
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    try:
-        for name, a in specs:
-            procs[name] = spawn(a, env=env, die_with_parent=True)
-        url = f"http://{args.host}:{args.port}/"
-        print(f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay}")
-        if slow_line:
-            print(slow_line)
-        answered = _wait_for_page(args.host, args.port, procs["dashboard"], stop)
-        note = "" if answered else " (not answering yet)"
-        print(f"teleop demo: dashboard at {url}{note}  (Ctrl-C stops everything)", flush=True)
-        print(f"teleop demo: pids {' '.join(f'{n}={p.pid}' for n, p in procs.items())}", flush=True)
-        end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
-        while not stop.wait(0.2) and time.monotonic() < end:
-            dead = [n for n, p in procs.items() if p.poll() is not None]
-            if dead:
-                for n in dead:
-                    err = procs[n].stderr.read().decode(errors="replace") if procs[n].stderr else ""
-                    print(f"teleop demo: {n} exited with {procs[n].returncode}: {err.strip()}", file=sys.stderr)
-                return 1 if all(procs[n].returncode not in (0, None) for n in dead) else 0
-        return 0
-    finally:
-        terminate(procs.values())
-        for path, key in stored:  # ours, unless another demo of the same session replaced it
-            with contextlib.suppress(OSError, ConfigError):
-                if load_key(path) == key:
-                    path.unlink()
-        restore_signals()
-        print("teleop demo: stopped", flush=True)
+    banner = [
+        f"teleop demo: session {args.session!r}, {' vs '.join(stabs)}, {delay}",
+        *([slow_line] if slow_line else []),
+    ]
+    return _supervise(specs, env, stored, args, banner)
