@@ -11,6 +11,8 @@ from tbps_teleop.core.stabilizers import REGISTRY
 from tbps_teleop.dashboard.scene import SMALL_GAIN, magnification
 from tbps_teleop.tools.demo import compare_rates, delay_text
 
+from .conftest import run_teleop
+
 
 def test_the_demo_moves_centimetres_within_the_device_and_tracks_under_a_millimetre() -> None:
     cfg = load_live(str(shipped("demo.yaml")))
@@ -54,3 +56,11 @@ def test_compare_slows_both_pairs_on_a_small_machine_and_says_so() -> None:
     assert "2 cores" in line and "250 / 200 Hz instead of 1000 / 800 Hz" in line and "--full-rate" in line
     assert compare_rates(0.001, 0.00125, cores=4, full_rate=False) == ([], "")
     assert compare_rates(0.001, 0.00125, cores=2, full_rate=True) == ([], "")
+
+
+def test_a_scenario_one_compared_stabilizer_cannot_run_exits_2_before_anything_starts() -> None:
+    """``arm-6dof`` sets TBPS²'s drift time constant, which TDPA has not: refused naming
+    the key, with no process started (no pid line)."""
+    r = run_teleop("demo", "--compare", "tbps2,tdpa", "--config", "arm-6dof", "--duration", "5", timeout=60)
+    assert r.returncode == 2 and "stabilizer.options.drift_tau" in r.stderr and "for tdpa" in r.stderr
+    assert "pids" not in r.stdout and "Traceback" not in r.stderr

@@ -263,7 +263,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.record is not None:
         output_dir("--record", args.record)
         rec = {r: ["--record", str(Path(args.record) / f"{r}.rec")] for r in rec}
-    scenario = load_live(args.config)  # validated before anything starts
+    stabs = _stabilizers(args)
+    # The scenario as each pair runs it, validated before anything starts.
+    scenario, *_ = [load_live(args.config, [f"stabilizer.name={stab}"]) for stab in stabs]
     # live.realtime: off in the scenario applies to the proxies too.
     rt = ["--realtime", "off"] if scenario.live.realtime == "off" else []
     scenario_net = _scenario_netem(args)
@@ -275,7 +277,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
         if scenario_net
         else "delay 100 + 20 sin(t) ms each way"
     )
-    stabs = _stabilizers(args)
     slow: list[str] = []
     slow_line = ""
     if len(stabs) == 2:
