@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from tbps_teleop.core import config
 from tbps_teleop.core.arm import ArmParams, MujocoArm, SurfaceParams
+from tbps_teleop.core.metrics import device_limits
 from tbps_teleop.core.sim import simulate
 
 from .test_invariants import check_invariants, link
@@ -160,6 +161,9 @@ def test_a_touch_device_saturates_and_stops_at_its_workspace() -> None:
     assert np.abs(free["f0"]).max() > 3.3 and free["x0"].max() > 0.04
     assert np.abs(touch["f0"]).max() <= 3.3 + 1e-12
     assert touch["x0"].max() == pytest.approx(0.035) and np.abs(touch["x0"]).max() <= 0.035
+    # Its 0.88 N continuous rating is not a clamp: the 4 N presses ask more, and the run says so.
+    rated = device_limits(touch["f0"], touch["v0"], 0.001, continuous_force=0.88, max_velocity=1.0)
+    assert rated["time_above_continuous_force_s"] > 0.1 and rated["rms_f0_n"] > 0.5
 
 
 def test_a_follower_preset_is_refused() -> None:

@@ -3,9 +3,13 @@ offline through the same nodes, and how the page and the banner present it (no p
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 
 from tbps_teleop.core.config import load_live, read_yaml, shipped
+from tbps_teleop.core.metrics import device_limits
 from tbps_teleop.core.sim import simulate
 from tbps_teleop.core.stabilizers import REGISTRY
 from tbps_teleop.dashboard.scene import SMALL_GAIN, magnification
@@ -64,3 +68,20 @@ def test_a_scenario_one_compared_stabilizer_cannot_run_exits_2_before_anything_s
     r = run_teleop("demo", "--compare", "tbps2,tdpa", "--config", "arm-6dof", "--duration", "5", timeout=60)
     assert r.returncode == 2 and "stabilizer.options.drift_tau" in r.stderr and "for tdpa" in r.stderr
     assert "pids" not in r.stdout and "Traceback" not in r.stderr
+
+
+def test_a_run_is_held_against_its_device_ratings() -> None:
+    """RMS force and the time above the continuous force and the velocity rating, worst
+    axis; ``teleop sim`` prints them for a rated device (the demo's sigma.7 stays within)."""
+    f0 = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 3.0]])
+    v0 = np.array([[0.1], [2.5], [0.2], [3.0]])
+    got = device_limits(f0, v0, 0.5, continuous_force=1.5, max_velocity=2.0)
+    assert got == {
+        "rms_f0_n": pytest.approx(1.5),  # the y axis: sqrt(9 / 4)
+        "time_above_continuous_force_s": 0.5,
+        "time_above_max_velocity_s": 1.0,
+    }
+    r = run_teleop("sim", "--config", "demo", "--duration", "5", "--json")
+    row = json.loads(r.stdout)
+    assert r.returncode == 0 and row["device"] == "sigma7" and row["time_above_continuous_force_s"] == 0.0
+    assert 0.5 < row["rms_f0_n"] < 20.0

@@ -123,6 +123,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
         "seed": cfg.seed,
     }
     row.update(res.metrics()[0])
+    preset = cfg.leader.device.preset
+    if preset != "point":  # the device's ratings against what the run asked of it
+        from tbps_teleop.core.devices import DEVICE_PRESETS
+        from tbps_teleop.core.metrics import device_limits
+
+        dev = DEVICE_PRESETS[preset]
+        row["device"] = preset
+        row.update(
+            device_limits(res.leader["f0"], res.leader["v0"], cfg.leader.period, dev.continuous_force, dev.max_velocity)
+        )
     if args.out is not None:
         row["out"] = str(save_series(args.out, res))
     if args.json:

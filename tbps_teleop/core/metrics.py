@@ -532,6 +532,30 @@ OSCILLATION_WINDOW_S = 0.05
 BOUNCE_S = 0.01
 
 
+def device_limits(
+    f0: np.ndarray, v0: np.ndarray, dt: float, continuous_force: float, max_velocity: float
+) -> dict[str, float]:
+    """How one run used its leader device's ratings (``HapticDevice``): the rendered force
+    ``f0`` (N) and the handle velocity ``v0`` (m/s), ``(ticks, dof)`` or ``(ticks, 1, dof)``,
+    one tick every ``dt`` s; the worst axis of each.
+
+    Returns:
+        ``rms_f0_n``: RMS of the rendered force over the run (N), to hold against the
+        continuous rating; ``time_above_continuous_force_s``: time with ``|f0|`` above
+        ``continuous_force`` (s); ``time_above_max_velocity_s``: time with ``|v0|`` above
+        ``max_velocity`` (s). A device is not clamped at either rating (the peak force and
+        the workspace are: :class:`~tbps_teleop.core.devices.HapticDevice`); these say
+        how far a script or a stabilizer asks beyond them.
+    """
+    f = np.abs(np.asarray(f0, float).reshape(len(f0), -1))
+    v = np.abs(np.asarray(v0, float).reshape(len(v0), -1))
+    return {
+        "rms_f0_n": float(np.sqrt((f**2).mean(axis=0)).max()) if len(f) else 0.0,
+        "time_above_continuous_force_s": float((f > continuous_force).sum(axis=0).max() * dt) if len(f) else 0.0,
+        "time_above_max_velocity_s": float((v > max_velocity).sum(axis=0).max() * dt) if len(v) else 0.0,
+    }
+
+
 def contact_metrics(leader: dict[str, np.ndarray], follower: dict[str, np.ndarray], axis: int = 0) -> dict[str, Any]:
     """Contact quality of one run on its wall axis ``axis``, from the leader and follower
     recordings (live, :func:`tbps_teleop.runtime.recording.load`, or a simulation's
