@@ -503,8 +503,20 @@ def test_replay_plays_pauses_and_scrubs_recordings(tmp_path: Path, browser: Any)
     dash = start("dashboard", "--port", str(web), "--replay", str(tmp_path / "a"), str(tmp_path / "b"))
     try:
         page = open_page(browser, f"http://127.0.0.1:{web}/")
-        both = poll(lambda: (p := plot(page, "Margins")) and len(p["x"]) > 20 and p, 60, "two replayed sessions")
-        assert max(both["series"]["tbps2 leader margin"]) > 0 and max(both["series"]["tdpa-cf leader margin"]) > 0
+        # Each session's margin turns positive once its link is up: how far into the replay
+        # that is depends on when each pair connected, so wait for both.
+        both = poll(
+            lambda: (
+                (p := plot(page, "Margins"))
+                and len(p["x"]) > 20
+                and max(p["series"]["tdpa-cf leader margin"]) > 0
+                and max(p["series"]["tbps2 leader margin"]) > 0
+                and p
+            ),
+            60,
+            "two replayed sessions, each with a positive leader margin",
+        )
+        assert set(both["series"]) >= {"tbps2 leader margin", "tdpa-cf leader margin"}
     finally:
         stop(dash)
 
