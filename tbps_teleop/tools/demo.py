@@ -36,21 +36,9 @@ COMPARE_PORT_OFFSET = 10
 SMALL_MACHINE_CORES = 4
 #: Period factor of the two pairs on a small machine (1000 / 800 Hz become 250 / 200 Hz).
 SMALL_MACHINE_SLOWDOWN = 4
-#: The demo's network: the paper's hardware-experiment delay each way.
-DEMO_NETEM = [
-    "--set",
-    "l2f.delay.kind=sine",
-    "--set",
-    "l2f.delay.base=0.1",
-    "--set",
-    "l2f.delay.amplitude=0.02",
-    "--set",
-    "f2l.delay.kind=sine",
-    "--set",
-    "f2l.delay.base=0.1",
-    "--set",
-    "f2l.delay.amplitude=0.02",
-]
+#: The proxy's channel for a scenario that sets none: the paper's hardware-experiment
+#: delay, 100 + 20·sin(t) ms each way.
+DEMO_CHANNEL: dict[str, Any] = {w: {"delay": {"kind": "sine", "base": 0.1, "amplitude": 0.02}} for w in ("l2f", "f2l")}
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -113,12 +101,9 @@ def _wait_for_page(
     return False
 
 
-def _scenario_netem(args: argparse.Namespace) -> list[str]:
-    """Proxy arguments from the ``channel`` of the ``--config`` scenario (its delay, jitter,
-    loss… as the proxy's settings, ``--set`` each), or none if it sets no channel."""
-    channel = read_yaml(args.config).get("channel")
-    if not isinstance(channel, dict):
-        return []
+def netem_sets(channel: dict[str, Any]) -> list[str]:
+    """A scenario's ``channel`` (its delay, jitter, loss…) as the proxy's settings,
+    ``--set KEY=VALUE`` each."""
     out: list[str] = []
 
     def walk(prefix: str, tree: Any) -> None:
@@ -161,9 +146,9 @@ def compare_rates(leader_period: float, follower_period: float, cores: int, full
     :data:`SMALL_MACHINE_CORES` cores (unless ``full_rate``), and the line that says so.
 
     Measured on two cores with a page open (``bench/compare_page.py``, ``docs/benchmarks.md``):
-    six real-time loops at 1000 / 800 Hz take about 1.7 cores, the page needs a minute to
-    draw and the leaders' p99 lateness is ~3 ms; at 250 / 200 Hz they take 0.6 cores, the
-    page draws in ~5 s and every loop's p99 is under 0.25 ms. Periods in s.
+    six real-time loops at 1000 / 800 Hz take about 1.7 cores, the page needs 54–72 s to
+    draw and the leaders' p99 lateness is 3–6 ms; at 250 / 200 Hz they take about 0.8 cores, the
+    page draws in 5–11 s and every loop's p99 is at most 0.3 ms. Periods in s.
     """
     if full_rate or cores >= SMALL_MACHINE_CORES:
         return [], ""
@@ -268,15 +253,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scenario, *_ = [load_live(args.config, [f"stabilizer.name={stab}"]) for stab in stabs]
     # live.realtime: off in the scenario applies to the proxies too.
     rt = ["--realtime", "off"] if scenario.live.realtime == "off" else []
-    scenario_net = _scenario_netem(args)
-    net = [*(["--config", args.netem] if args.netem else scenario_net or DEMO_NETEM), *rt]
-    delay = (
-        "the proxy settings of --netem"
-        if args.netem
-        else delay_text(read_yaml(args.config)["channel"])
-        if scenario_net
-        else "delay 100 + 20 sin(t) ms each way"
-    )
+    channel = read_yaml(args.config).get("channel")
+    channel = channel if isinstance(channel, dict) and channel else DEMO_CHANNEL
+    net = [*(["--config", args.netem] if args.netem else netem_sets(channel)), *rt]
+    delay = "the proxy settings of --netem" if args.netem else delay_text(channel)
     slow: list[str] = []
     slow_line = ""
     if len(stabs) == 2:
