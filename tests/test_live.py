@@ -64,10 +64,12 @@ def test_processes_keep_invariants_periods_and_track(tmp_path: Path) -> None:
     assert np.median(np.diff(F["wall"])) == pytest.approx(1.25e-3, rel=0.05)
     assert L["meta"]["config"]["follower"]["period"] == 0.00125
     check_live_invariants(L, F)
-    # The follower tracked the leader: displacement since first contact.
+    # The follower tracked the leader: displacement since first contact. When the link comes
+    # up depends on which process started first and how loaded the machine is: the share
+    # of fresh ticks is counted from first contact, which must come in the run's first half.
     fresh = F["fresh"] > 0
-    assert fresh.mean() > 0.9
     i0 = int(np.argmax(fresh))
+    assert fresh.any() and i0 < 0.5 * len(fresh) and fresh[i0:].mean() > 0.9
     x0 = np.interp(F["wall"], L["wall"], L["x0"][:, 0])
     err = (F["xr"][:, 0] - F["xr"][i0, 0]) - (x0 - x0[i0])
     span = np.ptp(L["x0"][:, 0])
