@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import sys
 
-from tbps_teleop.follower.endpoint import FIELDS, FollowerEndpoint
+from tbps_teleop.follower.endpoint import FollowerEndpoint
 from tbps_teleop.runtime.process import role_entry
 
-add_args, main = role_entry("follower", FollowerEndpoint, FIELDS, rx_kind="l2f", tx_kind="f2l", doc=__doc__)
+add_args, main = role_entry("follower", FollowerEndpoint, rx_kind="l2f", tx_kind="f2l", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

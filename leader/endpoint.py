@@ -20,7 +20,7 @@ from tbps_teleop.core.node import LEADER_SERIES, LeaderNode
 from tbps_teleop.runtime.auth import Authenticator, ReplayGuard, open_request
 from tbps_teleop.runtime.device_link import zenoh_device
 from tbps_teleop.runtime.link import Keys
-from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields, row_of
+from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields
 from tbps_teleop.runtime.wire import Packet
 
 #: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
@@ -47,7 +47,7 @@ class LeaderEndpoint(Endpoint):
 
     def __init__(self, cfg: Config, auth: Authenticator) -> None:
         device = zenoh_device("leader", cfg, auth)  # None: the simulated one
-        super().__init__(cfg, auth, LeaderNode(cfg, device=device), cfg.leader.period, "l2f")
+        super().__init__(cfg, auth, LeaderNode(cfg, device=device), cfg.leader.period, "l2f", FIELDS, LEADER_SERIES)
         self.device = device
         # The device the dashboard draws (its reach, m, half the workspace; None: no end stops).
         preset = cfg.leader.device.preset
@@ -60,7 +60,8 @@ class LeaderEndpoint(Endpoint):
         self.targets_refused = 0
         self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
         self._block_start = 0
-        self.x0 = np.zeros((1, self.dof))  # hand position after the last tick, m
+        self._rtt_col = self.columns["rtt"]
+        self.x0 = self.row[self.columns["x0"] : self.columns["x0"] + self.dof]  # hand position after the last tick, m
         # The dashboard's gizmo drives the simulated hand; a driver process the real one.
         self.inputs = {Keys(cfg.live.session).target(): self.on_target}
         if self.device is not None:
@@ -91,37 +92,41 @@ class LeaderEndpoint(Endpoint):
     def force(self, t: float) -> np.ndarray:
         """Exogenous force at nominal time ``t`` (s), shape (1, dof): the scripted profile,
         or the gizmo's virtual spring while it is enabled."""
+        f, i = self._force(round(t / self.dt))
+        return f[i : i + 1]
+
+    def _force(self, k: int) -> tuple[np.ndarray, int]:
+        """The exogenous force of tick ``k``: row ``i`` of ``(n, dof)``, N."""
         target = self.target
         if target is None:
-            return self._scripted(t)
-        x, k = target
+            return self._scripted(k)
+        x, spring = target
         f = np.zeros((1, self.dof))
         n = min(3, self.dof)
-        f[0, :n] = k * (x[:n] - self.x0[0, :n])
-        return f
+        f[0, :n] = spring * (x[:n] - self.x0[:n])
+        return f, 0
 
-    def _scripted(self, t: float) -> np.ndarray:
-        """The scripted profile at tick time ``t`` (s), evaluated :data:`FORCE_BLOCK` ticks
-        at a time (one vectorised call instead of one per tick; the same values)."""
-        k = round(t / self.dt)
+    def _scripted(self, k: int) -> tuple[np.ndarray, int]:
+        """The scripted profile at tick ``k``, evaluated :data:`FORCE_BLOCK` ticks at a time
+        (one vectorised call instead of one per tick; the same values)."""
         i = k - self._block_start
         if not 0 <= i < len(self._block):
             self._block_start = k
             ts = (k + np.arange(FORCE_BLOCK)) * self.dt
             self._block = self.cfg.leader.force(ts, self.dof)
             i = 0
-        return self._block[i : i + 1]
+        return self._block, i
 
-    def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]:
-        """Advance one leader tick ``k`` at clock ``now`` (s) with the freshest packet
-        (``arrival``: its arrival time, s)."""
+    def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
+        """Advance one leader tick ``k`` at clock ``now`` (s; ``lateness`` s after its
+        deadline) with the freshest packet (``arrival``: its arrival time, s); fills
+        :attr:`row` and returns the packet to send."""
         fresh, age = self.take(now, pkt, arrival)
-        if pkt is not None and pkt.echo is not None and fresh:
-            self.rtt = arrival - pkt.echo[0] - pkt.echo[1]
-        t = k * self.dt
-        msg, vals = self.node.tick(np.array([fresh]), fresh, self.force(t), age)
-        data = self.send(msg, pkt, arrival)
-        row = row_of(vals, t=t, wall=now, pkt=pkt, arrival=arrival, offset=self.sync.offset)
-        row["rtt"] = self.rtt
-        self.x0 = vals["x0"]
-        return data, row
+        if fresh and pkt.echo is not None:  # type: ignore[union-attr]
+            self.rtt = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
+        f, i = self._force(k)
+        self.node.step(fresh, f, i, age)
+        data = self.send(pkt, arrival)
+        self.stamp(k * self.dt, now, lateness, pkt, arrival)
+        self.row[self._rtt_col] = self.rtt
+        return data

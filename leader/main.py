@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import sys
 
-from tbps_teleop.leader.endpoint import FIELDS, LeaderEndpoint
+from tbps_teleop.leader.endpoint import LeaderEndpoint
 from tbps_teleop.runtime.process import role_entry
 
-add_args, main = role_entry("leader", LeaderEndpoint, FIELDS, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
+add_args, main = role_entry("leader", LeaderEndpoint, rx_kind="f2l", tx_kind="l2f", doc=__doc__)
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

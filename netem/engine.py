@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.special  # noqa: F401  # loaded now: a lazy first import would stall the proxy ~0.4 s mid-run
@@ -26,8 +27,7 @@ import scipy.special  # noqa: F401  # loaded now: a lazy first import would stal
 from tbps_teleop.core.channel import JitterParams, LinkParams
 
 
-@dataclass(frozen=True)
-class Decision:
+class Decision(NamedTuple):
     """What the engine did with one message (one line of the decision log).
 
     Attributes:
@@ -111,6 +111,8 @@ class Impairer:
 
     def in_outage(self, t: float) -> bool:
         """Whether a copy due at ``t`` (s) falls in a configured outage or a blackout."""
+        if not self.link.outages and not self.blackouts:
+            return False
         rel = t - self.start
         if any(s <= rel < s + d for s, d in self.link.outages):
             return True
@@ -136,7 +138,7 @@ class Impairer:
         u_dup = self.rng.random()
         if lost:
             return Decision(i, arrival, math.nan, True, False, ())
-        nominal = float(link.delay.nominal(np.array([arrival - self.start]))[0])
+        nominal = link.delay.nominal_at(arrival - self.start)
         delay = max(nominal + j, 0.0)
         dues = [arrival + delay]
         duplicated = u_dup < link.duplicate

@@ -9,6 +9,7 @@ thread publishes statistics. The proxy owns only queues and impairment state.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import heapq
 import itertools
@@ -108,8 +109,12 @@ class Proxy:
         self.clock = clock
         self.start = clock()
         self.settings = settings
-        self.lock = threading.Lock()
-        self.cond = threading.Condition(self.lock)
+        self.lock = threading.Lock()  # the heap, the engines, the statistics and the settings
+        # Held while the release thread sleeps; released to wake it early (a message due
+        # sooner, or closing). A plain lock: its timed acquire is one C call, where a
+        # Condition's wait is a few µs of Python at every release.
+        self._wake = threading.Lock()
+        self._wake.acquire()
         self.heap: list[tuple[float, int, str, bytes, int]] = []
         self.counter = itertools.count()
         self.engines = {
@@ -151,7 +156,7 @@ class Proxy:
             self.raiser()
             now = self.clock()
             data = sample.payload.to_bytes()
-            with self.cond:
+            with self.lock:
                 dec = eng.decide(now, len(data))
                 stats.received += 1
                 if dec.dropped:
@@ -164,11 +169,16 @@ class Proxy:
                 for due in dec.releases:
                     heapq.heappush(self.heap, (due, next(self.counter), direction, data, dec.index))
                 if dec.releases and min(dec.releases) < head:  # due before the release thread's wake-up
-                    self.cond.notify()
+                    self._wake_releaser()
                 if self.log is not None:
                     self._log(direction, dec)
 
         return cb
+
+    def _wake_releaser(self) -> None:
+        """Wake the release thread now (it then sleeps again until the earliest due time)."""
+        with contextlib.suppress(RuntimeError):  # already woken, not yet asleep again: it will look at the heap
+            self._wake.release()
 
     def _log(self, direction: str, dec: Decision) -> None:
         assert self.log is not None
@@ -186,29 +196,31 @@ class Proxy:
     def _release_loop(self) -> None:
         """Publish each queued message at its due time.
 
-        The thread sleeps until the earliest due time (a timed wait on the queue's
-        condition, woken early only when a message arrives that is due sooner), then
-        publishes everything due. It never spins: its cost is one wake-up per release
-        time, and its lateness is the OS's wake-up latency (``live.realtime`` scheduling
-        makes that small under load; ``docs/benchmarks.md``).
+        The thread sleeps until the earliest due time (a timed acquire of a lock the
+        callbacks release only when a message arrives that is due sooner), then publishes
+        everything due. It never spins: its cost is one wake-up per release time, and its
+        lateness is the OS's wake-up latency (``live.realtime`` scheduling makes that small
+        under load; ``docs/benchmarks.md``).
         """
         if self.rt_priority:
             self.rt_refused = request_realtime(self.rt_priority)
             if self.rt_refused is None:
                 self.raiser.enable(self.rt_priority)
-        while True:
-            with self.cond:
-                while self.running:
-                    now = self.clock()
-                    if self.heap and self.heap[0][0] <= now:
-                        break
-                    self.cond.wait(None if not self.heap else self.heap[0][0] - now)
+        heap, lock, wake, clock = self.heap, self.lock, self._wake, self.clock
+        while self.running:
+            with lock:
+                wait = heap[0][0] - clock() if heap else None
+            if wait is None:
+                wake.acquire()  # nothing queued: until a message (or closing) wakes it
+            elif wait > 0:
+                wake.acquire(timeout=wait)  # at the earliest due time, or sooner when woken
+            batch = []
+            with lock:
                 if not self.running:
                     return
-                batch = []
-                now = self.clock()
-                while self.heap and self.heap[0][0] <= now:  # everything due goes out together
-                    due, _, direction, data, index = heapq.heappop(self.heap)
+                now = clock()
+                while heap and heap[0][0] <= now:  # everything due goes out together
+                    due, _, direction, data, index = heapq.heappop(heap)
                     if self.engines[direction].in_outage(due):  # a blackout that began while queued
                         self.stats[direction].dropped += 1
                         if self.log is not None:
@@ -241,7 +253,7 @@ class Proxy:
         """
         update = dict(update)
         blackout = update.pop("blackout", None)
-        with self.cond:
+        with self.lock:
             new = st.merge(self.settings, update) if update else self.settings
             if blackout is not None:
                 dirs, duration = blackout_args(blackout)
@@ -260,7 +272,7 @@ class Proxy:
         Only copies are taken under the lock the data path shares (tens of µs); the
         percentiles and the settings' dictionary are computed after it is released, so a
         snapshot never holds back a release."""
-        with self.cond:
+        with self.lock:
             rel = self.clock() - self.start
             queued = {d: 0 for d in DIRECTIONS}
             for e in self.heap:
@@ -301,9 +313,9 @@ class Proxy:
         self.tel.put(self.auth.seal("telemetry", msgpack.packb(msg)))
 
     def close(self) -> None:
-        with self.cond:
+        with self.lock:
             self.running = False
-            self.cond.notify_all()
+        self._wake_releaser()
         self.releaser.join(timeout=2.0)
         self.token.undeclare()
 

@@ -222,6 +222,16 @@ class DelayParams:
             return np.interp(t, data[:, 0], data[:, 1])
         raise ValueError(f"unknown delay kind {self.kind!r}")
 
+    def nominal_at(self, t: float) -> float:
+        """:meth:`nominal` at one time ``t`` (s), s, without arrays (the proxy's per-message path)."""
+        if self.kind == "constant":
+            return float(self.base)
+        if self.kind == "paper":
+            return self.base + 0.1 * self.base * math.cos(t)
+        if self.kind == "sine":
+            return self.base + self.amplitude * math.sin(2.0 * math.pi * self.frequency * t + self.phase)
+        return float(self.nominal(np.array([t]))[0])
+
     def sample(self, t: Array, rng: np.random.Generator) -> Array:
         """Delays (s, ≥ 0) of messages sent at consecutive times ``t`` (s)."""
         return np.maximum(self.nominal(t) + self.jitter.sample(len(t), rng), 0.0)

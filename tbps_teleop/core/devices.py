@@ -98,11 +98,18 @@ class SimulatedHand:
     """The operator's hand on a haptic device (:func:`tbps_teleop.core.models.hand_element`):
     mass–damper–spring driven by the exogenous force f* and the rendered force f0,
     semi-implicit Euler with period ``dt``, stopped at the device's end stops ``±reach``
-    (m; :func:`tbps_teleop.core.models.end_stop`)."""
+    (m; :func:`tbps_teleop.core.models.end_stop`).
+
+    Attributes:
+        buffer: ``(2, batch·dof)``: position (m), velocity (m/s) now, updated in place by
+            :meth:`render` (a compiled tick may step it directly).
+        constants: ``(4,)``: mass (kg), damping (N·s/m), stiffness (N/m), reach (m).
+    """
 
     def __init__(self, params: OperatorParams, shape: tuple[int, int], dt: float, reach: float = math.inf) -> None:
         self.params, self.dt, self.shape, self.reach = params, float(dt), shape, float(reach)
-        self._s = np.zeros((2, shape[0] * shape[1]))  # position, velocity
+        self.buffer = np.zeros((2, shape[0] * shape[1]))
+        self.constants = np.array([params.mass, params.damping, params.stiffness, self.reach])
 
     def warm_up(self) -> None:
         """Load (or compile) the hand's kernel now, on no element (before a live loop starts)."""
@@ -111,44 +118,51 @@ class SimulatedHand:
 
     @property
     def state(self) -> OperatorState:
-        """Hand position (m) and velocity (m/s) now."""
-        return OperatorState(self._s[0].reshape(self.shape), self._s[1].reshape(self.shape))
+        """Hand position (m) and velocity (m/s) now (copies)."""
+        x, v = self.read()
+        return OperatorState(x, v)
 
     @property
     def x(self) -> Array:
-        """Hand position now, m."""
-        return self._s[0].reshape(self.shape)
+        """Hand position now, m (a copy)."""
+        return self.buffer[0].reshape(self.shape).copy()
 
     def read(self) -> tuple[Array, Array]:
-        return self._s[0].reshape(self.shape), self._s[1].reshape(self.shape)
+        return self.buffer[0].reshape(self.shape).copy(), self.buffer[1].reshape(self.shape).copy()
 
     def render(self, f0: Array, f_star: Array) -> Array:
-        out = np.empty_like(self._s)
-        p = self.params
+        p, s = self.params, self.buffer  # stepped in place: each element is read before it is written
         hand_batch(
             p.mass,
             p.damping,
             p.stiffness,
-            self._s[0],
-            self._s[1],
+            s[0],
+            s[1],
             _flat(f_star, self.shape),
             _flat(f0, self.shape),
             self.dt,
             self.reach,
-            out,
+            s,
         )
-        self._s = out
-        return out[0].reshape(self.shape)
+        return s[0].reshape(self.shape).copy()
 
 
 class SimulatedRobot:
     """The follower robot (a velocity-controlled point, :func:`tbps_teleop.core.models.env_step`)
-    in one environment per trial (:func:`tbps_teleop.core.models.env_force`)."""
+    in one environment per trial (:func:`tbps_teleop.core.models.env_force`).
+
+    Attributes:
+        buffer: ``(4, batch·dof)``: the robot state now (:class:`tbps_teleop.core.models.RobotState`
+            order: m, m/s, m/s, m), updated in place by :meth:`command` (a compiled tick may
+            step it directly).
+        constants: ``(4, batch·dof)``: the environment's stiffness (N/m), damping (N·s/m),
+            mass (kg) and position (m) per element.
+    """
 
     def __init__(self, env: Environment, shape: tuple[int, int], dt: float) -> None:
         self.env, self.dt, self.shape = env, float(dt), shape
-        self._p = np.ascontiguousarray(env.params(shape).reshape(4, -1))
-        self._s = np.zeros((4, shape[0] * shape[1]))  # RobotState order
+        self.constants = np.ascontiguousarray(env.params(shape).reshape(4, -1))
+        self.buffer = np.zeros((4, shape[0] * shape[1]))
 
     def warm_up(self) -> None:
         """Load (or compile) the robot's kernels now, on no element (before a live loop starts)."""
@@ -158,19 +172,18 @@ class SimulatedRobot:
 
     @property
     def state(self) -> RobotState:
-        """Robot position, velocity, previous velocity and environment anchor now."""
-        return RobotState(*(a.reshape(self.shape) for a in self._s))
+        """Robot position, velocity, previous velocity and environment anchor now (copies)."""
+        return RobotState(*(a.reshape(self.shape).copy() for a in self.buffer))
 
     def read(self) -> tuple[Array, Array]:
-        f3 = np.empty(self._s.shape[1])
-        env_force_batch(self.env.code, self._p, self._s, self.dt, f3)
-        return self._s[0].reshape(self.shape), f3.reshape(self.shape)
+        f3 = np.empty(self.buffer.shape[1])
+        env_force_batch(self.env.code, self.constants, self.buffer, self.dt, f3)
+        return self.buffer[0].reshape(self.shape).copy(), f3.reshape(self.shape)
 
     def command(self, v3: Array) -> Array:
-        out = np.empty_like(self._s)
-        env_step_batch(self.env.code, self.env.yield_tau, self._s, _flat(v3, self.shape), self.dt, out)
-        self._s = out
-        return out[0].reshape(self.shape)
+        s = self.buffer  # stepped in place: each element is read before it is written
+        env_step_batch(self.env.code, self.env.yield_tau, s, _flat(v3, self.shape), self.dt, s)
+        return s[0].reshape(self.shape).copy()
 
 
 def _flat(a: Array, shape: tuple[int, int]) -> Array:

@@ -39,7 +39,7 @@ from tbps_teleop.core.compiler import Array, kernel
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.devices import DEVICE_PRESETS, FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
 from tbps_teleop.core.messages import F2L, L2F
-from tbps_teleop.core.models import Environment
+from tbps_teleop.core.models import Environment, end_stop, env_force, env_step, hand_element
 from tbps_teleop.core.stabilizers import get
 from tbps_teleop.core.stabilizers.base import maximum, minimum
 from tbps_teleop.core.stabilizers.kernels import follower_element, follower_margin, leader_element
@@ -366,6 +366,104 @@ def _follower_tick_all(fp: Array, fs: Array, fi: Array, fresh: Array, f3: Array,
         follower_tick(fp, fs, fi, b, fresh[b], f3, rows)
 
 
+@kernel
+def _leader_sent(ls: Array, hand: Array, sent: Array) -> None:
+    """The :class:`L2F` message of trial 0's tick into ``sent`` (``(L2F fields, dof)``):
+    the hand as read at the tick (``hand``: ``(1, 2, dof)``) and the half's energies."""
+    for d in range(ls.shape[2]):
+        sent[0, d], sent[4, d] = hand[0, 1, d], hand[0, 0, d]
+        sent[1, d], sent[2, d], sent[3, d] = ls[0, E1IN, d], ls[0, EHAND, d], ls[0, ELC, d]
+
+
+@kernel
+def _leader_step_hand(
+    lp: Array,
+    step_gain: float,
+    ls: Array,
+    gain: Array,
+    fresh: bool,
+    hand: Array,
+    hp: Array,
+    f_star: Array,
+    i: int,
+    rx_age: float,
+    dt: float,
+    rows: Array,
+    sent: Array,
+) -> None:
+    """One leader tick of a one-trial node with the simulated hand, as the simulator's
+    event loop makes it: :func:`leader_tick`, the message, then the hand's period.
+
+    Args:
+        hand: ``(1, 2, dof)``: the hand's position (m) and velocity (m/s), stepped in place.
+        hp: The hand's mass, damping, stiffness and reach
+            (:attr:`tbps_teleop.core.devices.SimulatedHand.constants`).
+        f_star: Exogenous force, N: row ``i`` of ``(n, dof)``.
+        rx_age: Time since the held message was sent, s (NaN: none).
+        rows: ``(1, LEADER_SERIES, dof)``, filled.
+        sent: ``(L2F fields, dof)``, filled.
+    """
+    leader_tick(lp, step_gain, ls, gain, 0, fresh, hand, rows)
+    _leader_sent(ls, hand, sent)
+    for d in range(ls.shape[2]):
+        x, v = hand_element(hp[0], hp[1], hp[2], hand[0, 0, d], hand[0, 1, d], f_star[i, d], rows[0, R_F0, d], dt)
+        x, v = end_stop(x, v, hp[3])
+        hand[0, 0, d], hand[0, 1, d] = x, v
+        rows[0, R_X0, d] = x
+        rows[0, R_FSTAR, d] = f_star[i, d]
+        rows[0, R_RX_AGE_L, d] = rx_age
+
+
+@kernel
+def _follower_sent(fs: Array, f3: Array, sent: Array) -> None:
+    """The :class:`F2L` message of trial 0's tick into ``sent`` (``(F2L fields, dof)``)."""
+    for d in range(fs.shape[2]):
+        sent[0, d], sent[1, d] = f3[0, d], fs[0, ERET, d]
+
+
+@kernel
+def _follower_step_robot(
+    fp: Array,
+    fs: Array,
+    fi: Array,
+    fresh: bool,
+    env_kind: int,
+    yield_tau: float,
+    ep: Array,
+    robot: Array,
+    rx_age: float,
+    dt: float,
+    f3: Array,
+    rows: Array,
+    sent: Array,
+) -> None:
+    """One follower tick of a one-trial node with the simulated robot, as the simulator's
+    event loop makes it: the measured force, :func:`follower_tick`, the message, then
+    the robot's period.
+
+    Args:
+        ep: ``(4, dof)``: the environment's constants
+            (:attr:`tbps_teleop.core.devices.SimulatedRobot.constants`).
+        robot: ``(4, dof)``: the robot state (:class:`tbps_teleop.core.models.RobotState` order),
+            stepped in place.
+        rx_age: Time since the held message was sent, s (NaN: none).
+        f3: ``(1, dof)``: the measured force, N, filled.
+        rows: ``(1, FOLLOWER_SERIES, dof)``, filled.
+        sent: ``(F2L fields, dof)``, filled.
+    """
+    for d in range(fs.shape[2]):
+        f3[0, d] = env_force(
+            env_kind, ep[0, d], ep[1, d], ep[2, d], ep[3, d], robot[0, d], robot[1, d], robot[2, d], robot[3, d], dt
+        )
+    follower_tick(fp, fs, fi, 0, fresh, f3, rows)
+    _follower_sent(fs, f3, sent)
+    for d in range(fs.shape[2]):
+        x, v, vp, anchor = env_step(env_kind, yield_tau, robot[0, d], robot[1, d], robot[3, d], rows[0, R_V3, d], dt)
+        robot[0, d], robot[1, d], robot[2, d], robot[3, d] = x, v, vp, anchor
+        rows[0, R_XR, d] = x
+        rows[0, R_RX_AGE_F, d] = rx_age
+
+
 def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
     return np.ones(batch, bool) if have is None else np.asarray(have, bool)
 
@@ -424,6 +522,12 @@ class LeaderNode:
         self.run = np.full(batch, -1, np.int64)
         self.gain = np.zeros(batch)
         self.step_gain = self.dt / cfg.live.ramp
+        self.rows = np.zeros((1, len(LEADER_SERIES), self.dof))
+        self.sent = np.zeros((len(L2F._fields), self.dof))
+        self._hand = np.zeros((1, 2, self.dof))  # the hand as read at a step
+        self._sim = isinstance(self.device, SimulatedHand) and batch == 1
+        if self._sim:  # the compiled step reads and steps the simulated hand's own state
+            self._hand = self.device.buffer.reshape(1, 2, self.dof)
 
     def warm_up(self) -> None:
         """Load (or compile) the compiled ticks and the device's now, on no trial: a live
@@ -439,6 +543,28 @@ class LeaderNode:
             np.zeros((0, 2, self.dof)),
             np.zeros((0, len(LEADER_SERIES), self.dof)),
         )
+        if len(self.state) == 1:  # the one-trial step, on copies of the state
+            ls, gain, hand, rows, sent = (a.copy() for a in (self.state, self.gain, self._hand, self.rows, self.sent))
+            leader_receive(ls, self.run.copy(), 0, np.zeros((len(F2L._fields), self.dof))[None, None], 0, 0)
+            if self._sim:
+                _leader_step_hand(
+                    self.half.params,
+                    self.step_gain,
+                    ls,
+                    gain,
+                    False,
+                    hand,
+                    self.device.constants,
+                    np.zeros((1, self.dof)),
+                    0,
+                    math.nan,
+                    self.dt,
+                    rows,
+                    sent,
+                )
+            else:
+                leader_tick(self.half.params, self.step_gain, ls, gain, 0, False, hand, rows)
+                _leader_sent(ls, hand, sent)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -449,6 +575,49 @@ class LeaderNode:
         hold one (``None``: all)."""
         msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
         _leader_receive_all(self.state, self.run, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
+
+    def receive_one(self, values: np.ndarray, run: int) -> None:
+        """Hold a newer follower message in a one-trial node: its :class:`F2L` fields
+        ``(2, dof)`` float64 (raw energies), from peer run ``run`` (≥ 0)."""
+        leader_receive(self.state, self.run, 0, values[None, None], 0, run)
+
+    def step(self, fresh: bool, f_star: Array, i: int, rx_age: float) -> None:
+        """Advance one tick of a one-trial node, into :attr:`rows` (``(1, LEADER_SERIES,
+        dof)``, the recorded row) and :attr:`sent` (``(L2F fields, dof)``, the message).
+
+        The live leader's tick, without allocating: with the simulated hand one compiled
+        call (:func:`_leader_step_hand`), with another device its ``read`` and ``render``
+        around the compiled :func:`leader_tick`.
+
+        Args:
+            fresh: Whether the held message is fresh.
+            f_star: Exogenous force at this tick, N: row ``i`` of ``(n, dof)``.
+            rx_age: Time since the held message was sent, s (NaN: none; recorded only).
+        """
+        if self._sim:
+            _leader_step_hand(
+                self.half.params,
+                self.step_gain,
+                self.state,
+                self.gain,
+                fresh,
+                self._hand,
+                self.device.constants,
+                f_star,
+                i,
+                rx_age,
+                self.dt,
+                self.rows,
+                self.sent,
+            )
+            return
+        x, v = self.device.read()
+        hand, rows = self._hand, self.rows
+        hand[0, 0], hand[0, 1] = x[0], v[0]
+        leader_tick(self.half.params, self.step_gain, self.state, self.gain, 0, fresh, hand, rows)
+        _leader_sent(self.state, hand, self.sent)
+        x0 = self.device.render(rows[:, R_F0].copy(), f_star[i : i + 1])
+        rows[0, R_X0], rows[0, R_FSTAR], rows[0, R_RX_AGE_L] = x0[0], f_star[i], rx_age
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
         """Advance one leader tick.
@@ -520,6 +689,10 @@ class FollowerNode:
         self.state = np.zeros((batch, len(FOLLOWER_STATE), self.dof))
         self.ints = np.zeros((batch, len(FOLLOWER_INTS)), np.int64)
         self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
+        self.rows = np.zeros((1, len(FOLLOWER_SERIES), self.dof))
+        self.sent = np.zeros((len(F2L._fields), self.dof))
+        self._f3 = np.zeros((1, self.dof))  # the force measured at a step, N
+        self._sim = isinstance(self.device, SimulatedRobot) and batch == 1
 
     def warm_up(self) -> None:
         """Load (or compile) the compiled ticks and the device's now (see :meth:`LeaderNode.warm_up`)."""
@@ -533,6 +706,29 @@ class FollowerNode:
             np.zeros((0, self.dof)),
             np.zeros((0, len(FOLLOWER_SERIES), self.dof)),
         )
+        if len(self.state) == 1:  # the one-trial step, on copies of the state
+            fs, fi, f3, rows, sent = (a.copy() for a in (self.state, self.ints, self._f3, self.rows, self.sent))
+            follower_receive(fs, fi, 0, np.zeros((len(L2F._fields), self.dof))[None, None], 0, 0)
+            if self._sim:
+                robot: SimulatedRobot = self.device  # type: ignore[assignment]
+                _follower_step_robot(
+                    self.half.params,
+                    fs,
+                    fi,
+                    False,
+                    robot.env.code,
+                    float(robot.env.yield_tau),
+                    robot.constants,
+                    robot.buffer.copy(),
+                    math.nan,
+                    self.dt,
+                    f3,
+                    rows,
+                    sent,
+                )
+            else:
+                follower_tick(self.half.params, fs, fi, 0, False, f3, rows)
+                _follower_sent(fs, f3, sent)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -542,6 +738,47 @@ class FollowerNode:
         raw energies; ``run`` and ``have`` as for :meth:`LeaderNode.receive`."""
         msgs = np.ascontiguousarray(msg, dtype=np.float64)[:, None]
         _follower_receive_all(self.state, self.ints, msgs, np.asarray(run, np.int64), _have_all(have, len(self.state)))
+
+    def receive_one(self, values: np.ndarray, run: int) -> None:
+        """Hold a newer leader message in a one-trial node: its :class:`L2F` fields
+        ``(5, dof)`` float64 (raw energies), from peer run ``run`` (≥ 0)."""
+        follower_receive(self.state, self.ints, 0, values[None, None], 0, run)
+
+    def step(self, fresh: bool, rx_age: float) -> None:
+        """Advance one tick of a one-trial node, into :attr:`rows` (``(1, FOLLOWER_SERIES,
+        dof)``) and :attr:`sent` (``(F2L fields, dof)``); see :meth:`LeaderNode.step`.
+
+        Args:
+            fresh: Whether the held message is fresh.
+            rx_age: Time since the held message was sent, s (NaN: none; recorded only).
+        """
+        if self._sim:
+            robot: SimulatedRobot = self.device  # type: ignore[assignment]
+            _follower_step_robot(
+                self.half.params,
+                self.state,
+                self.ints,
+                fresh,
+                robot.env.code,
+                float(robot.env.yield_tau),
+                robot.constants,
+                robot.buffer,
+                rx_age,
+                self.dt,
+                self._f3,
+                self.rows,
+                self.sent,
+            )
+            return
+        x_meas, f3 = self.device.read()
+        if getattr(self.device, "measures_position", False):  # a robot with dynamics: the half sees where it is
+            self.state[0, X3] = x_meas[0]
+        rows = self.rows
+        self._f3[0] = f3[0]
+        follower_tick(self.half.params, self.state, self.ints, 0, fresh, self._f3, rows)
+        _follower_sent(self.state, self._f3, self.sent)
+        rows[0, R_XR] = self.device.command(rows[:, R_V3].copy())[0]
+        rows[0, R_RX_AGE_F] = rx_age
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, rx_age: Array | None = None) -> Tick:
         """Advance one follower tick.

@@ -757,8 +757,8 @@ def _run_nodes(
     dtype: type,
 ) -> SimResult:
     """The event loop of one trial whose devices are not the compiled models (the MuJoCo
-    arm): the nodes' own :meth:`~tbps_teleop.core.node.LeaderNode.tick` and
-    :meth:`~tbps_teleop.core.node.FollowerNode.tick`, the very calls a live process makes,
+    arm): the nodes' own :meth:`~tbps_teleop.core.node.LeaderNode.step` and
+    :meth:`~tbps_teleop.core.node.FollowerNode.step`, the very calls a live process makes,
     in the order ``is_f`` gives; arguments as for :func:`_run`."""
     if len(configs) != 1:
         raise ValueError(f"a MuJoCo arm follower runs one trial at a time, not a batch of {len(configs)}")
@@ -774,31 +774,29 @@ def _run_nodes(
     rows_f = {name: np.zeros((n_f, 1, dof)) for name in FOLLOWER_SERIES}
     held_l, fresh_l = in_l.held[in_l.of[0]], in_l.fresh[in_l.of[0]]
     held_f, fresh_f = in_f.held[in_f.of[0]], in_f.fresh[in_f.of[0]]
-    run, last_l, last_f, k_l, k_f = np.zeros(1, np.int64), -1, -1, 0, 0
+    last_l, last_f, k_l, k_f = -1, -1, 0, 0
     for side in is_f:
         if side == 0:
             h = int(held_l[k_l])
             if h > last_l:
-                leader.receive(sent_f[h][None], run)
+                leader.receive_one(sent_f[h], 0)
                 last_l = h
             age = (clock_l[k_l] - clock_f[h]) * 1e-9 if h >= 0 else math.nan
-            fresh = np.array([bool(fresh_l[k_l])])
-            tick = leader.tick(fresh, bool(fresh[0]), f_star[k_l][None], np.full((1, 1), age))
-            sent_l[k_l] = np.stack(tick.msg, axis=1)[0]
-            for name in LEADER_SERIES:
-                rows_l[name][k_l] = tick.row[name]
+            leader.step(bool(fresh_l[k_l]), f_star, k_l, age)
+            sent_l[k_l] = leader.sent
+            for j, name in enumerate(LEADER_SERIES):
+                rows_l[name][k_l] = leader.rows[:, j]
             k_l += 1
         else:
             h = int(held_f[k_f])
             if h > last_f:
-                follower.receive(sent_l[h][None], run)
+                follower.receive_one(sent_l[h], 0)
                 last_f = h
             age = (clock_f[k_f] - clock_l[h]) * 1e-9 if h >= 0 else math.nan
-            fresh = np.array([bool(fresh_f[k_f])])
-            tick = follower.tick(fresh, bool(fresh[0]), np.full((1, 1), age))
-            sent_f[k_f] = np.stack(tick.msg, axis=1)[0]
-            for name in FOLLOWER_SERIES:
-                rows_f[name][k_f] = tick.row[name]
+            follower.step(bool(fresh_f[k_f]), age)
+            sent_f[k_f] = follower.sent
+            for j, name in enumerate(FOLLOWER_SERIES):
+                rows_f[name][k_f] = follower.rows[:, j]
             k_f += 1
     acc = Accumulator(1, dof, n_f, leader.half.has_pc, follower.half.has_pc)
     acc.leader(rows_l)

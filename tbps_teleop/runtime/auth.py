@@ -203,6 +203,7 @@ class Authenticator:
 
     session: str
     key: bytes = PUBLIC_KEY
+    _prefixes: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def keyed(self) -> bool:
@@ -210,12 +211,22 @@ class Authenticator:
         return self.key != PUBLIC_KEY
 
     def tag(self, purpose: str, body: bytes) -> bytes:
-        """The 16-byte tag of ``body`` for ``purpose`` (``l2f``, ``f2l``, ``target``, ``netem``)."""
-        h = hashlib.blake2b(digest_size=TAG, key=self.key, person=_PERSON)
-        h.update(f"{self.session}/{purpose}".encode())
-        h.update(b"\x00")
+        """The 16-byte tag of ``body`` for ``purpose`` (``l2f``, ``f2l``, ``target``, ``netem``):
+        keyed BLAKE2b of ``session/purpose ‖ 0x00 ‖ body``."""
+        h = self._prefix(purpose).copy()
         h.update(body)
         return h.digest()
+
+    def _prefix(self, purpose: str) -> Any:
+        """The keyed hash of ``purpose``'s domain, made once per purpose (copied per tag)."""
+        cache = self._prefixes
+        h = cache.get(purpose)
+        if h is None:
+            h = hashlib.blake2b(digest_size=TAG, key=self.key, person=_PERSON)
+            h.update(f"{self.session}/{purpose}".encode())
+            h.update(b"\x00")
+            cache[purpose] = h
+        return h
 
     def seal(self, purpose: str, body: bytes) -> bytes:
         """``tag ‖ body``."""

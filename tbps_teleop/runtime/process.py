@@ -58,21 +58,12 @@ def node_fields(series: Sequence[str]) -> tuple[tuple[str, bool], ...]:
     return tuple((n, n not in SCALAR_SERIES) for n in series)
 
 
-def row_of(
-    vals: dict[str, np.ndarray], t: float, wall: float, pkt: Packet | None, arrival: float, offset: float = math.nan
-) -> dict[str, object]:
-    """A recorded row: a one-trial node row (``(1, dof)`` / ``(1, 1)`` arrays) and the
-    runtime fields but ``lateness`` (set by the loop); ``offset``: the peer's clock − ours, s."""
-    row: dict[str, object] = {
-        "t": t,
-        "wall": wall,
-        "rx_seq": float(pkt.seq) if pkt is not None else -1.0,
-        "rx_latency": arrival - pkt.t if pkt is not None else math.nan,
-        "clock_offset": offset,
-    }
-    for n, v in vals.items():
-        row[n] = float(v[0, 0]) if n in SCALAR_SERIES else v[0]
-    return row
+def layout(
+    fields: Sequence[tuple[str, bool]], dof: int, extra: Sequence[tuple[str, int]] = ()
+) -> tuple[tuple[str, int], ...]:
+    """A recorded row's layout, ``(name, width)`` (width 0: one scalar column), of
+    ``fields`` ((name, one value per DoF)) then the ``extra`` fields."""
+    return (*((n, dof if per_dof else 0) for n, per_dof in fields), *extra)
 
 
 def clock_stamp() -> dict[str, float]:
@@ -85,8 +76,9 @@ def clock_stamp() -> dict[str, float]:
 
 
 class Endpoint:
-    """The wire around a one-trial node (:mod:`tbps_teleop.core.node`): hands it each new packet once
-    and encodes what it sends. The leader's and follower's endpoints derive from it.
+    """The wire around a one-trial node (:mod:`tbps_teleop.core.node`): hands it each new packet once,
+    encodes what it sends and keeps the tick's recorded row. The leader's and follower's
+    endpoints derive from it.
 
     ``device`` is the side's device driver link (:class:`tbps_teleop.runtime.device_link.ZenohDevice`)
     or None for the simulated device.
@@ -94,44 +86,99 @@ class Endpoint:
     Args:
         cfg: The scenario (uses ``dof`` and ``live.timeout``).
         auth: Tags the packets sent.
-        node: The side's node, a batch of one.
+        node: The side's node, a batch of one (``step``, ``rows``, ``sent``, ``receive_one``).
         dt: The side's tick period, s.
         kind: What this side sends (``l2f`` or ``f2l``).
+        fields: Recorded fields, (name, one value per DoF): :data:`RUNTIME_FIELDS`, the
+            side's own, then the node's series in :attr:`node.rows` order.
+        series: The node's series names.
+        extra: Recorded fields after those, ``(name, width)`` (e.g. the arm's ``arm_q``).
+
+    Attributes:
+        fields: The row's layout, ``(name, width)`` (width 0: a scalar): what the
+            recording and the telemetry carry.
+        row: The last tick's row, float64 in :attr:`fields` order (overwritten every tick).
     """
 
     device: ZenohDevice | None = None
 
-    def __init__(self, cfg: Config, auth: Authenticator, node: Any, dt: float, kind: Kind) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        auth: Authenticator,
+        node: Any,
+        dt: float,
+        kind: Kind,
+        fields: Sequence[tuple[str, bool]],
+        series: Sequence[str],
+        extra: Sequence[tuple[str, int]] = (),
+    ) -> None:
         self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
         node.warm_up()  # compiled ticks loaded before the loop's clock starts
         self.dof = cfg.dof
+        self.timeout = cfg.live.timeout
         self.run = new_run()
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
         self.held = Held()
         self.telemetry_head: dict[str, Any] = {}
-        self.extra_fields: tuple[tuple[str, int], ...] = ()
         self.inputs: dict[str, Callable[[bytes], None]] = {}
         self.outputs: dict[str, Callable[[], bytes | None]] = {}
         self.sync = OffsetEstimator()  # the peer's clock − ours, from the echo stamps
+        if [n for n, _ in fields[: len(RUNTIME_FIELDS)]] != [n for n, _ in RUNTIME_FIELDS]:
+            raise ValueError("a row starts with the runtime fields")
+        self.fields = layout(fields, self.dof, extra)
+        self.columns: dict[str, int] = {}  # first column of each field
+        col = 0
+        for name, width in self.fields:
+            self.columns[name] = col
+            col += max(width, 1)
+        self.row = np.zeros(col)
+        # The node's series, in its rows' order, are gathered from its (1, series, dof) rows in one call.
+        first = [n for n, _ in self.fields].index(series[0])
+        if [n for n, _ in self.fields[first : first + len(series)]] != list(series):
+            raise ValueError("the node's series follow each other in the row, in the node's order")
+        src: list[int] = []
+        for j, (_, width) in enumerate(self.fields[first : first + len(series)]):
+            src += [j * self.dof + d for d in range(width)] if width else [j * self.dof]
+        start = self.columns[series[0]]
+        self._node_src = np.array(src, np.intp)
+        self._node_dst = self.row[start : start + len(src)]
+        self._node_rows = node.rows.reshape(-1)
+        self._node_same = src == list(range(len(src)))  # one DoF: the rows are the columns, copied whole
 
-    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, np.ndarray]:
+    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, float]:
         """Freshness of the held packet at clock ``now`` (s), handing it to the node if new;
-        also its age since it was sent, s, ``(1, 1)`` (NaN: none; the sender's stamp on
-        this clock, as if the two clocks were one)."""
-        fresh = pkt is not None and bool(is_fresh(now - arrival, self.cfg.live.timeout))
-        if pkt is not None and self.held.is_new(pkt):
-            self.node.receive(np.stack(pkt.signals)[None], np.array([pkt.run]))
+        also its age since it was sent, s (NaN: none; the sender's stamp on this clock,
+        as if the two clocks were one)."""
+        if pkt is None:
+            return False, math.nan
+        if self.held.is_new(pkt):
+            self.node.receive_one(pkt.values, pkt.run)
             if pkt.echo is not None:
                 self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
-        return fresh, np.array([[now - pkt.t if pkt is not None else math.nan]])
+        return bool(is_fresh(now - arrival, self.timeout)), now - pkt.t
 
-    def send(self, msg: Sequence[np.ndarray], pkt: Packet | None, arrival: float) -> bytes:
-        """The tagged packet of the node's message ``msg`` (fields ``(1, dof)``), echoing
-        ``pkt``'s stamp and how long it was held."""
+    def stamp(self, t: float, wall: float, lateness: float, pkt: Packet | None, arrival: float) -> None:
+        """The runtime fields of :attr:`row` (:data:`RUNTIME_FIELDS`) and the node's series."""
+        row = self.row
+        row[0], row[1], row[2] = t, wall, lateness
+        if pkt is not None:
+            row[3], row[4] = pkt.seq, arrival - pkt.t
+        else:
+            row[3], row[4] = -1.0, math.nan
+        row[5] = self.sync.offset
+        if self._node_same:
+            self._node_dst[:] = self._node_rows
+        else:
+            np.take(self._node_rows, self._node_src, out=self._node_dst, mode="clip")
+
+    def send(self, pkt: Packet | None, arrival: float) -> bytes:
+        """The tagged packet of the node's message (:attr:`node.sent`), echoing ``pkt``'s
+        stamp and how long it was held."""
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = encode(self.auth, self.kind, self.run, self.seq, sent, self.dt, tuple(m[0] for m in msg), echo)  # type: ignore[arg-type]
+        data = encode(self.auth, self.kind, self.run, self.seq, sent, self.dt, self.node.sent, echo)
         self.seq += 1
         return data
 
@@ -166,8 +213,8 @@ class LiveEndpoint(Protocol):
         device: The device driver link, or None (simulated device).
         telemetry_head: Extra fields of every telemetry message (e.g. the follower's
             environment, for the dashboard's scene).
-        extra_fields: Recorded fields beyond the role's, ``(name, width)`` (e.g. the
-            arm's ``arm_q``); each row carries them.
+        fields: The recorded row's layout, ``(name, width)`` (width 0: a scalar).
+        row: The last tick's row in that layout (overwritten by every tick).
         inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
             the leader's gizmo target, a device driver's state).
         outputs: Further publications, Zenoh key → what to publish after each tick
@@ -180,11 +227,16 @@ class LiveEndpoint(Protocol):
     sync: OffsetEstimator
     device: ZenohDevice | None
     telemetry_head: dict[str, Any]
-    extra_fields: tuple[tuple[str, int], ...]
+    fields: tuple[tuple[str, int], ...]
+    row: np.ndarray
     inputs: dict[str, Callable[[bytes], None]]
     outputs: dict[str, Callable[[], bytes | None]]
 
-    def tick(self, k: int, now: float, pkt: Packet | None, arrival: float) -> tuple[bytes, dict[str, object]]: ...
+    def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
+        """Advance tick ``k`` at clock ``now`` (s, ``lateness`` s after its deadline) with
+        the freshest packet (``arrival``: its arrival, s); fill :attr:`row` and return the
+        packet to send."""
+        ...
 
 
 class DelayedReceiver(Receiver):
@@ -253,7 +305,6 @@ class Telemetry:
         self.auth = auth
         self.role = role
         self.every = max(1, round(1.0 / (cfg.live.telemetry_rate * node.dt)))
-        self.batch = cfg.live.telemetry_batch
         self.head = {
             "v": 1,
             "role": role,
@@ -265,19 +316,30 @@ class Telemetry:
             "clock": clock_stamp(),
         }
         self.head.update(node.telemetry_head)
-        self.rows: list[dict[str, object]] = []
+        self.fields = node.fields
+        self.rows = np.zeros((cfg.live.telemetry_batch, len(node.row)))  # the batch's decimated rows
+        self.n = 0
         self.published = 0
 
-    def add(self, k: int, row: dict[str, object], extra: Callable[[], dict[str, Any]]) -> None:
-        if k % self.every:
-            return
-        self.rows.append(row)
-        if len(self.rows) >= self.batch:
-            samples = {name: [np.asarray(r[name], dtype=float).tolist() for r in self.rows] for name in self.rows[0]}
-            msg = {**self.head, "ticks": k + 1, "samples": samples, **extra()}
+    def add(self, k: int, row: np.ndarray, extra: Callable[[], dict[str, Any]]) -> None:
+        """Keep tick ``k``'s ``row`` (the loop calls this on every ``every``-th tick only,
+        ``k % every == 0``); publish a full batch."""
+        self.rows[self.n] = row
+        self.n += 1
+        if self.n == len(self.rows):
+            msg = {**self.head, "ticks": k + 1, "samples": self.samples(), **extra()}
             self.pub.put(self.auth.seal("telemetry", msgpack.packb(msg, default=_nan_safe)))
-            self.rows = []
+            self.n = 0
             self.published += 1
+
+    def samples(self) -> dict[str, list[Any]]:
+        """The batch's rows by field: a list of per-DoF lists, or of scalars."""
+        out: dict[str, list[Any]] = {}
+        col = 0
+        for name, width in self.fields:
+            out[name] = self.rows[:, col : col + width].tolist() if width else self.rows[:, col].tolist()
+            col += max(width, 1)
+        return out
 
 
 def _nan_safe(o: object) -> object:
@@ -328,7 +390,6 @@ def open_recorder(
     endpoint: LiveEndpoint,
     cfg: Config,
     args: argparse.Namespace,
-    fields: Sequence[tuple[str, bool]],
     raiser: ThreadRaiser,
 ) -> Recorder | None:
     """The recording of every tick (``--record``), or None.
@@ -346,9 +407,8 @@ def open_recorder(
         "config": cfgmod.to_dict(cfg),
         "telemetry_head": endpoint.telemetry_head,  # what the dashboard draws from, as live
     }
-    widths = [(n, endpoint.dof if per_dof else 0) for n, per_dof in fields] + list(endpoint.extra_fields)
     try:
-        return Recorder(args.record, widths, meta, flush_interval=cfg.live.flush_interval, before_write=raiser)
+        return Recorder(args.record, endpoint.fields, meta, flush_interval=cfg.live.flush_interval, before_write=raiser)
     except OSError as e:
         raise ConfigError(f"--record {args.record}: {e.strerror or e}") from None
 
@@ -453,22 +513,27 @@ def control_loop(
     """Tick ``endpoint`` on ``rate`` until ``stop`` or ``n_ticks``: release what the
     receiver holds, tick, publish, record, telemeter. Returns the ticks run."""
     extra = telemetry_extra(endpoint, rate, receiver)
+    release = receiver.release if receiver.delay > 0 else None
+    outputs, telemetry, every = links.outputs, links.telemetry, links.telemetry.every
+    put, tick, latest, clock = links.pub.put, endpoint.tick, receiver.latest, time.monotonic
+    row = endpoint.row
     k = 0
     while not stop.is_set() and k < n_ticks:
         lateness = rate.wait()
-        now = time.monotonic()
-        receiver.release(now)
-        pkt, arrival = receiver.latest()
-        data, row = endpoint.tick(k, now, pkt, arrival)
-        links.pub.put(data)
-        for out_pub, get in links.outputs:
-            payload = get()
-            if payload is not None:
-                out_pub.put(payload)
-        row["lateness"] = lateness
+        now = clock()
+        if release is not None:
+            release(now)
+        pkt, arrival = latest()
+        put(tick(k, now, lateness, pkt, arrival))
+        if outputs:
+            for out_pub, get in outputs:
+                payload = get()
+                if payload is not None:
+                    out_pub.put(payload)
         if recorder is not None:
-            recorder.append_row(row)
-        links.telemetry.add(k, row, extra)
+            recorder.append(row)
+        if not k % every:
+            telemetry.add(k, row, extra)
         rate.done()
         k += 1
     return k
@@ -480,7 +545,6 @@ def run_process(
     cfg: Config,
     auth: Authenticator,
     args: argparse.Namespace,
-    fields: Sequence[tuple[str, bool]],
     rx_kind: Kind,
     tx_kind: Kind,
 ) -> int:
@@ -504,7 +568,7 @@ def run_process(
     )
     try:
         session = open_session(session_config(args, listen, connect))
-        recorder = open_recorder(role, endpoint, cfg, args, fields, raiser)
+        recorder = open_recorder(role, endpoint, cfg, args, raiser)
         links = declare_links(session, role, endpoint, cfg, auth, receiver, raiser, rx_kind, tx_kind)
         if not auth.keyed:
             say("no session key: packets are not authenticated (loopback only)")
@@ -538,7 +602,6 @@ def run_process(
 def role_entry(
     role: str,
     make_endpoint: Callable[[Config, Authenticator], LiveEndpoint],
-    fields: Sequence[tuple[str, bool]],
     rx_kind: Kind,
     tx_kind: Kind,
     doc: str,
@@ -554,7 +617,7 @@ def role_entry(
         cfg = load_process_config(args)
         listen, connect = endpoints(role, args)
         auth = session_auth(args, cfg.live.session, [*listen, *connect])
-        return run_process(role, make_endpoint(cfg, auth), cfg, auth, args, fields, rx_kind=rx_kind, tx_kind=tx_kind)
+        return run_process(role, make_endpoint(cfg, auth), cfg, auth, args, rx_kind=rx_kind, tx_kind=tx_kind)
 
     def add_args(p: argparse.ArgumentParser) -> None:
         add_process_args(p, role)

@@ -33,6 +33,7 @@ class OffsetEstimator:
     def __init__(self) -> None:
         self._blocks: deque[tuple[float, float]] = deque(maxlen=WINDOW)
         self._best = (math.inf, math.nan)  # (δ, θ) of the current block
+        self._kept = (math.inf, math.nan)  # (δ, θ) of the best kept block
         self._n = 0
         self.offset = math.nan  # θ, s (NaN until the first sample)
         self.delay = math.nan  # δ of the sample behind it, s
@@ -53,5 +54,6 @@ class OffsetEstimator:
         if self._n >= BLOCK:
             self._blocks.append(self._best)
             self._best, self._n = (math.inf, math.nan), 0
-        best = min((*self._blocks, self._best), key=lambda b: b[0])
+            self._kept = min(self._blocks, key=lambda b: b[0])  # the first of equal delays
+        best = self._best if self._best[0] < self._kept[0] else self._kept
         self.delay, self.offset = best

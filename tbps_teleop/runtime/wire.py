@@ -32,7 +32,7 @@ import re
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import msgspec
 import numpy as np
@@ -47,6 +47,9 @@ Kind = Literal["l2f", "f2l"]
 SIGNALS: dict[str, tuple[str, ...]] = {"l2f": L2F._fields, "f2l": F2L._fields}
 ENERGIES = {"e_in", "e_hand", "e_lc", "e_ret"}
 _ENERGY_ROWS = {k: tuple(i for i, n in enumerate(names) if n in ENERGIES) for k, names in SIGNALS.items()}
+#: The energies' rows of each kind, ``[lo, hi)``: they follow each other.
+_ENERGY_SPAN = {k: (rows[0], rows[-1] + 1) for k, rows in _ENERGY_ROWS.items()}
+assert all(hi - lo == len(_ENERGY_ROWS[k]) for k, (lo, hi) in _ENERGY_SPAN.items())
 
 
 #: Largest forward jump of ``seq`` accepted within a run (≈ 2.8 h at 1 kHz); larger
@@ -63,9 +66,8 @@ class MalformedPacket(ValueError):
     """A packet that fails validation; ``str()`` names the field."""
 
 
-@dataclass(frozen=True)
-class Packet:
-    """A validated packet.
+class Packet(NamedTuple):
+    """A validated packet (immutable).
 
     Attributes:
         kind: ``l2f`` or ``f2l``.
@@ -73,7 +75,7 @@ class Packet:
         seq: Sequence number within the run.
         t: Sender clock at send, s.
         dt: Sender period, s.
-        signals: ``L2F`` or ``F2L`` of 1-D arrays (length ``dof``).
+        values: The signals, ``(fields, dof)`` float64, fields in :data:`SIGNALS` order.
         echo: ``(t, held)`` echo of the peer's clock, or None.
     """
 
@@ -82,12 +84,17 @@ class Packet:
     seq: int
     t: float
     dt: float
-    signals: L2F | F2L
+    values: np.ndarray
     echo: tuple[float, float] | None = None
 
     @property
+    def signals(self) -> L2F | F2L:
+        """The signals as ``L2F`` or ``F2L`` of 1-D arrays (length ``dof``; views of :attr:`values`)."""
+        return L2F(*self.values) if self.kind == "l2f" else F2L(*self.values)
+
+    @property
     def dof(self) -> int:
-        return int(self.signals[0].shape[0])
+        return int(self.values.shape[1])
 
 
 class _Body(msgspec.Struct, array_like=True):
@@ -118,13 +125,17 @@ def encode_body(
     seq: int,
     t: float,
     dt: float,
-    signals: L2F | F2L | tuple[np.ndarray, ...],
+    signals: L2F | F2L | tuple[np.ndarray, ...] | np.ndarray,
     echo: tuple[float, float] | None = None,
 ) -> bytes:
-    """The msgpack body of one packet (signals: 1-D arrays of length ``dof``), untagged."""
-    flat = np.concatenate(signals).tolist()
+    """The msgpack body of one packet, untagged (signals: 1-D arrays of length ``dof``,
+    or one ``(fields, dof)`` array)."""
+    if isinstance(signals, np.ndarray):
+        flat, dof = signals.ravel().tolist(), signals.shape[1]
+    else:
+        flat, dof = np.concatenate(signals).tolist(), len(signals[0])
     e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
-    return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), len(signals[0]), flat, e0, e1])
+    return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), dof, flat, e0, e1])
 
 
 def encode(
@@ -134,7 +145,7 @@ def encode(
     seq: int,
     t: float,
     dt: float,
-    signals: L2F | F2L | tuple[np.ndarray, ...],
+    signals: L2F | F2L | tuple[np.ndarray, ...] | np.ndarray,
     echo: tuple[float, float] | None = None,
 ) -> bytes:
     """Serialise and tag one packet: ``tag ‖ body``."""
@@ -181,10 +192,10 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
     if not all(map(math.isfinite, sig)):
         bad = names[next(i for i, x in enumerate(sig) if not math.isfinite(x)) // dof]
         raise MalformedPacket(f"{bad}: not finite")
-    for i in _ENERGY_ROWS[kind]:
-        if min(sig[i * dof : (i + 1) * dof]) < 0:
-            raise MalformedPacket(f"{names[i]}: negative energy")
-    a = np.array(sig).reshape(len(names), dof)
+    lo, hi = _ENERGY_SPAN[kind]  # the energies are consecutive rows
+    if min(sig[lo * dof : hi * dof]) < 0:
+        bad = names[lo + next(i for i, x in enumerate(sig[lo * dof : hi * dof]) if x < 0) // dof]
+        raise MalformedPacket(f"{bad}: negative energy")
     echo = None
     if b.echo_t is not None or b.echo_held is not None:
         if b.echo_t is None or not math.isfinite(b.echo_t):
@@ -192,9 +203,7 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
         if b.echo_held is None or not math.isfinite(b.echo_held):
             raise MalformedPacket("echo_held: expected a finite number")
         echo = (b.echo_t, b.echo_held)
-    values = list(a)
-    signals: L2F | F2L = L2F(*values) if kind == "l2f" else F2L(*values)
-    return Packet(kind=kind, run=b.run, seq=b.seq, t=b.t, dt=b.dt, signals=signals, echo=echo)
+    return Packet(kind, b.run, b.seq, b.t, b.dt, np.array(sig).reshape(len(names), dof), echo)
 
 
 @dataclass
@@ -261,6 +270,7 @@ class Receiver:
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _best: Packet | None = field(default=None, repr=False)
     _arrival: float = field(default=-math.inf, repr=False)
+    _latest: tuple[Packet | None, float] = field(default=(None, -math.inf), repr=False)
     _tokens: float = field(default=-1.0, repr=False)
     _refilled: float = field(default=0.0, repr=False)
 
@@ -310,10 +320,10 @@ class Receiver:
                     return False
                 self.stats.restarts += 1
             self._best, self._arrival = pkt, now
+            self._latest = (pkt, now)  # one assignment: read whole by latest(), without the lock
             self.stats.accepted += 1
             return True
 
     def latest(self) -> tuple[Packet | None, float]:
         """The freshest packet and its arrival time (s; −inf if none yet)."""
-        with self._lock:
-            return self._best, self._arrival
+        return self._latest
