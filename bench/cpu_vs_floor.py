@@ -1,8 +1,11 @@
 """Each live process's CPU against what zenoh-python alone costs for the same traffic,
 in one run, thread by thread.
 
-First the floor: ``bench/zenoh_floor.py``'s three roles (a leader-like publisher, a
-follower-like echo and a proxy-like relay doing nothing but the traffic); then
+First the floor, twice: ``bench/zenoh_floor.py``'s roles doing nothing but the traffic,
+a leader-like publisher (1 kHz, its own clock), a proxy-like relay and a follower-like
+side that either answers each message (``echo``, the first floor measured) or, as the
+live follower does, publishes on its own 800 Hz clock (``clocked``: the same traffic
+as the live pair, the ratios' reference); then
 ``teleop demo`` (default scenario, no page) once per tree: with ``--before DIR`` first
 the package installed in ``DIR`` (``pip install --no-deps --target DIR <checkout>``),
 then this one. Every process's threads are read from ``/proc/PID/task/*/stat`` over the
@@ -10,9 +13,9 @@ same window and grouped: the main thread (the control loop; the floor's publishe
 loop), the other Python threads (subscriber callbacks, the proxy's release thread) and
 zenoh's own (``tx-*``, ``rx-*``, ``net-*``, ``acc-*``). Prints, per process, its share
 of a core by group and its ratio to the floor of its role (leader / publisher,
-follower / echo, netem / relay).
+follower / follower-like, netem / relay); with ``--rounds N`` the medians of N rounds.
 
-    python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--before DIR] [-- DEMO ARGS]
+    python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [-- DEMO ARGS]
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,7 +35,7 @@ sys.path.insert(0, str(HERE))
 from demo_health import stop_demo, wait_for  # noqa: E402
 
 #: The floor process each live role is measured against.
-FLOOR_OF = {"leader": "pub", "follower": "echo", "netem": "relay"}
+FLOOR_OF = {"leader": "pub", "follower": "follower", "netem": "relay"}
 #: Thread groups, in print order.
 GROUPS = ("main", "python", "zenoh")
 _ZENOH_THREAD = re.compile(r"^(tx|rx|net|acc|app)-\d+$")
@@ -76,16 +80,18 @@ def measure(pids: dict[str, int], window: float) -> dict[str, dict[str, float]]:
     return out
 
 
-def floor(window: float) -> dict[str, dict[str, float]]:
-    """The floor processes' CPU by thread group: ``pub``, ``echo``, ``relay``."""
+def floor(window: float, follower: str) -> dict[str, dict[str, float]]:
+    """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
+    ``clocked``, :mod:`zenoh_floor`) and ``relay``."""
     cmd = [sys.executable, str(HERE / "zenoh_floor.py"), "--relay", "--seconds", str(window + 6), "--role"]
     procs = {}
-    for role, pause in (("relay", 0.7), ("echo", 0.7), ("pub", 0.0)):
+    for role, pause in (("relay", 0.7), (follower, 0.7), ("pub", 0.0)):
         procs[role] = subprocess.Popen([*cmd, role], stdout=subprocess.DEVNULL)
         time.sleep(pause)
     try:
         time.sleep(3.0)  # connected and publishing
-        return measure({k: p.pid for k, p in procs.items()}, window)
+        got = measure({k: p.pid for k, p in procs.items()}, window)
+        return {"pub": got["pub"], "follower": got[follower], "relay": got["relay"]}
     finally:
         for p in procs.values():
             p.wait(timeout=window + 40)
@@ -118,32 +124,47 @@ def demo(settle: float, window: float, extra: list[str], tree: str | None) -> di
         stop_demo(proc, log)
 
 
+def median(rounds: list[dict[str, dict[str, float]]], name: str) -> dict[str, float]:
+    """The median over rounds of each figure of process ``name``."""
+    return {g: statistics.median(r[name][g] for r in rounds) for g in (*GROUPS, "total")}
+
+
+def row(name: str, run: str, r: dict[str, float], floor_total: float | None) -> str:
+    ratio = f"{r['total'] / floor_total:.2f}" if floor_total else "—"
+    return f"| {name} | {run} | {r['total']:.1f} | {r['main']:.1f} | {r['python']:.1f} | {r['zenoh']:.1f} | {ratio} |"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window, s")
     p.add_argument("--settle", type=float, default=15.0, help="seconds of demo before measuring")
+    p.add_argument("--rounds", type=int, default=1, help="rounds of every measurement; the medians are printed")
     p.add_argument("--before", metavar="DIR", help="also measure the package installed in DIR, first")
     p.add_argument("demo_args", nargs="*", help="teleop demo arguments (after --)")
     args = p.parse_args()
-    base = floor(args.seconds)
     runs = [("before", args.before)] if args.before else []
     runs.append(("this tree", None))
-    results = [(label, demo(args.settle, args.seconds, args.demo_args, tree)) for label, tree in runs]
+    floors: dict[str, list[dict[str, dict[str, float]]]] = {"echo": [], "clocked": []}
+    lives: dict[str, list[dict[str, dict[str, float]]]] = {label: [] for label, _ in runs}
+    for _ in range(args.rounds):
+        for follower in floors:
+            floors[follower].append(floor(args.seconds, follower))
+        for label, tree in runs:
+            lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree))
+    print(f"Medians of {args.rounds} round(s); ratios to the clocked floor (the echo floor's in brackets).\n")
     print("| process | run | total, % of a core | main thread | other Python threads | zenoh threads | ratio |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for role, ref in FLOOR_OF.items():
-        f = base[ref]
-        print(f"| {ref} (floor) | — | {f['total']:.1f} | {f['main']:.1f} | {f['python']:.1f} | {f['zenoh']:.1f} | 1 |")
-        for label, live in results:
-            if role in live:
-                r = live[role]
-                print(
-                    f"| {role} | {label} | {r['total']:.1f} | {r['main']:.1f} | {r['python']:.1f} | "
-                    f"{r['zenoh']:.1f} | {r['total'] / f['total']:.2f} |"
-                )
-    for label, live in results:
-        if "dashboard" in live:
-            print(f"| dashboard | {label} | {live['dashboard']['total']:.1f} | | | | — |")
+        clocked = median(floors["clocked"], ref)
+        echo = median(floors["echo"], ref)
+        print(row(f"{ref} floor", "clocked follower", clocked, None))
+        if ref != "pub" or echo["total"] != clocked["total"]:
+            print(row(f"{ref} floor", "echo follower", echo, None))
+        for label, _ in runs:
+            live = median(lives[label], role)
+            print(row(role, label, live, clocked["total"])[:-2] + f" ({live['total'] / echo['total']:.2f}) |")
+    for label, _ in runs:
+        print(row("dashboard", label, median(lives[label], "dashboard"), None))
     return 0
 
 

@@ -10,6 +10,10 @@ Two processes on loopback, as the live pair's traffic, doing nothing else:
 * with ``--relay``, a third process between them as the netem proxy is: it subscribes
   to both directions and republishes every message (``.../tx`` → ``.../rx``), with no
   delay.
+* with ``--clocked``, the follower-like side is ``clocked`` instead of ``echo``: it
+  publishes on its own sleep-paced clock every ``--follower-period`` (default 1.25 ms,
+  the live follower's ΔT_F) and subscribes to the publisher, as the follower does; the
+  publisher then receives its messages at that rate.
 
 Each prints its CPU (user + system, % of a core) over the window; the driver runs them
 and prints a Markdown row. The variants: ``default`` (peer, TCP), ``express``
@@ -54,7 +58,7 @@ def _cpu() -> float:
     return t.user + t.system
 
 
-def role_main(role: str, variant: str, seconds: float, relay: bool) -> None:
+def role_main(role: str, variant: str, seconds: float, relay: bool, follower_period: float = 1.25e-3) -> None:
     """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
     express = variant in ("express", "direct")
     tx, rx = ("/tx", "/rx") if relay else ("", "")
@@ -81,6 +85,16 @@ def role_main(role: str, variant: str, seconds: float, relay: bool) -> None:
             print(f"relay {100 * (_cpu() - c0) / (time.monotonic() - t0):.1f} {got[0]}", flush=True)
             for sub in subs:
                 sub.undeclare()
+        elif role == "clocked":
+            pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
+
+            def take(sample: zenoh.Sample) -> None:
+                sample.payload.to_bytes()
+                got[0] += 1
+
+            session.declare_subscriber(f"floor/l2f{rx}", handler(take))
+            time.sleep(1.5)  # the publisher connects and starts
+            print(f"clocked {_paced(pub, follower_period, seconds)} {got[0]}", flush=True)
         elif role == "echo":
             pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
 
@@ -104,16 +118,22 @@ def role_main(role: str, variant: str, seconds: float, relay: bool) -> None:
 
             session.declare_subscriber(f"floor/f2l{rx}", handler(count))
             time.sleep(1.0)
-            c0 = _cpu()
-            t0 = due = time.monotonic()
-            while time.monotonic() - t0 < seconds:
-                due += 1e-3
-                wait = due - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-                pub.put(PAYLOAD)
-            print(f"pub {100 * (_cpu() - c0) / (time.monotonic() - t0):.1f} {got[0]}", flush=True)
-            time.sleep(1.0)  # the echo side finishes its window
+            print(f"pub {_paced(pub, 1e-3, seconds)} {got[0]}", flush=True)
+            time.sleep(1.0)  # the other side finishes its window
+
+
+def _paced(pub: zenoh.Publisher, period: float, seconds: float) -> str:
+    """Publish :data:`PAYLOAD` every ``period`` s (sleep-paced) for ``seconds``; returns
+    the CPU share over it, % of a core."""
+    c0 = _cpu()
+    t0 = due = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        due += period
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        pub.put(PAYLOAD)
+    return f"{100 * (_cpu() - c0) / (time.monotonic() - t0):.1f}"
 
 
 def main() -> None:
@@ -121,10 +141,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct"), default="express")
     ap.add_argument("--relay", action="store_true", help="a proxy-like relay process between the two")
-    ap.add_argument("--role", choices=("pub", "echo", "relay"), help=argparse.SUPPRESS)
+    ap.add_argument("--clocked", action="store_true", help="the follower-like side on its own clock, not an echo")
+    ap.add_argument("--follower-period", type=float, default=1.25e-3, help="the clocked side's period, s")
+    ap.add_argument("--role", choices=("pub", "echo", "clocked", "relay"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role:
-        role_main(args.role, args.variant, args.seconds, args.relay)
+        role_main(args.role, args.variant, args.seconds, args.relay, args.follower_period)
         return
     cmd = [
         sys.executable,
@@ -134,11 +156,13 @@ def main() -> None:
         "--variant",
         args.variant,
         *(["--relay"] if args.relay else []),
+        "--follower-period",
+        str(args.follower_period),
         "--role",
     ]
     relay = subprocess.Popen([*cmd, "relay"], stdout=subprocess.PIPE, text=True) if args.relay else None
     time.sleep(0.7 if relay is not None else 0.0)
-    echo = subprocess.Popen([*cmd, "echo"], stdout=subprocess.PIPE, text=True)
+    echo = subprocess.Popen([*cmd, "clocked" if args.clocked else "echo"], stdout=subprocess.PIPE, text=True)
     time.sleep(0.7)
     pub = subprocess.run([*cmd, "pub"], stdout=subprocess.PIPE, text=True, check=True)
     out_echo, _ = echo.communicate(timeout=args.seconds + 30)
@@ -150,13 +174,13 @@ def main() -> None:
         _, cpu_relay, forwarded = out_relay.split()
         cpu_relay = f"{cpu_relay} ({forwarded} forwarded)"
     print(
-        "| variant | publisher + subscriber (leader-like), % of a core | echo (follower-like) | relay "
-        "(proxy-like) | messages |"
+        f"| variant | publisher + subscriber (leader-like), % of a core | {'clocked' if args.clocked else 'echo'} "
+        "(follower-like) | relay (proxy-like) | messages |"
     )
     print("|---|---:|---:|---:|---:|")
     print(
         f"| {args.variant}{' via a relay' if relay else ''} | {cpu_pub} | {cpu_echo} | {cpu_relay} | "
-        f"{msgs} received, {replies} replies |"
+        f"{msgs} received, {replies} back |"
     )
 
 

@@ -32,7 +32,7 @@ import re
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, NoReturn
 
 import msgspec
 import numpy as np
@@ -171,6 +171,30 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
         raise MalformedPacket(f"{name}: {str(e).split(' - at ')[0]}") from None
     except msgspec.DecodeError as e:
         raise MalformedPacket(f"payload: not a packet array ({e})") from None
+    sig = b.signals
+    lo, hi = _ENERGY_SPAN[kind]
+    n = len(SIGNALS[kind])
+    et, eh = b.echo_t, b.echo_held
+    if (  # every check at once; the first that fails is named by _refuse
+        b.ver == VERSION
+        and b.kind == kind
+        and 0 <= b.run <= _MAX_INT
+        and 0 <= b.seq <= _MAX_INT
+        and math.isfinite(b.t)
+        and 0 < b.dt <= 1.0  # (NaN fails too)
+        and b.dof == dof
+        and len(sig) == dof * n
+        and all(map(math.isfinite, sig))
+        and min(sig[lo * dof : hi * dof]) >= 0  # the energies are consecutive rows
+        and (et is None) == (eh is None)  # both or neither
+        and (et is None or (math.isfinite(et) and math.isfinite(eh)))  # type: ignore[arg-type]
+    ):
+        return Packet(kind, b.run, b.seq, b.t, b.dt, np.array(sig).reshape(n, dof), None if et is None else (et, eh))
+    _refuse(b, kind, dof)
+
+
+def _refuse(b: _Body, kind: Kind, dof: int) -> NoReturn:
+    """Raise :class:`MalformedPacket` naming the first wrong field of a decoded body."""
     if b.ver != VERSION:
         raise MalformedPacket(f"ver: protocol version {b.ver!r}, expected {VERSION}")
     if b.kind != kind:
@@ -196,14 +220,12 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
     if min(sig[lo * dof : hi * dof]) < 0:
         bad = names[lo + next(i for i, x in enumerate(sig[lo * dof : hi * dof]) if x < 0) // dof]
         raise MalformedPacket(f"{bad}: negative energy")
-    echo = None
     if b.echo_t is not None or b.echo_held is not None:
         if b.echo_t is None or not math.isfinite(b.echo_t):
             raise MalformedPacket("echo_t: expected a finite number")
         if b.echo_held is None or not math.isfinite(b.echo_held):
             raise MalformedPacket("echo_held: expected a finite number")
-        echo = (b.echo_t, b.echo_held)
-    return Packet(kind, b.run, b.seq, b.t, b.dt, np.array(sig).reshape(len(names), dof), echo)
+    raise MalformedPacket("payload: refused")  # not reached: a check above failed
 
 
 @dataclass
