@@ -129,8 +129,24 @@ def median(rounds: list[dict[str, dict[str, float]]], name: str) -> dict[str, fl
     return {g: statistics.median(r[name][g] for r in rounds) for g in (*GROUPS, "total")}
 
 
-def row(name: str, run: str, r: dict[str, float], floor_total: float | None) -> str:
-    ratio = f"{r['total'] / floor_total:.2f}" if floor_total else "—"
+def round_ratio(
+    lives: list[dict[str, dict[str, float]]], floors: list[dict[str, dict[str, float]]], role: str, ref: str
+) -> float:
+    """The median over rounds of each round's ratio of ``role``'s CPU to its floor ``ref``
+    (a round's floor and demo are measured a minute apart, on the same machine state)."""
+    return statistics.median(round_ratios(lives, floors, role, ref))
+
+
+def round_ratios(
+    lives: list[dict[str, dict[str, float]]], floors: list[dict[str, dict[str, float]]], role: str, ref: str
+) -> list[float]:
+    """Each round's ratio of ``role``'s CPU to its floor ``ref``."""
+    return [r[role]["total"] / f[ref]["total"] for r, f in zip(lives, floors, strict=True)]
+
+
+def row(name: str, run: str, r: dict[str, float], ratio: str | None) -> str:
+    """One table row; ``ratio``: its last column (None: —)."""
+    ratio = ratio or "—"
     return f"| {name} | {run} | {r['total']:.1f} | {r['main']:.1f} | {r['python']:.1f} | {r['zenoh']:.1f} | {ratio} |"
 
 
@@ -151,7 +167,10 @@ def main() -> int:
             floors[follower].append(floor(args.seconds, follower))
         for label, tree in runs:
             lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree))
-    print(f"Medians of {args.rounds} round(s); ratios to the clocked floor (the echo floor's in brackets).\n")
+    print(
+        f"Medians of {args.rounds} round(s); ratio: the median of each round's ratio to its clocked floor "
+        "(to its echo floor in brackets).\n"
+    )
     print("| process | run | total, % of a core | main thread | other Python threads | zenoh threads | ratio |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for role, ref in FLOOR_OF.items():
@@ -162,7 +181,11 @@ def main() -> int:
             print(row(f"{ref} floor", "echo follower", echo, None))
         for label, _ in runs:
             live = median(lives[label], role)
-            print(row(role, label, live, clocked["total"])[:-2] + f" ({live['total'] / echo['total']:.2f}) |")
+            each = round_ratios(lives[label], floors["clocked"], role, ref)
+            ratio = f"{statistics.median(each):.2f} ({round_ratio(lives[label], floors['echo'], role, ref):.2f})"
+            if len(each) > 1:
+                ratio += f", rounds {min(each):.2f}–{max(each):.2f}"
+            print(row(role, label, live, ratio))
     for label, _ in runs:
         print(row("dashboard", label, median(lives[label], "dashboard"), None))
     return 0

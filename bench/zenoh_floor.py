@@ -28,6 +28,7 @@ thread of their own).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -74,7 +75,8 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
             def forward(d: str) -> Callable[[zenoh.Sample], None]:
                 def cb(sample: zenoh.Sample) -> None:
                     got[0] += 1
-                    pubs[d].put(sample.payload.to_bytes())
+                    with contextlib.suppress(zenoh.ZError):  # a message in flight as the session closes
+                        pubs[d].put(sample.payload.to_bytes())
 
                 return cb
 
