@@ -20,7 +20,9 @@ and prints a Markdown row. The variants: ``default`` (peer, TCP), ``express``
 (publishers skip batching), ``noqos`` (``transport/unicast/qos/enabled: false``),
 ``udp``, and ``direct`` (express, with the subscriber callbacks run on zenoh's receiving
 thread, ``zenoh.handlers.Callback(f, indirect=False)``, instead of handed to a Python
-thread of their own).
+thread of their own), and ``poll`` (express; the publisher's and the clocked side's
+subscribers queue their samples in a channel that their loop empties each tick with
+``try_recv``: no Python callback thread).
 
     python bench/zenoh_floor.py [--seconds 10] [--variant default] [--relay]
 """
@@ -61,7 +63,7 @@ def _cpu() -> float:
 
 def role_main(role: str, variant: str, seconds: float, relay: bool, follower_period: float = 1.25e-3) -> None:
     """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
-    express = variant in ("express", "direct")
+    express = variant in ("express", "direct", "poll")
     tx, rx = ("/tx", "/rx") if relay else ("", "")
 
     def handler(f: Callable[[zenoh.Sample], None]) -> Any:
@@ -94,9 +96,9 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
                 sample.payload.to_bytes()
                 got[0] += 1
 
-            session.declare_subscriber(f"floor/l2f{rx}", handler(take))
+            sub = _subscribe(session, f"floor/l2f{rx}", handler(take), variant == "poll")
             time.sleep(1.5)  # the publisher connects and starts
-            print(f"clocked {_paced(pub, follower_period, seconds)} {got[0]}", flush=True)
+            print(f"clocked {_paced(pub, follower_period, seconds, _poller(sub, got))} {got[0]}", flush=True)
         elif role == "echo":
             pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
 
@@ -118,15 +120,34 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
                 sample.payload.to_bytes()
                 got[0] += 1
 
-            session.declare_subscriber(f"floor/f2l{rx}", handler(count))
+            sub = _subscribe(session, f"floor/f2l{rx}", handler(count), variant == "poll")
             time.sleep(1.0)
-            print(f"pub {_paced(pub, 1e-3, seconds)} {got[0]}", flush=True)
+            print(f"pub {_paced(pub, 1e-3, seconds, _poller(sub, got))} {got[0]}", flush=True)
             time.sleep(1.0)  # the other side finishes its window
 
 
-def _paced(pub: zenoh.Publisher, period: float, seconds: float) -> str:
-    """Publish :data:`PAYLOAD` every ``period`` s (sleep-paced) for ``seconds``; returns
-    the CPU share over it, % of a core."""
+def _subscribe(session: zenoh.Session, key: str, callback: Any, poll: bool) -> Any:
+    """A subscriber with ``callback``, or (``poll``) one whose samples wait in a channel
+    for the loop to take."""
+    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(1024) if poll else callback)
+
+
+def _poller(sub: Any, got: list[int]) -> Callable[[], None] | None:
+    """What the loop runs every tick to take a polled subscriber's samples (None: a callback's)."""
+    if not hasattr(sub, "try_recv") or sub.handler is None:
+        return None
+
+    def poll() -> None:
+        while (sample := sub.try_recv()) is not None:
+            sample.payload.to_bytes()
+            got[0] += 1
+
+    return poll
+
+
+def _paced(pub: zenoh.Publisher, period: float, seconds: float, poll: Callable[[], None] | None = None) -> str:
+    """Publish :data:`PAYLOAD` every ``period`` s (sleep-paced) for ``seconds``, first
+    taking what ``poll`` finds; returns the CPU share over it, % of a core."""
     c0 = _cpu()
     t0 = due = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -134,6 +155,8 @@ def _paced(pub: zenoh.Publisher, period: float, seconds: float) -> str:
         wait = due - time.monotonic()
         if wait > 0:
             time.sleep(wait)
+        if poll is not None:
+            poll()
         pub.put(PAYLOAD)
     return f"{100 * (_cpu() - c0) / (time.monotonic() - t0):.1f}"
 
@@ -141,7 +164,7 @@ def _paced(pub: zenoh.Publisher, period: float, seconds: float) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct"), default="express")
+    ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct", "poll"), default="express")
     ap.add_argument("--relay", action="store_true", help="a proxy-like relay process between the two")
     ap.add_argument("--clocked", action="store_true", help="the follower-like side on its own clock, not an echo")
     ap.add_argument("--follower-period", type=float, default=1.25e-3, help="the clocked side's period, s")
