@@ -367,12 +367,14 @@ def _follower_tick_all(fp: Array, fs: Array, fi: Array, fresh: Array, f3: Array,
 
 
 @kernel
-def _leader_sent(ls: Array, hand: Array, sent: Array) -> None:
-    """The :class:`L2F` message of trial 0's tick into ``sent`` (``(L2F fields, dof)``):
-    the hand as read at the tick (``hand``: ``(1, 2, dof)``) and the half's energies."""
+def leader_message(ls: Array, hand: Array, b: int, out: Array, s: int) -> None:
+    """The :class:`L2F` message of trial ``b``'s tick into ``out[b, s]`` (``out``: ``(batch,
+    slots, L2F fields, dof)``): the hand as read at the tick (``hand``: ``(batch, 2, dof)``,
+    position m, velocity m/s) and the half's cumulative energies, J."""
     for d in range(ls.shape[2]):
-        sent[0, d], sent[4, d] = hand[0, 1, d], hand[0, 0, d]
-        sent[1, d], sent[2, d], sent[3, d] = ls[0, E1IN, d], ls[0, EHAND, d], ls[0, ELC, d]
+        out[b, s, 0, d], out[b, s, 4, d] = hand[b, 1, d], hand[b, 0, d]
+        out[b, s, 1, d], out[b, s, 2, d] = ls[b, E1IN, d], ls[b, EHAND, d]
+        out[b, s, 3, d] = ls[b, ELC, d]
 
 
 @kernel
@@ -401,10 +403,10 @@ def _leader_step_hand(
         f_star: Exogenous force, N: row ``i`` of ``(n, dof)``.
         rx_age: Time since the held message was sent, s (NaN: none).
         rows: ``(1, LEADER_SERIES, dof)``, filled.
-        sent: ``(L2F fields, dof)``, filled.
+        sent: ``(1, 1, L2F fields, dof)``, filled.
     """
     leader_tick(lp, step_gain, ls, gain, 0, fresh, hand, rows)
-    _leader_sent(ls, hand, sent)
+    leader_message(ls, hand, 0, sent, 0)
     for d in range(ls.shape[2]):
         x, v = hand_element(hp[0], hp[1], hp[2], hand[0, 0, d], hand[0, 1, d], f_star[i, d], rows[0, R_F0, d], dt)
         x, v = end_stop(x, v, hp[3])
@@ -415,10 +417,12 @@ def _leader_step_hand(
 
 
 @kernel
-def _follower_sent(fs: Array, f3: Array, sent: Array) -> None:
-    """The :class:`F2L` message of trial 0's tick into ``sent`` (``(F2L fields, dof)``)."""
+def follower_message(fs: Array, f3: Array, b: int, out: Array, s: int) -> None:
+    """The :class:`F2L` message of trial ``b``'s tick into ``out[b, s]`` (``out``: ``(batch,
+    slots, F2L fields, dof)``): the measured force ``f3[b]`` (N) and the cumulative
+    ``E_ret`` (J)."""
     for d in range(fs.shape[2]):
-        sent[0, d], sent[1, d] = f3[0, d], fs[0, ERET, d]
+        out[b, s, 0, d], out[b, s, 1, d] = f3[b, d], fs[b, ERET, d]
 
 
 @kernel
@@ -449,14 +453,14 @@ def _follower_step_robot(
         rx_age: Time since the held message was sent, s (NaN: none).
         f3: ``(1, dof)``: the measured force, N, filled.
         rows: ``(1, FOLLOWER_SERIES, dof)``, filled.
-        sent: ``(F2L fields, dof)``, filled.
+        sent: ``(1, 1, F2L fields, dof)``, filled.
     """
     for d in range(fs.shape[2]):
         f3[0, d] = env_force(
             env_kind, ep[0, d], ep[1, d], ep[2, d], ep[3, d], robot[0, d], robot[1, d], robot[2, d], robot[3, d], dt
         )
     follower_tick(fp, fs, fi, 0, fresh, f3, rows)
-    _follower_sent(fs, f3, sent)
+    follower_message(fs, f3, 0, sent, 0)
     for d in range(fs.shape[2]):
         x, v, vp, anchor = env_step(env_kind, yield_tau, robot[0, d], robot[1, d], robot[3, d], rows[0, R_V3, d], dt)
         robot[0, d], robot[1, d], robot[2, d], robot[3, d] = x, v, vp, anchor
@@ -524,6 +528,7 @@ class LeaderNode:
         self.step_gain = self.dt / cfg.live.ramp
         self.rows = np.zeros((1, len(LEADER_SERIES), self.dof))
         self.sent = np.zeros((len(L2F._fields), self.dof))
+        self._sent = self.sent.reshape(1, 1, *self.sent.shape)  # the same, as a one-slot message ring
         self._hand = np.zeros((1, 2, self.dof))  # the hand as read at a step
         self._sim = isinstance(self.device, SimulatedHand) and batch == 1
         if self._sim:  # the compiled step reads and steps the simulated hand's own state
@@ -544,27 +549,12 @@ class LeaderNode:
             np.zeros((0, len(LEADER_SERIES), self.dof)),
         )
         if len(self.state) == 1:  # the one-trial step, on copies of the state
-            ls, gain, hand, rows, sent = (a.copy() for a in (self.state, self.gain, self._hand, self.rows, self.sent))
+            ls, gain, hand, rows, sent = (a.copy() for a in (self.state, self.gain, self._hand, self.rows, self._sent))
             leader_receive(ls, self.run.copy(), 0, np.zeros((len(F2L._fields), self.dof))[None, None], 0, 0)
             if self._sim:
-                _leader_step_hand(
-                    self.half.params,
-                    self.step_gain,
-                    ls,
-                    gain,
-                    False,
-                    hand,
-                    self.device.constants,
-                    np.zeros((1, self.dof)),
-                    0,
-                    math.nan,
-                    self.dt,
-                    rows,
-                    sent,
-                )
+                self._step_hand(ls, gain, hand, rows, sent, False, np.zeros((1, self.dof)), 0, math.nan)
             else:
-                leader_tick(self.half.params, self.step_gain, ls, gain, 0, False, hand, rows)
-                _leader_sent(ls, hand, sent)
+                self._tick_one(ls, gain, hand, rows, sent, False)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -595,29 +585,48 @@ class LeaderNode:
             rx_age: Time since the held message was sent, s (NaN: none; recorded only).
         """
         if self._sim:
-            _leader_step_hand(
-                self.half.params,
-                self.step_gain,
-                self.state,
-                self.gain,
-                fresh,
-                self._hand,
-                self.device.constants,
-                f_star,
-                i,
-                rx_age,
-                self.dt,
-                self.rows,
-                self.sent,
-            )
+            self._step_hand(self.state, self.gain, self._hand, self.rows, self._sent, fresh, f_star, i, rx_age)
             return
         x, v = self.device.read()
         hand, rows = self._hand, self.rows
         hand[0, 0], hand[0, 1] = x[0], v[0]
-        leader_tick(self.half.params, self.step_gain, self.state, self.gain, 0, fresh, hand, rows)
-        _leader_sent(self.state, hand, self.sent)
+        self._tick_one(self.state, self.gain, hand, rows, self._sent, fresh)
         x0 = self.device.render(rows[:, R_F0].copy(), f_star[i : i + 1])
         rows[0, R_X0], rows[0, R_FSTAR], rows[0, R_RX_AGE_L] = x0[0], f_star[i], rx_age
+
+    def _step_hand(
+        self,
+        ls: Array,
+        gain: Array,
+        hand: Array,
+        rows: Array,
+        sent: Array,
+        fresh: bool,
+        f_star: Array,
+        i: int,
+        age: float,
+    ) -> None:
+        """The simulated hand's one compiled call on these buffers (the node's, or warm-up copies)."""
+        _leader_step_hand(
+            self.half.params,
+            self.step_gain,
+            ls,
+            gain,
+            fresh,
+            hand,
+            self.device.constants,
+            f_star,
+            i,
+            age,
+            self.dt,
+            rows,
+            sent,
+        )
+
+    def _tick_one(self, ls: Array, gain: Array, hand: Array, rows: Array, sent: Array, fresh: bool) -> None:
+        """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
+        leader_tick(self.half.params, self.step_gain, ls, gain, 0, fresh, hand, rows)
+        leader_message(ls, hand, 0, sent, 0)
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, f_star: Array, rx_age: Array | None = None) -> Tick:
         """Advance one leader tick.
@@ -691,6 +700,7 @@ class FollowerNode:
         self.ints[:, [I_RUN, I_HELD, I_LINKED]] = -1
         self.rows = np.zeros((1, len(FOLLOWER_SERIES), self.dof))
         self.sent = np.zeros((len(F2L._fields), self.dof))
+        self._sent = self.sent.reshape(1, 1, *self.sent.shape)  # the same, as a one-slot message ring
         self._f3 = np.zeros((1, self.dof))  # the force measured at a step, N
         self._sim = isinstance(self.device, SimulatedRobot) and batch == 1
 
@@ -707,28 +717,12 @@ class FollowerNode:
             np.zeros((0, len(FOLLOWER_SERIES), self.dof)),
         )
         if len(self.state) == 1:  # the one-trial step, on copies of the state
-            fs, fi, f3, rows, sent = (a.copy() for a in (self.state, self.ints, self._f3, self.rows, self.sent))
+            fs, fi, f3, rows, sent = (a.copy() for a in (self.state, self.ints, self._f3, self.rows, self._sent))
             follower_receive(fs, fi, 0, np.zeros((len(L2F._fields), self.dof))[None, None], 0, 0)
             if self._sim:
-                robot: SimulatedRobot = self.device  # type: ignore[assignment]
-                _follower_step_robot(
-                    self.half.params,
-                    fs,
-                    fi,
-                    False,
-                    robot.env.code,
-                    float(robot.env.yield_tau),
-                    robot.constants,
-                    robot.buffer.copy(),
-                    math.nan,
-                    self.dt,
-                    f3,
-                    rows,
-                    sent,
-                )
+                self._step_robot(fs, fi, f3, rows, sent, self.device.buffer.copy(), False, math.nan)  # type: ignore[attr-defined]
             else:
-                follower_tick(self.half.params, fs, fi, 0, False, f3, rows)
-                _follower_sent(fs, f3, sent)
+                self._tick_one(fs, fi, f3, rows, sent, False)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -753,32 +747,43 @@ class FollowerNode:
             rx_age: Time since the held message was sent, s (NaN: none; recorded only).
         """
         if self._sim:
-            robot: SimulatedRobot = self.device  # type: ignore[assignment]
-            _follower_step_robot(
-                self.half.params,
-                self.state,
-                self.ints,
-                fresh,
-                robot.env.code,
-                float(robot.env.yield_tau),
-                robot.constants,
-                robot.buffer,
-                rx_age,
-                self.dt,
-                self._f3,
-                self.rows,
-                self.sent,
-            )
+            self._step_robot(self.state, self.ints, self._f3, self.rows, self._sent, self.device.buffer, fresh, rx_age)  # type: ignore[attr-defined]
             return
         x_meas, f3 = self.device.read()
         if getattr(self.device, "measures_position", False):  # a robot with dynamics: the half sees where it is
             self.state[0, X3] = x_meas[0]
         rows = self.rows
         self._f3[0] = f3[0]
-        follower_tick(self.half.params, self.state, self.ints, 0, fresh, self._f3, rows)
-        _follower_sent(self.state, self._f3, self.sent)
+        self._tick_one(self.state, self.ints, self._f3, rows, self._sent, fresh)
         rows[0, R_XR] = self.device.command(rows[:, R_V3].copy())[0]
         rows[0, R_RX_AGE_F] = rx_age
+
+    def _step_robot(
+        self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, robot: Array, fresh: bool, age: float
+    ) -> None:
+        """The simulated robot's one compiled call on these buffers (the node's, or warm-up copies)."""
+        env = self.device.env  # type: ignore[attr-defined]
+        constants = self.device.constants  # type: ignore[attr-defined]
+        _follower_step_robot(
+            self.half.params,
+            fs,
+            fi,
+            fresh,
+            env.code,
+            float(env.yield_tau),
+            constants,
+            robot,
+            age,
+            self.dt,
+            f3,
+            rows,
+            sent,
+        )
+
+    def _tick_one(self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, fresh: bool) -> None:
+        """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
+        follower_tick(self.half.params, fs, fi, 0, fresh, f3, rows)
+        follower_message(fs, f3, 0, sent, 0)
 
     def tick(self, fresh: np.ndarray, all_fresh: bool, rx_age: Array | None = None) -> Tick:
         """Advance one follower tick.

@@ -44,10 +44,6 @@ from tbps_teleop.core.metrics import (
 )
 from tbps_teleop.core.models import Environment, end_stop, env_force, env_step, hand_element
 from tbps_teleop.core.node import (
-    E1IN,
-    EHAND,
-    ELC,
-    ERET,
     FOLLOWER_SERIES,
     LEADER_SERIES,
     R_F0,
@@ -66,9 +62,11 @@ from tbps_teleop.core.node import (
     R_XR,
     FollowerNode,
     LeaderNode,
+    follower_message,
     follower_receive,
     follower_tick,
     is_fresh,
+    leader_message,
     leader_receive,
     leader_tick,
 )
@@ -380,11 +378,8 @@ def _events(
                     leader_receive(ls, lrun, b, buf_f, h & mask_f, 0)
                     last_l[b] = h
                 leader_tick(lp, step_gain, ls, gain, b, fresh_l[il, k_l], hand, row_l)
-                s = k_l & mask_l
-                for d in range(dof):  # the message carries the hand as read at this tick
-                    buf_l[b, s, 0, d], buf_l[b, s, 4, d] = hand[b, 1, d], hand[b, 0, d]
-                    buf_l[b, s, 1, d], buf_l[b, s, 2, d] = ls[b, E1IN, d], ls[b, EHAND, d]
-                    buf_l[b, s, 3, d] = ls[b, ELC, d]
+                leader_message(ls, hand, b, buf_l, k_l & mask_l)  # the hand as read at this tick
+                for d in range(dof):
                     x, v = hand_element(
                         hand_p[0],
                         hand_p[1],
@@ -425,9 +420,8 @@ def _events(
                         dtf,
                     )
                 follower_tick(fp, fs, fi, b, fresh_f[jf, k_f], f3, row_f)
-                s = k_f & mask_f
+                follower_message(fs, f3, b, buf_f, k_f & mask_f)
                 for d in range(dof):
-                    buf_f[b, s, 0, d], buf_f[b, s, 1, d] = f3[b, d], fs[b, ERET, d]
                     x, v, vp, anchor = env_step(
                         env_kind, yield_tau, robot[b, 0, d], robot[b, 1, d], robot[b, 3, d], row_f[b, R_V3, d], dtf
                     )
