@@ -118,3 +118,19 @@ def test_same_seed_same_decisions_other_seed_differs() -> None:
     a3 = link.arrivals(t, np.random.default_rng([10, 0]))
     assert (a1 == a2).all()
     assert (a1[:, 0] != a3[:, 0]).mean() > 0.9  # normal jitter: nearly every arrival moves
+
+
+@pytest.mark.parametrize(
+    "delay",
+    [
+        DelayParams("constant", base=0.05),
+        DelayParams("paper", base=0.2),
+        DelayParams("sine", base=0.1, amplitude=0.02, frequency=0.3, phase=0.7),
+    ],
+    ids=lambda d: d.kind,
+)
+def test_the_proxys_scalar_nominal_delay_is_the_array_one(delay: DelayParams) -> None:
+    """``nominal_at`` (the proxy's per-message path, written without arrays) and ``nominal``
+    are one delay law: a formula changed in one and not the other fails here."""
+    t = np.linspace(0.0, 30.0, 301)
+    assert np.allclose([delay.nominal_at(float(x)) for x in t], delay.nominal(t), rtol=1e-15, atol=0.0)

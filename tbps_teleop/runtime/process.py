@@ -97,6 +97,7 @@ class Endpoint:
     Attributes:
         fields: The row's layout, ``(name, width)`` (width 0: a scalar): what the
             recording and the telemetry carry.
+        columns: Each field's first column in :attr:`row`, in :attr:`fields` order.
         row: The last tick's row, float64 in :attr:`fields` order (overwritten every tick).
     """
 
@@ -128,7 +129,7 @@ class Endpoint:
         if [n for n, _ in fields[: len(RUNTIME_FIELDS)]] != [n for n, _ in RUNTIME_FIELDS]:
             raise ValueError("a row starts with the runtime fields")
         self.fields = layout(fields, self.dof, extra)
-        self.columns: dict[str, int] = {}  # first column of each field
+        self.columns: dict[str, int] = {}  # first column of each field, in field order
         col = 0
         for name, width in self.fields:
             self.columns[name] = col
@@ -214,6 +215,7 @@ class LiveEndpoint(Protocol):
         telemetry_head: Extra fields of every telemetry message (e.g. the follower's
             environment, for the dashboard's scene).
         fields: The recorded row's layout, ``(name, width)`` (width 0: a scalar).
+        columns: Each field's first column in the row, in ``fields`` order.
         row: The last tick's row in that layout (overwritten by every tick).
         inputs: Further subscriptions, Zenoh key → handler of the payload bytes (e.g.
             the leader's gizmo target, a device driver's state).
@@ -228,6 +230,7 @@ class LiveEndpoint(Protocol):
     device: ZenohDevice | None
     telemetry_head: dict[str, Any]
     fields: tuple[tuple[str, int], ...]
+    columns: dict[str, int]
     row: np.ndarray
     inputs: dict[str, Callable[[bytes], None]]
     outputs: dict[str, Callable[[], bytes | None]]
@@ -316,7 +319,7 @@ class Telemetry:
             "clock": clock_stamp(),
         }
         self.head.update(node.telemetry_head)
-        self.fields = node.fields
+        self.fields, self.columns = node.fields, node.columns
         self.rows = np.zeros((cfg.live.telemetry_batch, len(node.row)))  # the batch's decimated rows
         self.n = 0
         self.published = 0
@@ -334,12 +337,11 @@ class Telemetry:
 
     def samples(self) -> dict[str, list[Any]]:
         """The batch's rows by field: a list of per-DoF lists, or of scalars."""
-        out: dict[str, list[Any]] = {}
-        col = 0
-        for name, width in self.fields:
-            out[name] = self.rows[:, col : col + width].tolist() if width else self.rows[:, col].tolist()
-            col += max(width, 1)
-        return out
+        rows = self.rows
+        return {
+            name: rows[:, col : col + width].tolist() if width else rows[:, col].tolist()
+            for (name, width), col in zip(self.fields, self.columns.values(), strict=True)
+        }
 
 
 def _nan_safe(o: object) -> object:
