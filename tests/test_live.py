@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -122,23 +123,35 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
     assert_reproduced(L, F, r)
 
 
-#: The PCs' damping gains, ``α = E/(ΔT·v²)``: a small energy deficit ``E`` (a difference
-#: of large cumulative energies) over a small ``v²`` turns a one-ulp difference in those
-#: energies into a relative ~1e-6 one. They are compared as the power they dissipate,
-#: ``α·v²``, with the velocity they act on.
-GAINS = {"alpha": "v0", "beta": "v2"}
+#: Series that divide a PC's energy by a small measured flow. The PCs' damping gains
+#: ``α = d/(ΔT·v0²)`` and ``β = v_Fc/f3``, and the PCs' own outputs ``f_Lc = f0 − f1 =
+#: d/(ΔT·v0)`` and ``v_Fc = v2 − v3 ≈ d/(ΔT·f3)``: the dissipated energy ``d`` is a small
+#: deficit (a difference of large cumulative energies), so over a small flow a one-ulp
+#: difference in those energies becomes an arbitrarily large one in the ratio. Each is
+#: compared as the power it dissipates (W), which is well conditioned: ``α·v0²``,
+#: ``β·v2²``, ``(f0 − f1)·v0``, ``v_Fc·f3`` and ``(v2 − v3)·f3``. ``f1`` and ``v2`` are
+#: compared as they are.
+POWERS: dict[str, Callable[[dict[str, np.ndarray]], np.ndarray]] = {
+    "alpha": lambda s: s["alpha"] * s["v0"] ** 2,
+    "beta": lambda s: s["beta"] * s["v2"] ** 2,
+    "f0": lambda s: (s["f0"] - s["f1"]) * s["v0"],
+    "v_fc": lambda s: s["v_fc"] * s["f3"],
+    "v3": lambda s: (s["v2"] - s["v3"]) * s["f3"],
+}
 
 
 def assert_reproduced(L: dict[str, Any], F: dict[str, Any], r: Any) -> None:
-    """Every series the replay ``r`` recorded equals the live one to rounding."""
+    """Every series the replay ``r`` recorded equals the live one to rounding (the
+    ill-conditioned ones as the power they stand for, :data:`POWERS`)."""
     for side, live, sim in (("leader", L, r.leader), ("follower", F, r.follower)):
-        for name, arr in sim.items():
+        got_all = {n: live[n] if live[n].ndim == 2 else live[n][:, None] for n in sim}
+        want_all = {n: a[:, 0] for n, a in sim.items()}
+        for name in sim:
             if name == "rx_age":  # the live one is measured from the sender's send stamp
                 continue
-            got, want = (live[name] if live[name].ndim == 2 else live[name][:, None]), arr[:, 0]
-            if name in GAINS:
-                v = live[GAINS[name]]
-                got, want = got * v**2, want * v**2
+            got, want = got_all[name], want_all[name]
+            if name in POWERS:
+                got, want = POWERS[name](got_all), POWERS[name](want_all)
             scale = 1.0 + np.nanmax(np.abs(got))
             np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9 * scale, err_msg=f"{side}.{name}")
 
