@@ -33,15 +33,26 @@ def test_every_stabilizer_is_documented() -> None:
 
 def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels(tmp_path: Path) -> None:
     """A kernel inlines code from other files, and numba checks only its own: every file
-    with a kernel is in the core, and the cache's digest changes with any core file,
-    edited or added."""
+    with a kernel is in the core, whose every file the cache's digest covers (edited or
+    added), or imports no compiled function (it inlines only its own, which numba's key
+    covers)."""
+    import ast
+    import importlib
     import shutil
+
+    from numba.core.registry import CPUDispatcher
 
     from tbps_teleop.core.compiler import cache_dir
 
     pkg = ROOT / "tbps_teleop"
     with_kernels = {p for p in pkg.rglob("*.py") if "\n@kernel" in p.read_text()}
-    assert with_kernels and all(p.is_relative_to(pkg / "core") for p in with_kernels), sorted(with_kernels)
+    assert with_kernels
+    for path in (p for p in with_kernels if not p.is_relative_to(pkg / "core")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("tbps_teleop"):
+                module = importlib.import_module(str(node.module))
+                compiled = [a.name for a in node.names if isinstance(getattr(module, a.name), CPUDispatcher)]
+                assert not compiled, f"{path.relative_to(ROOT)} inlines {compiled} from {node.module}"
     core = shutil.copytree(pkg / "core", tmp_path / "core", ignore=shutil.ignore_patterns("__pycache__"))
     before = cache_dir(core)
     assert cache_dir(pkg / "core") == before  # path and contents, not where the tree lies

@@ -18,7 +18,18 @@ from tbps_teleop.core.node import RX_EIN, RX_ERET, FollowerNode, LeaderNode
 from tbps_teleop.runtime.auth import Authenticator
 from tbps_teleop.runtime.realtime import Rate
 from tbps_teleop.runtime.recording import Recorder, load
-from tbps_teleop.runtime.wire import MAX_SEQ_JUMP, MalformedPacket, Receiver, decode, encode, encode_body, new_run
+from tbps_teleop.runtime.wire import (
+    ENERGIES,
+    MAX_SEQ_JUMP,
+    SIGNALS,
+    Kind,
+    MalformedPacket,
+    Receiver,
+    decode,
+    encode,
+    encode_body,
+    new_run,
+)
 
 AUTH = Authenticator("s", bytes(range(32)))
 
@@ -285,3 +296,75 @@ def test_thread_raiser_raises_each_calling_thread_once_enabled() -> None:
     else:
         assert seen["after"] == os.SCHED_OTHER and raiser.refused
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's own thread untouched
+
+
+def equal_or_same_refusal(data: bytes, kind: Kind, dof: int) -> bool:
+    """Whether the compiled reader and the full decoder give the same packet (values to
+    the bit) or refuse with the same message."""
+    out = []
+    for compiled in (True, False):
+        try:
+            p = decode(data, kind, dof, compiled=compiled)
+        except MalformedPacket as e:
+            out.append(("refused", str(e)))
+        else:
+            out.append((p.kind, p.run, p.seq, p.t, p.dt, p.echo, p.values.shape, p.values.tobytes()))
+    return out[0] == out[1]
+
+
+FLOATS = st.one_of(st.floats(), st.floats(0.0, 10.0), st.sampled_from([0.0, -0.0, 5e-324, 1e-310, 1e308, -1e-3]))
+INTS = st.one_of(st.integers(0, 300), st.integers(0, 2**64 - 1), st.integers(-(2**63), -1))
+
+
+def finite(x: float, positive: bool = False) -> float:
+    """``x`` made finite (and ≥ 0 when ``positive``; ``-0.0`` stays)."""
+    x = x if math.isfinite(x) else 1.0
+    return abs(x) if positive and x < 0 else x
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.sampled_from(["l2f", "f2l"]),
+    st.integers(1, 6),
+    INTS,
+    INTS,
+    FLOATS,
+    FLOATS,
+    st.data(),
+    st.one_of(st.none(), st.tuples(FLOATS, FLOATS)),
+    st.booleans(),
+    st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=2),
+)
+def test_the_compiled_reader_is_the_full_decoder(
+    kind: Kind,
+    dof: int,
+    run: int,
+    seq: int,
+    t: float,
+    dt: float,
+    data: st.DataObject,
+    echo: tuple[float, float] | None,
+    valid: bool,
+    flips: list[tuple[int, int]],
+) -> None:
+    """Any packet in the encoder's layout (every size of integer, any float: NaN, ±inf,
+    subnormal, −0), half of them made valid and the others with up to two bytes
+    overwritten: the compiled reader accepts what the full decoder accepts, to the bit,
+    and refuses the rest with its message."""
+    names = SIGNALS[kind]
+    values = np.array(data.draw(st.lists(FLOATS, min_size=len(names) * dof, max_size=len(names) * dof)))
+    values = values.reshape(-1, dof)
+    if valid:
+        run, seq, t, dt = run % 2**63, seq % 2**63, finite(t), min(abs(finite(dt)), 1.0) or 1e-3
+        values = np.array([[finite(x, n in ENERGIES) for x in row] for n, row in zip(names, values, strict=True)])
+        echo = None if echo is None else (finite(echo[0]), finite(echo[1]))
+    obj = [2, kind, run, seq, t, dt, dof, values.ravel().tolist(), *(echo or (None, None))]
+    raw = bytearray(msgpack.packb(obj))
+    for i, b in flips if not valid else ():
+        if i < len(raw):
+            raw[i] = b
+    if valid:
+        assert decode(bytes(raw), kind, dof).values.tobytes() == values.tobytes()
+    for d in (dof, dof % 6 + 1):  # the DoF it was sent with, and another
+        assert equal_or_same_refusal(bytes(raw), kind, d)
+        assert equal_or_same_refusal(bytes(raw), "f2l" if kind == "l2f" else "l2f", d)

@@ -5,7 +5,9 @@ the channel, the models, the nodes, the simulator's event loop) is decorated wit
 :data:`kernel`. numba caches each function's machine code keyed on its own file only,
 but a kernel inlines hooks and helpers from other files; so the cache directory itself
 is keyed on a digest of every module of the core (:func:`cache_dir`), and an edit to
-any of them can never run stale code.
+any of them can never run stale code. The one kernel outside the core, the packet
+reader of :mod:`tbps_teleop.runtime.wire`, inlines only helpers of its own file, which
+numba's own key covers.
 """
 
 from __future__ import annotations

@@ -37,6 +37,7 @@ from typing import Literal, NamedTuple, NoReturn
 import msgspec
 import numpy as np
 
+from tbps_teleop.core.compiler import Array, kernel
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.runtime.auth import TAG, Authenticator
 
@@ -152,13 +153,32 @@ def encode(
     return auth.seal(kind, encode_body(kind, run, seq, t, dt, signals, echo))
 
 
-def decode(body: bytes, kind: Kind, dof: int) -> Packet:
+def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
     """Validate and decode one packet body (the bytes after the tag) of ``kind`` with
     ``dof`` degrees of freedom.
+
+    A body in the layout this module's encoder writes is read and checked by one compiled
+    call (:func:`_scan`); any other body (another valid msgpack encoding of the same
+    values, or one that fails a check) takes the full decoder (msgspec, then the checks
+    in Python), which accepts the same packets and names what is wrong. ``compiled=False``
+    takes the full decoder for every body: the reference the compiled reader is tested
+    against.
 
     Raises:
         MalformedPacket: naming the first field that is wrong.
     """
+    if compiled and type(body) is bytes and len(body) <= MAX_PACKET:
+        n = len(SIGNALS[kind])
+        values = np.empty((n, dof))
+        lo, hi = _ENERGY_SPAN[kind]
+        ok, run, seq, t, dt, et, eh = _scan(body, _KIND_CODE[kind], dof, lo, hi, values)
+        if ok >= 0:
+            return Packet(kind, run, seq, t, dt, values, (et, eh) if ok else None)
+    return _decode(body, kind, dof)
+
+
+def _decode(body: bytes, kind: Kind, dof: int) -> Packet:
+    """The full decoder of :func:`decode`: any msgpack encoding."""
     if not isinstance(body, (bytes, bytearray, memoryview)):
         raise MalformedPacket("payload: not bytes")
     if len(body) > MAX_PACKET:
@@ -191,6 +211,98 @@ def decode(body: bytes, kind: Kind, dof: int) -> Packet:
     ):
         return Packet(kind, b.run, b.seq, b.t, b.dt, np.array(sig).reshape(n, dof), None if et is None else (et, eh))
     _refuse(b, kind, dof)
+
+
+#: Each kind's three name bytes as one integer (big-endian), as :func:`_scan` compares them.
+_KIND_CODE = {k: int.from_bytes(k.encode(), "big") for k in SIGNALS}
+_REFUSED = (-1, 0, 0, 0.0, 0.0, 0.0, 0.0)
+
+
+@kernel
+def _float_at(b: bytes, i: int) -> float:
+    """The big-endian IEEE 754 double at ``b[i : i + 8]`` (NaN for any infinity or NaN:
+    both are refused). Built from its sign, exponent and significand with ``ldexp``,
+    which is exact, subnormals and ``-0.0`` included."""
+    u = 0
+    for j in range(8):
+        u = (u << 8) | b[i + j]
+    e = (u >> 52) & 0x7FF
+    m = u & 0xFFFFFFFFFFFFF
+    if e == 0x7FF:
+        return math.nan
+    x = math.ldexp(float(m), -1074) if e == 0 else math.ldexp(float(m | 0x10000000000000), e - 1075)
+    return -x if u < 0 else x
+
+
+@kernel
+def _uint_at(b: bytes, i: int) -> tuple[int, int]:
+    """The msgpack integer at ``b[i]`` and the index after it, if it is a positive fixint
+    or a ``uint 8/16/32/64`` below 2⁶³; else ``(-1, i)``."""
+    end = len(b)
+    if i >= end:
+        return -1, i
+    c = b[i]
+    if c < 0x80:
+        return c, i + 1
+    w = 1 if c == 0xCC else 2 if c == 0xCD else 4 if c == 0xCE else 8 if c == 0xCF else 0
+    if w == 0 or i + 1 + w > end or (w == 8 and b[i + 1] >= 0x80):
+        return -1, i
+    u = 0
+    for j in range(w):
+        u = (u << 8) | b[i + 1 + j]
+    return u, i + 1 + w
+
+
+@kernel
+def _scan(
+    b: bytes, kind: int, dof: int, lo: int, hi: int, values: Array
+) -> tuple[int, int, int, float, float, float, float]:
+    """Read and check a packet body in the encoder's layout: fixarray of 10, ``ver`` 2 as
+    a fixint, ``kind`` as a 3-byte fixstr, ``run`` and ``seq`` as unsigned ints, floats
+    as float 64, ``dof`` as a fixint, the signals as one fixarray or array 16, the echo as
+    two floats or two nils, nothing after.
+
+    Writes the signals into ``values`` (``(fields, dof)``; rows ``[lo, hi)`` are the
+    energies) and returns ``(1 with an echo / 0 without, run, seq, t, dt, echo_t,
+    echo_held)``, or ``ok = -1`` when the body is in another layout or fails a check of
+    :func:`decode` (finite numbers, ``0 < dt ≤ 1``, energies ≥ 0, the expected kind and
+    DoF); ``values`` is then undefined."""
+    end = len(b)
+    if end < 25 or b[0] != 0x9A or b[1] != VERSION or b[2] != 0xA3 or (b[3] << 16 | b[4] << 8 | b[5]) != kind:
+        return _REFUSED
+    run, i = _uint_at(b, 6)
+    if run < 0:
+        return _REFUSED
+    seq, i = _uint_at(b, i)
+    if seq < 0 or i + 20 > end or b[i] != 0xCB or b[i + 9] != 0xCB or b[i + 18] != dof:
+        return _REFUSED
+    t, dt = _float_at(b, i + 1), _float_at(b, i + 10)
+    if not (math.isfinite(t) and 0 < dt <= 1.0):
+        return _REFUSED
+    n = values.shape[0] * dof
+    i += 19
+    if n < 16 and b[i] == 0x90 | n:
+        i += 1
+    elif n >= 16 and i + 3 <= end and b[i] == 0xDC and b[i + 1] == n >> 8 and b[i + 2] == n & 0xFF:
+        i += 3
+    else:
+        return _REFUSED
+    if i + 9 * n > end:
+        return _REFUSED
+    for k in range(n):
+        r = k // dof
+        x = _float_at(b, i + 1)
+        if b[i] != 0xCB or not math.isfinite(x) or (lo <= r < hi and not x >= 0.0):
+            return _REFUSED
+        values[r, k - r * dof] = x
+        i += 9
+    if i + 2 == end and b[i] == 0xC0 and b[i + 1] == 0xC0:
+        return 0, run, seq, t, dt, 0.0, 0.0
+    if i + 18 == end and b[i] == 0xCB and b[i + 9] == 0xCB:
+        et, eh = _float_at(b, i + 1), _float_at(b, i + 10)
+        if math.isfinite(et) and math.isfinite(eh):
+            return 1, run, seq, t, dt, et, eh
+    return _REFUSED
 
 
 def _refuse(b: _Body, kind: Kind, dof: int) -> NoReturn:
@@ -295,6 +407,13 @@ class Receiver:
     _latest: tuple[Packet | None, float] = field(default=(None, -math.inf), repr=False)
     _tokens: float = field(default=-1.0, repr=False)
     _refilled: float = field(default=0.0, repr=False)
+
+    def __post_init__(self) -> None:
+        # The compiled reader is loaded (or compiled, once per machine) before the first
+        # packet, so that packet does not wait for it on the transport's thread.
+        decode(
+            encode_body(self.kind, 0, 0, 0.0, 1e-3, np.zeros((len(SIGNALS[self.kind]), self.dof))), self.kind, self.dof
+        )
 
     def offer(self, data: bytes, now: float) -> bool:
         """Consider one raw packet received at ``now`` (s); True if it became the freshest."""
