@@ -26,10 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def old_wire(rev: str) -> object:
-    """``tbps_teleop/runtime/wire.py`` of commit ``rev``, imported as a separate module."""
+    """The wire module of commit ``rev`` (``teleop/wire.py`` before the package took its
+    one import root), imported as a separate module against this tree's messages."""
     src = subprocess.run(
-        ["git", "show", f"{rev}:tbps_teleop/runtime/wire.py"], cwd=ROOT, check=True, capture_output=True, text=True
+        ["git", "show", f"{rev}:teleop/wire.py"], cwd=ROOT, check=True, capture_output=True, text=True
     ).stdout
+    src = src.replace("from teleop.stabilizers.base import F2L, L2F", "from tbps_teleop.core.messages import F2L, L2F")
     path = Path(tempfile.mkdtemp()) / "wire_v1.py"
     path.write_text(src)
     spec = importlib.util.spec_from_file_location("wire_v1", path)

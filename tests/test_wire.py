@@ -24,6 +24,7 @@ from tbps_teleop.runtime.wire import (
     SIGNALS,
     Kind,
     MalformedPacket,
+    PacketWriter,
     Receiver,
     decode,
     encode,
@@ -368,3 +369,21 @@ def test_the_compiled_reader_is_the_full_decoder(
     for d in (dof, dof % 6 + 1):  # the DoF it was sent with, and another
         assert equal_or_same_refusal(bytes(raw), kind, d)
         assert equal_or_same_refusal(bytes(raw), "f2l" if kind == "l2f" else "l2f", d)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from(["l2f", "f2l"]), st.integers(1, 6), INTS, FLOATS, st.data())
+def test_a_senders_writer_writes_what_encode_writes(
+    kind: Kind, dof: int, seq: int, t: float, data: st.DataObject
+) -> None:
+    """Tag and body to the byte, with and without an echo; and the packet decodes back."""
+    names = SIGNALS[kind]
+    values = np.array(data.draw(st.lists(FLOATS, min_size=len(names) * dof, max_size=len(names) * dof)))
+    values = values.reshape(-1, dof)
+    writer = PacketWriter(AUTH, kind, 1_797_601_153_965_988, 1.25e-3, dof)
+    for echo in (None, (t, 1e-4)):
+        data_ = writer.write(seq, t, values, echo)
+        assert data_ == encode(AUTH, kind, writer.run, seq, t, 1.25e-3, values, echo)
+    ok = writer.write(7, 1.0, np.abs(np.nan_to_num(values)), (0.5, 1e-4))
+    p = decode(AUTH.open(kind, ok) or b"", kind, dof)
+    assert (p.seq, p.t, p.echo) == (7, 1.0, (0.5, 1e-4)) and np.array_equal(p.values, np.abs(np.nan_to_num(values)))

@@ -232,6 +232,18 @@ class Authenticator:
         """``tag ‖ body``."""
         return self.tag(purpose, body) + body
 
+    def sealer(self, purpose: str) -> Callable[[bytes], bytes]:
+        """:meth:`seal` for one ``purpose``, its keyed hash looked up once: what a sender
+        calls for every packet."""
+        prefix = self._prefix(purpose)
+
+        def seal(body: bytes) -> bytes:
+            h = prefix.copy()
+            h.update(body)
+            return h.digest() + body
+
+        return seal
+
     def open(self, purpose: str, data: bytes) -> bytes | None:
         """The body of ``tag ‖ body`` if the tag is right, else None (compared in constant time)."""
         if len(data) < TAG:

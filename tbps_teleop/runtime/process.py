@@ -35,7 +35,7 @@ from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, request_realtime
 from tbps_teleop.runtime.recording import Recorder
 from tbps_teleop.runtime.signals import stop_on_signals
 from tbps_teleop.runtime.timesync import OffsetEstimator
-from tbps_teleop.runtime.wire import Kind, Packet, Receiver, encode, new_run
+from tbps_teleop.runtime.wire import Kind, Packet, PacketWriter, Receiver, new_run
 
 #: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
 #: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
@@ -119,6 +119,7 @@ class Endpoint:
         self.dof = cfg.dof
         self.timeout = cfg.live.timeout
         self.run = new_run()
+        self.writer = PacketWriter(auth, kind, self.run, dt, self.dof)
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
         self.seq = 0
         self.held = Held()
@@ -179,7 +180,7 @@ class Endpoint:
         stamp and how long it was held."""
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = encode(self.auth, self.kind, self.run, self.seq, sent, self.dt, self.node.sent, echo)
+        data = self.writer.write(self.seq, sent, self.node.sent, echo)
         self.seq += 1
         return data
 

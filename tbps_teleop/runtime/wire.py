@@ -153,6 +153,30 @@ def encode(
     return auth.seal(kind, encode_body(kind, run, seq, t, dt, signals, echo))
 
 
+class PacketWriter:
+    """Encodes and tags one sender's packets, whose kind, run, period and DoF are fixed:
+    the same bytes as :func:`encode`, with what is fixed looked up once.
+
+    Args:
+        auth: Tags the packets.
+        kind: ``l2f`` or ``f2l``.
+        run: The sender's run id.
+        dt: The sender's period, s.
+        dof: Degrees of freedom.
+    """
+
+    def __init__(self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int) -> None:
+        self.kind, self.run, self.dt, self.dof = kind, run, float(dt), dof
+        self._seal = auth.sealer(kind)
+
+    def write(self, seq: int, t: float, values: np.ndarray, echo: tuple[float, float] | None) -> bytes:
+        """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s) with the signals ``values``
+        (``(fields, dof)`` float64) and the echo of the peer's clock, or None."""
+        e0, e1 = echo if echo is not None else (None, None)
+        body = [VERSION, self.kind, self.run, seq, float(t), self.dt, self.dof, values.ravel().tolist(), e0, e1]
+        return self._seal(_ENCODER.encode(body))
+
+
 def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
     """Validate and decode one packet body (the bytes after the tag) of ``kind`` with
     ``dof`` degrees of freedom.
