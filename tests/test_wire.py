@@ -382,8 +382,8 @@ def test_a_senders_writer_writes_what_encode_writes(
     values = values.reshape(-1, dof)
     writer = PacketWriter(AUTH, kind, 1_797_601_153_965_988, 1.25e-3, dof)
     for echo in (None, (t, 1e-4)):
-        data_ = writer.write(seq, t, values, echo)
-        assert data_ == encode(AUTH, kind, writer.run, seq, t, 1.25e-3, values, echo)
+        sent = writer.write(seq, t, values, echo)
+        assert sent == encode(AUTH, kind, writer.run, seq, t, 1.25e-3, values, echo)
     ok = writer.write(7, 1.0, np.abs(np.nan_to_num(values)), (0.5, 1e-4))
     p = decode(AUTH.open(kind, ok) or b"", kind, dof)
     assert (p.seq, p.t, p.echo) == (7, 1.0, (0.5, 1e-4)) and np.array_equal(p.values, np.abs(np.nan_to_num(values)))

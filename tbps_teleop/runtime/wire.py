@@ -135,6 +135,13 @@ def encode_body(
         flat, dof = signals.ravel().tolist(), signals.shape[1]
     else:
         flat, dof = np.concatenate(signals).tolist(), len(signals[0])
+    return _pack(kind, run, seq, t, dt, dof, flat, echo)
+
+
+def _pack(
+    kind: Kind, run: int, seq: int, t: float, dt: float, dof: int, flat: list[float], echo: tuple[float, float] | None
+) -> bytes:
+    """The body's msgpack array, the signals given flat (field after field)."""
     e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
     return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), dof, flat, e0, e1])
 
@@ -166,15 +173,13 @@ class PacketWriter:
     """
 
     def __init__(self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int) -> None:
-        self.kind, self.run, self.dt, self.dof = kind, run, float(dt), dof
+        self.kind, self.run, self.dt, self.dof = kind, run, dt, dof
         self._seal = auth.sealer(kind)
 
     def write(self, seq: int, t: float, values: np.ndarray, echo: tuple[float, float] | None) -> bytes:
         """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s) with the signals ``values``
         (``(fields, dof)`` float64) and the echo of the peer's clock, or None."""
-        e0, e1 = echo if echo is not None else (None, None)
-        body = [VERSION, self.kind, self.run, seq, float(t), self.dt, self.dof, values.ravel().tolist(), e0, e1]
-        return self._seal(_ENCODER.encode(body))
+        return self._seal(_pack(self.kind, self.run, seq, t, self.dt, self.dof, values.ravel().tolist(), echo))
 
 
 def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
@@ -192,10 +197,9 @@ def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
         MalformedPacket: naming the first field that is wrong.
     """
     if compiled and type(body) is bytes and len(body) <= MAX_PACKET:
-        n = len(SIGNALS[kind])
+        n, code, lo, hi = _SCAN_LAYOUT[kind]
         values = np.empty((n, dof))
-        lo, hi = _ENERGY_SPAN[kind]
-        ok, run, seq, t, dt, et, eh = _scan(body, _KIND_CODE[kind], dof, lo, hi, values)
+        ok, run, seq, t, dt, et, eh = _scan(body, code, dof, lo, hi, values)
         if ok >= 0:
             return Packet(kind, run, seq, t, dt, values, (et, eh) if ok else None)
     return _decode(body, kind, dof)
@@ -237,8 +241,9 @@ def _decode(body: bytes, kind: Kind, dof: int) -> Packet:
     _refuse(b, kind, dof)
 
 
-#: Each kind's three name bytes as one integer (big-endian), as :func:`_scan` compares them.
-_KIND_CODE = {k: int.from_bytes(k.encode(), "big") for k in SIGNALS}
+#: What :func:`_scan` is given per kind: the number of fields, the kind's three name bytes
+#: as one integer (big-endian) and the energies' rows ``[lo, hi)``.
+_SCAN_LAYOUT = {k: (len(names), int.from_bytes(k.encode(), "big"), *_ENERGY_SPAN[k]) for k, names in SIGNALS.items()}
 _REFUSED = (-1, 0, 0, 0.0, 0.0, 0.0, 0.0)
 
 
