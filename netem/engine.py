@@ -10,9 +10,12 @@ copies must be released (none if it is dropped). It applies, in this order::
     order: fifo (due = max(due, previous due)) or timestamp (each at its own due time)
     outages: a copy due inside a blackout is dropped
 
-Every random draw comes from one ``numpy.random.Generator`` seeded per direction, in
-a fixed order per message, so the same seed and the same arrival sequence give the
-same decisions (:class:`Decision` is the log line).
+Every random draw comes from one ``numpy.random.Generator`` seeded per direction, drawn
+:data:`BLOCK` messages at a time in a fixed order (the uniforms of the block, then its
+standard normals), so the same seed and the same arrival sequence give the same
+decisions (:class:`Decision` is the log line). A message takes three uniforms (loss
+state, loss, duplicate) and two standard normals (the original's jitter, the copy's),
+lost or not, so one message's fate never shifts another's draws.
 """
 
 from __future__ import annotations
@@ -47,19 +50,22 @@ class Decision(NamedTuple):
     releases: tuple[float, ...]
 
 
+#: Messages whose random numbers are drawn at once (one call per kind of draw, not five
+#: per message: the draws were half of a message's cost on the proxy's thread).
+BLOCK = 1024
+
+
 class JitterProcess:
     """Sequential version of :class:`tbps_teleop.core.channel.JitterParams`: a stationary AR(1)
     Gaussian ``z`` with lag-1 correlation ``corr`` mapped to the configured marginal."""
 
     def __init__(self, params: JitterParams, rng: np.random.Generator) -> None:
         self.params = params
-        self.rng = rng
         self.z = rng.standard_normal()
 
-    def next(self) -> float:
-        """The next jitter value, s."""
+    def next(self, eps: float) -> float:
+        """The next jitter value (s), driven by the standard normal ``eps``."""
         p = self.params
-        eps = self.rng.standard_normal()
         if not p.active:
             return 0.0
         self.z = p.corr * self.z + math.sqrt(1.0 - p.corr * p.corr) * eps
@@ -91,6 +97,9 @@ class Impairer:
     link_free: float = field(default=-math.inf, init=False)
     index: int = field(default=0, init=False)
     blackouts: list[tuple[float, float]] = field(default_factory=list, init=False)
+    _uniforms: list[float] = field(default_factory=list, init=False, repr=False)  # 3 per message
+    _normals: list[float] = field(default_factory=list, init=False, repr=False)  # 2 per message
+    _drawn: int = field(default=0, init=False, repr=False)  # messages of the block used
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
@@ -118,9 +127,19 @@ class Impairer:
             return True
         return any(a <= t < b for a, b in self.blackouts)
 
-    def _lost(self) -> bool:
+    def _draw(self) -> int:
+        """The offset of this message's draws in the current block (a new block when used up)."""
+        k = self._drawn
+        if k == 0 or k == BLOCK:
+            self._uniforms = self.rng.random(3 * BLOCK).tolist()
+            self._normals = self.rng.standard_normal(2 * BLOCK).tolist()
+            k = 0
+        self._drawn = k + 1
+        return k
+
+    def _lost(self, u_state: float, u_loss: float) -> bool:
+        """The loss model's verdict on a message from its two uniforms (the state moves first)."""
         loss = self.link.loss
-        u_state, u_loss = self.rng.random(), self.rng.random()
         if loss.kind == "none":
             return False
         if loss.kind == "bernoulli":
@@ -133,15 +152,22 @@ class Impairer:
         i = self.index
         self.index += 1
         link = self.link
-        lost = self._lost()
-        j, j_copy = self.jitter.next(), self.copy_jitter.next()
-        u_dup = self.rng.random()
+        k = self._draw()
+        u, e = self._uniforms, self._normals
+        lost = self._lost(u[3 * k], u[3 * k + 1])
+        j, j_copy = self.jitter.next(e[2 * k]), self.copy_jitter.next(e[2 * k + 1])
         if lost:
             return Decision(i, arrival, math.nan, True, False, ())
         nominal = link.delay.nominal_at(arrival - self.start)
         delay = max(nominal + j, 0.0)
+        duplicated = u[3 * k + 2] < link.duplicate
+        if not duplicated and self.rate <= 0 and not link.outages and not self.blackouts:
+            due = arrival + delay  # the common case: one copy, no rate limit, no outage
+            if link.order == "fifo":
+                due = max(due, self.last_due)
+                self.last_due = due
+            return Decision(i, arrival, delay, False, False, (due,))
         dues = [arrival + delay]
-        duplicated = u_dup < link.duplicate
         if duplicated:
             dues.append(arrival + max(nominal + j_copy, 0.0))
         releases = []

@@ -151,24 +151,33 @@ class Proxy:
     # ------------------------------------------------------------------ data path
     def _on_message(self, direction: str) -> Callable[[zenoh.Sample], None]:
         eng, stats = self.engines[direction], self.stats[direction]
+        heap, lock, counter, clock, raiser, push = (
+            self.heap,
+            self.lock,
+            self.counter,
+            self.clock,
+            self.raiser,
+            heapq.heappush,
+        )
 
         def cb(sample: zenoh.Sample) -> None:
-            self.raiser()
-            now = self.clock()
+            raiser()
+            now = clock()
             data = sample.payload.to_bytes()
-            with self.lock:
+            with lock:
                 dec = eng.decide(now, len(data))
                 stats.received += 1
                 if dec.dropped:
                     stats.dropped += 1
                 if dec.duplicated:
                     stats.duplicated += 1
-                if not math.isnan(dec.delay):
+                if dec.delay == dec.delay:  # not NaN: it was delayed
                     stats.applied.append(dec.delay)
-                head = self.heap[0][0] if self.heap else math.inf
-                for due in dec.releases:
-                    heapq.heappush(self.heap, (due, next(self.counter), direction, data, dec.index))
-                if dec.releases and min(dec.releases) < head:  # due before the release thread's wake-up
+                head = heap[0][0] if heap else math.inf
+                releases = dec.releases
+                for due in releases:
+                    push(heap, (due, next(counter), direction, data, dec.index))
+                if releases and min(releases) < head:  # due before the release thread's wake-up
                     self._wake_releaser()
                 if self.log is not None:
                     self._log(direction, dec)
@@ -207,6 +216,7 @@ class Proxy:
             if self.rt_refused is None:
                 self.raiser.enable(self.rt_priority)
         heap, lock, wake, clock = self.heap, self.lock, self._wake, self.clock
+        pubs, stats, engines = self.pubs, self.stats, self.engines
         while self.running:
             with lock:
                 wait = heap[0][0] - clock() if heap else None
@@ -221,8 +231,8 @@ class Proxy:
                 now = clock()
                 while heap and heap[0][0] <= now:  # everything due goes out together
                     due, _, direction, data, index = heapq.heappop(heap)
-                    if self.engines[direction].in_outage(due):  # a blackout that began while queued
-                        self.stats[direction].dropped += 1
+                    if engines[direction].in_outage(due):  # a blackout that began while queued
+                        stats[direction].dropped += 1
                         if self.log is not None:
                             self.log.write(
                                 json.dumps(
@@ -238,9 +248,9 @@ class Proxy:
                         continue
                     batch.append((due, direction, data))
             for due, direction, data in batch:
-                self.pubs[direction].put(data)
-                sent = self.clock()
-                s = self.stats[direction]
+                pubs[direction].put(data)
+                sent = clock()
+                s = stats[direction]
                 s.sent += 1
                 s.residual.append(sent - due)
 

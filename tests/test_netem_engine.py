@@ -70,7 +70,15 @@ def test_paretonormal_jitter_matches_tc_netems_mix() -> None:
     pareto = (rng.pareto(3.0, 200_000) + 1 - PARETO_MEAN) / PARETO_SD  # numpy's is Lomax: + 1
     mix = (0.25 * rng.standard_normal(200_000) + 0.75 * pareto) / math.sqrt(0.625)
     assert stats.ks_2samp((d - 0.1) / 0.004, mix).pvalue > 0.01
-    assert d.std() == pytest.approx(0.004, rel=0.1)
+    # The spread is the scale: a heavy tail makes a sample's deviation itself spread
+    # widely (at this size a fifth of samples are more than 10 % off), so it is held to
+    # the 0.5-99.5 % range of the deviations of 200 samples of the mix of its size.
+    n = (200, len(d))
+    ref = (
+        (0.25 * rng.standard_normal(n) + 0.75 * (rng.pareto(3.0, n) + 1 - PARETO_MEAN) / PARETO_SD) / math.sqrt(0.625)
+    ).std(axis=1)
+    lo, hi = np.percentile(ref, [0.5, 99.5])
+    assert lo <= d.std() / 0.004 <= hi
 
 
 def test_table_jitter_follows_the_samples_and_correlation_stays_high(tmp_path) -> None:

@@ -251,6 +251,22 @@ class Authenticator:
         body = data[TAG:]
         return body if hmac.compare_digest(data[:TAG], self.tag(purpose, body)) else None
 
+    def opener(self, purpose: str) -> Callable[[bytes], bytes | None]:
+        """:meth:`open` for one ``purpose``, its keyed hash looked up once: what a receiver
+        calls for every packet."""
+        prefix = self._prefix(purpose)
+        compare = hmac.compare_digest
+
+        def open_(data: bytes) -> bytes | None:
+            if len(data) < TAG:
+                return None
+            body = data[TAG:]
+            h = prefix.copy()
+            h.update(body)
+            return body if compare(data[:TAG], h.digest()) else None
+
+        return open_
+
 
 @dataclass
 class ReplayGuard:

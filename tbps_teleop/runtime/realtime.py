@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Ticks the lateness and work rings hold (the percentiles' window).
+RING = 4096
+
 
 @dataclass
 class LoopStats:
@@ -27,21 +30,24 @@ class LoopStats:
         late: Ticks that started more than ``late_threshold`` after their deadline.
         overruns: Ticks whose work took longer than one period.
         skipped: Ticks dropped because the loop fell more than ``max_catchup`` behind.
-        lateness: Ring of the most recent lateness values, s (start − deadline).
-        work: Ring of the most recent work durations, s.
+        lateness: Ring of the most recent lateness values, s (start − deadline); tick
+            ``k`` at index ``k % RING``.
+        work: Ring of the most recent work durations, s, indexed as ``lateness``.
     """
 
     ticks: int = 0
     late: int = 0
     overruns: int = 0
     skipped: int = 0
-    lateness: np.ndarray = field(default_factory=lambda: np.zeros(4096))
-    work: np.ndarray = field(default_factory=lambda: np.zeros(4096))
+    # Python lists, not arrays: the loop stores one float per tick, which a list takes
+    # for a fraction of an array's item assignment; the summary converts them.
+    lateness: list[float] = field(default_factory=lambda: [0.0] * RING)
+    work: list[float] = field(default_factory=lambda: [0.0] * RING)
 
     def summary(self) -> dict[str, float | int]:
         """Counters plus median/p99/max of lateness and work over the ring, s."""
-        n = min(self.ticks, len(self.lateness))
-        lat, wrk = self.lateness[:n], self.work[:n]
+        n = min(self.ticks, RING)
+        lat, wrk = np.array(self.lateness[:n]), np.array(self.work[:n])
         q = lambda a, p: float(np.percentile(a, p)) if len(a) else 0.0  # noqa: E731
         return {
             "ticks": self.ticks,
@@ -102,33 +108,37 @@ class Rate:
 
     def wait(self) -> float:
         """Sleep until the next tick is due; return its lateness (s, ≥ 0)."""
-        due = self.deadline
+        period = self.period
+        due = self.t0 + self._k * period
         now = self.clock()
         if now < due:
             self._sleep(due - now)
             now = self.clock()
-        behind = int((now - due) / self.period)
-        if behind > self.max_catchup:
-            drop = behind - self.max_catchup
-            self.stats.skipped += drop
-            self._k += drop
-            due = self.deadline
-        lateness = max(0.0, now - due)
-        i = self.stats.ticks % len(self.stats.lateness)
-        self.stats.lateness[i] = lateness
+        late = now - due
+        if late >= period:  # a tick or more behind: caught up, or dropped beyond max_catchup
+            behind = int(late / period)
+            if behind > self.max_catchup:
+                drop = behind - self.max_catchup
+                self.stats.skipped += drop
+                self._k += drop
+                late = now - (self.t0 + self._k * period)
+        lateness = late if late > 0.0 else 0.0
+        stats = self.stats
+        stats.lateness[stats.ticks % RING] = lateness
         if lateness > self.late_threshold:
-            self.stats.late += 1
+            stats.late += 1
         self._start = now
         self._k += 1
-        self.stats.ticks += 1
+        stats.ticks += 1
         return lateness
 
     def done(self) -> float:
         """Mark the end of this tick's work; return its duration, s."""
         work = self.clock() - self._start
-        self.stats.work[(self.stats.ticks - 1) % len(self.stats.work)] = work
+        stats = self.stats
+        stats.work[(stats.ticks - 1) % RING] = work
         if work > self.period:
-            self.stats.overruns += 1
+            stats.overruns += 1
         return work
 
 

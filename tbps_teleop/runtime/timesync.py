@@ -31,9 +31,9 @@ class OffsetEstimator:
     """Sliding minimum-delay estimate of the peer's clock offset θ = peer − own, s."""
 
     def __init__(self) -> None:
-        self._blocks: deque[tuple[float, float]] = deque(maxlen=WINDOW)
-        self._best = (math.inf, math.nan)  # (δ, θ) of the current block
-        self._kept = (math.inf, math.nan)  # (δ, θ) of the best kept block
+        self._blocks: deque[tuple[float, float]] = deque(maxlen=WINDOW)  # (δ, θ) of each kept block
+        self._best_delay, self._best_theta = math.inf, math.nan  # the current block's best sample
+        self._kept_delay, self._kept_theta = math.inf, math.nan  # the best kept block's
         self._n = 0
         self.offset = math.nan  # θ, s (NaN until the first sample)
         self.delay = math.nan  # δ of the sample behind it, s
@@ -44,16 +44,17 @@ class OffsetEstimator:
         ``held``, our arrival time ``t4`` (s). Non-finite or negative-delay samples are
         ignored."""
         delay = (t4 - t1) - held
-        if not (math.isfinite(delay) and delay >= 0 and math.isfinite(t3)):
+        if not (0.0 <= delay < math.inf and -math.inf < t3 < math.inf):  # (NaN fails too)
             return
-        theta = ((t3 - held - t1) + (t3 - t4)) / 2
-        if delay < self._best[0]:
-            self._best = (delay, theta)
+        if delay < self._best_delay:
+            self._best_delay, self._best_theta = delay, ((t3 - held - t1) + (t3 - t4)) / 2
         self._n += 1
         self.samples += 1
         if self._n >= BLOCK:
-            self._blocks.append(self._best)
-            self._best, self._n = (math.inf, math.nan), 0
-            self._kept = min(self._blocks, key=lambda b: b[0])  # the first of equal delays
-        best = self._best if self._best[0] < self._kept[0] else self._kept
-        self.delay, self.offset = best
+            self._blocks.append((self._best_delay, self._best_theta))
+            self._best_delay, self._best_theta, self._n = math.inf, math.nan, 0
+            self._kept_delay, self._kept_theta = min(self._blocks, key=lambda b: b[0])  # the first of equal delays
+        if self._best_delay < self._kept_delay:
+            self.delay, self.offset = self._best_delay, self._best_theta
+        else:
+            self.delay, self.offset = self._kept_delay, self._kept_theta

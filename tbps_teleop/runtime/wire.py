@@ -31,6 +31,7 @@ import math
 import re
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, NoReturn
 
@@ -436,8 +437,10 @@ class Receiver:
     _latest: tuple[Packet | None, float] = field(default=(None, -math.inf), repr=False)
     _tokens: float = field(default=-1.0, repr=False)
     _refilled: float = field(default=0.0, repr=False)
+    _open: Callable[[bytes], bytes | None] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        self._open = self.auth.opener(self.kind)
         # The compiled reader is loaded (or compiled, once per machine) before the first
         # packet, so that packet does not wait for it on the transport's thread.
         decode(
@@ -454,7 +457,7 @@ class Receiver:
             self.stats.overrun += 1
             return False
         self._tokens -= 1.0
-        body = self.auth.open(self.kind, data) if len(data) <= MAX_PACKET + TAG else None
+        body = self._open(data) if len(data) <= MAX_PACKET + TAG else None
         if body is None:
             with self._lock:
                 self.stats.received += 1
