@@ -100,17 +100,20 @@ class Impairer:
     _uniforms: list[float] = field(default_factory=list, init=False, repr=False)  # 3 per message
     _normals: list[float] = field(default_factory=list, init=False, repr=False)  # 2 per message
     _drawn: int = field(default=0, init=False, repr=False)  # messages of the block used
+    _jittered: bool = field(default=False, init=False, repr=False)  # the jitter is active
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
         self.jitter = JitterProcess(self.link.delay.jitter, self.rng)
         self.copy_jitter = JitterProcess(self.link.delay.jitter, self.rng)
+        self._jittered = self.link.delay.jitter.active
 
     def configure(self, link: LinkParams, rate: float | None = None) -> None:
         """Swap parameters; the random state and queue order carry on."""
         self.link = link
         self.jitter.params = link.delay.jitter
         self.copy_jitter.params = link.delay.jitter
+        self._jittered = link.delay.jitter.active
         if rate is not None:
             self.rate = rate
 
@@ -127,15 +130,11 @@ class Impairer:
             return True
         return any(a <= t < b for a, b in self.blackouts)
 
-    def _draw(self) -> int:
-        """The offset of this message's draws in the current block (a new block when used up)."""
-        k = self._drawn
-        if k == 0 or k == BLOCK:
-            self._uniforms = self.rng.random(3 * BLOCK).tolist()
-            self._normals = self.rng.standard_normal(2 * BLOCK).tolist()
-            k = 0
-        self._drawn = k + 1
-        return k
+    def _refill(self) -> int:
+        """Draw the next block's random numbers; the offset of its first message (0)."""
+        self._uniforms = self.rng.random(3 * BLOCK).tolist()
+        self._normals = self.rng.standard_normal(2 * BLOCK).tolist()
+        return 0
 
     def _lost(self, u_state: float, u_loss: float) -> bool:
         """The loss model's verdict on a message from its two uniforms (the state moves first)."""
@@ -150,15 +149,22 @@ class Impairer:
     def decide(self, arrival: float, size: int = 0) -> Decision:
         """Decide the fate of a message arriving at ``arrival`` (s) of ``size`` bytes."""
         i = self.index
-        self.index += 1
+        self.index = i + 1
         link = self.link
-        k = self._draw()
+        k = self._drawn
+        if k == 0 or k == BLOCK:
+            k = self._refill()
+        self._drawn = k + 1
         u, e = self._uniforms, self._normals
-        lost = self._lost(u[3 * k], u[3 * k + 1])
-        j, j_copy = self.jitter.next(e[2 * k]), self.copy_jitter.next(e[2 * k + 1])
+        lost = False if link.loss.kind == "none" else self._lost(u[3 * k], u[3 * k + 1])
+        if self._jittered:
+            j, j_copy = self.jitter.next(e[2 * k]), self.copy_jitter.next(e[2 * k + 1])
+        else:
+            j = j_copy = 0.0
         if lost:
-            return Decision(i, arrival, math.nan, True, False, ())
-        nominal = link.delay.nominal_at(arrival - self.start)
+            return _decision(Decision, (i, arrival, math.nan, True, False, ()))
+        d = link.delay
+        nominal = d.base if d.kind == "constant" else d.nominal_at(arrival - self.start)
         delay = max(nominal + j, 0.0)
         duplicated = u[3 * k + 2] < link.duplicate
         if not duplicated and self.rate <= 0 and not link.outages and not self.blackouts:
@@ -166,7 +172,7 @@ class Impairer:
             if link.order == "fifo":
                 due = max(due, self.last_due)
                 self.last_due = due
-            return Decision(i, arrival, delay, False, False, (due,))
+            return _decision(Decision, (i, arrival, delay, False, False, (due,)))
         dues = [arrival + delay]
         if duplicated:
             dues.append(arrival + max(nominal + j_copy, 0.0))
@@ -181,3 +187,8 @@ class Impairer:
             if not self.in_outage(due):
                 releases.append(due)
         return Decision(i, arrival, delay, not releases, duplicated, tuple(releases))
+
+
+#: A :class:`Decision` made from a tuple of its fields without the named tuple's own
+#: ``__new__`` (a Python frame per message on the proxy's thread).
+_decision = tuple.__new__

@@ -231,7 +231,8 @@ class Proxy:
                 now = clock()
                 while heap and heap[0][0] <= now:  # everything due goes out together
                     due, _, direction, data, index = heapq.heappop(heap)
-                    if engines[direction].in_outage(due):  # a blackout that began while queued
+                    eng = engines[direction]
+                    if (eng.link.outages or eng.blackouts) and eng.in_outage(due):  # a blackout begun while queued
                         stats[direction].dropped += 1
                         if self.log is not None:
                             self.log.write(
