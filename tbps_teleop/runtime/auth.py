@@ -204,6 +204,9 @@ class Authenticator:
     session: str
     key: bytes = PUBLIC_KEY
     _prefixes: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+    _openers: dict[str, Callable[[bytes], bytes | None]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def keyed(self) -> bool:
@@ -246,10 +249,10 @@ class Authenticator:
 
     def open(self, purpose: str, data: bytes) -> bytes | None:
         """The body of ``tag ‖ body`` if the tag is right, else None (compared in constant time)."""
-        if len(data) < TAG:
-            return None
-        body = data[TAG:]
-        return body if hmac.compare_digest(data[:TAG], self.tag(purpose, body)) else None
+        opener = self._openers.get(purpose)
+        if opener is None:
+            opener = self._openers[purpose] = self.opener(purpose)
+        return opener(data)
 
     def opener(self, purpose: str) -> Callable[[bytes], bytes | None]:
         """:meth:`open` for one ``purpose``, its keyed hash looked up once: what a receiver
