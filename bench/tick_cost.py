@@ -130,7 +130,7 @@ def main() -> int:
         ("leader node step", lambda: lead.node.step(True, f_one, 0, 0.01)),
         ("encode and tag a packet (the writer)", lambda: lead.writer.write(next(ks), 1.0, lead.node.sent, None)),
         ("decode an l2f packet", lambda: decode(body, "l2f", cfg.dof)),
-        ("receiver offer", lambda: to_fol.offer(packets[0], 1.0)),
+        ("receiver offer of a duplicate (guard, tag, decode, compare)", lambda: to_fol.offer(packets[0], 1.0)),
         ("the proxy's decision on a message (the demo's settings)", lambda: proxy_engine.decide(time.monotonic(), 120)),
         (
             "the leader's tick and the follower's offer of its packet",
