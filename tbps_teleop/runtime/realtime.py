@@ -101,11 +101,6 @@ class Rate:
         self._k = 0  # index of the next tick
         self._start = self.t0
 
-    @property
-    def deadline(self) -> float:
-        """Due time of the next tick, s."""
-        return self.t0 + self._k * self.period
-
     def wait(self) -> float:
         """Sleep until the next tick is due; return its lateness (s, ≥ 0)."""
         period = self.period
