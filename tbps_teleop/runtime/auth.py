@@ -204,6 +204,8 @@ class Authenticator:
     session: str
     key: bytes = PUBLIC_KEY
     _prefixes: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+    # One sealer and one opener per purpose, made on first use: the only code that tags.
+    _sealers: dict[str, Callable[[bytes], bytes]] = field(default_factory=dict, init=False, repr=False, compare=False)
     _openers: dict[str, Callable[[bytes], bytes | None]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
@@ -216,9 +218,7 @@ class Authenticator:
     def tag(self, purpose: str, body: bytes) -> bytes:
         """The 16-byte tag of ``body`` for ``purpose`` (``l2f``, ``f2l``, ``target``, ``netem``):
         keyed BLAKE2b of ``session/purpose ‖ 0x00 ‖ body``."""
-        h = self._prefix(purpose).copy()
-        h.update(body)
-        return h.digest()
+        return self.seal(purpose, body)[:TAG]
 
     def _prefix(self, purpose: str) -> Any:
         """The keyed hash of ``purpose``'s domain, made once per purpose (copied per tag)."""
@@ -233,7 +233,10 @@ class Authenticator:
 
     def seal(self, purpose: str, body: bytes) -> bytes:
         """``tag ‖ body``."""
-        return self.tag(purpose, body) + body
+        sealer = self._sealers.get(purpose)
+        if sealer is None:
+            sealer = self._sealers[purpose] = self.sealer(purpose)
+        return sealer(body)
 
     def sealer(self, purpose: str) -> Callable[[bytes], bytes]:
         """:meth:`seal` for one ``purpose``, its keyed hash looked up once: what a sender
