@@ -51,8 +51,8 @@ class FollowerEndpoint(Endpoint):
         """Advance one follower tick ``k`` at clock ``now`` (s; ``lateness`` s after its
         deadline) with the freshest packet (``arrival``: its arrival time, s); fills
         :attr:`row` and returns the packet to send."""
-        fresh, age = self.take(now, pkt, arrival)
-        self.node.step(fresh, age)
+        fresh, age, msg = self.take(now, pkt, arrival)
+        self.node.step(fresh, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)
         if self.arm is not None:

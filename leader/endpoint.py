@@ -121,11 +121,11 @@ class LeaderEndpoint(Endpoint):
         """Advance one leader tick ``k`` at clock ``now`` (s; ``lateness`` s after its
         deadline) with the freshest packet (``arrival``: its arrival time, s); fills
         :attr:`row` and returns the packet to send."""
-        fresh, age = self.take(now, pkt, arrival)
+        fresh, age, msg = self.take(now, pkt, arrival)
         if fresh and pkt.echo is not None:  # type: ignore[union-attr]
             self.rtt = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
         f, i = self._force(k)
-        self.node.step(fresh, f, i, age)
+        self.node.step(fresh, f, i, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)
         self.row[self._rtt_col] = self.rtt

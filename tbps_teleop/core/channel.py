@@ -20,10 +20,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from tbps_teleop.core.compiler import Array, kernel
+from tbps_teleop.core.compiler import Array, IntArray, kernel
 from tbps_teleop.core.models import load_trace
-
-IntArray = NDArray[np.int64]
 
 #: Arrival time of a message that never arrives (lost), ns.
 NEVER = np.iinfo(np.int64).max

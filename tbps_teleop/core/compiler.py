@@ -22,6 +22,8 @@ from numpy.typing import NDArray
 
 #: The array type of every kernel argument: float64, any shape.
 Array = NDArray[np.float64]
+#: An int64 kernel argument (indices, counters), any shape.
+IntArray = NDArray[np.int64]
 
 
 def cache_dir(root: Path | None = None) -> str:

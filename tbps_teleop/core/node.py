@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from tbps_teleop.core.arm import MujocoArm
-from tbps_teleop.core.compiler import Array, kernel
+from tbps_teleop.core.compiler import Array, IntArray, kernel
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.devices import DEVICE_PRESETS, FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
 from tbps_teleop.core.messages import F2L, L2F
@@ -378,11 +378,28 @@ def leader_message(ls: Array, hand: Array, b: int, out: Array, s: int) -> None:
 
 
 @kernel
+def copy_row(rows: Array, out: Array, columns: IntArray) -> None:
+    """A one-trial row ``rows[0]`` (``(series, dof)``) into a caller's flat ``out``: value
+    ``j`` of the row read series after series (``dof`` values each) goes to
+    ``out[columns[j]]``, or nowhere where ``columns[j] < 0``."""
+    dof = rows.shape[2]
+    for j in range(columns.shape[0]):
+        c = columns[j]
+        if c >= 0:
+            s = j // dof
+            out[c] = rows[0, s, j - s * dof]
+
+
+@kernel
 def _leader_step_hand(
     lp: Array,
     step_gain: float,
     ls: Array,
+    run_of: Array,
     gain: Array,
+    new: bool,
+    msg: Array,
+    run: int,
     fresh: bool,
     hand: Array,
     hp: Array,
@@ -392,11 +409,17 @@ def _leader_step_hand(
     dt: float,
     rows: Array,
     sent: Array,
+    out: Array,
+    columns: IntArray,
 ) -> None:
     """One leader tick of a one-trial node with the simulated hand, as the simulator's
-    event loop makes it: :func:`leader_tick`, the message, then the hand's period.
+    event loop makes it: :func:`leader_receive` of a new message, :func:`leader_tick`,
+    the message, then the hand's period; the row is also copied out (:func:`copy_row`).
 
     Args:
+        new: Whether ``msg`` is a newer follower message to receive first.
+        msg: ``(F2L fields, dof)`` C-contiguous: that message (raw energies), from peer
+            run ``run`` (≥ 0); ignored unless ``new``.
         hand: ``(1, 2, dof)``: the hand's position (m) and velocity (m/s), stepped in place.
         hp: The hand's mass, damping, stiffness and reach
             (:attr:`tbps_teleop.core.devices.SimulatedHand.constants`).
@@ -404,7 +427,10 @@ def _leader_step_hand(
         rx_age: Time since the held message was sent, s (NaN: none).
         rows: ``(1, LEADER_SERIES, dof)``, filled.
         sent: ``(1, 1, L2F fields, dof)``, filled.
+        out, columns: Where the row goes (:func:`copy_row`).
     """
+    if new:
+        leader_receive(ls, run_of, 0, msg.reshape((1, 1, msg.shape[0], msg.shape[1])), 0, run)
     leader_tick(lp, step_gain, ls, gain, 0, fresh, hand, rows)
     leader_message(ls, hand, 0, sent, 0)
     for d in range(ls.shape[2]):
@@ -414,6 +440,7 @@ def _leader_step_hand(
         rows[0, R_X0, d] = x
         rows[0, R_FSTAR, d] = f_star[i, d]
         rows[0, R_RX_AGE_L, d] = rx_age
+    copy_row(rows, out, columns)
 
 
 @kernel
@@ -430,6 +457,9 @@ def _follower_step_robot(
     fp: Array,
     fs: Array,
     fi: Array,
+    new: bool,
+    msg: Array,
+    run: int,
     fresh: bool,
     env_kind: int,
     yield_tau: float,
@@ -440,12 +470,18 @@ def _follower_step_robot(
     f3: Array,
     rows: Array,
     sent: Array,
+    out: Array,
+    columns: IntArray,
 ) -> None:
     """One follower tick of a one-trial node with the simulated robot, as the simulator's
-    event loop makes it: the measured force, :func:`follower_tick`, the message, then
-    the robot's period.
+    event loop makes it: :func:`follower_receive` of a new message, the measured force,
+    :func:`follower_tick`, the message, then the robot's period; the row is also copied
+    out (:func:`copy_row`).
 
     Args:
+        new: Whether ``msg`` is a newer leader message to receive first.
+        msg: ``(L2F fields, dof)`` C-contiguous: that message (raw energies), from peer
+            run ``run`` (≥ 0); ignored unless ``new``.
         ep: ``(4, dof)``: the environment's constants
             (:attr:`tbps_teleop.core.devices.SimulatedRobot.constants`).
         robot: ``(4, dof)``: the robot state (:class:`tbps_teleop.core.models.RobotState` order),
@@ -454,7 +490,10 @@ def _follower_step_robot(
         f3: ``(1, dof)``: the measured force, N, filled.
         rows: ``(1, FOLLOWER_SERIES, dof)``, filled.
         sent: ``(1, 1, F2L fields, dof)``, filled.
+        out, columns: Where the row goes (:func:`copy_row`).
     """
+    if new:
+        follower_receive(fs, fi, 0, msg.reshape((1, 1, msg.shape[0], msg.shape[1])), 0, run)
     for d in range(fs.shape[2]):
         f3[0, d] = env_force(
             env_kind, ep[0, d], ep[1, d], ep[2, d], ep[3, d], robot[0, d], robot[1, d], robot[2, d], robot[3, d], dt
@@ -466,6 +505,7 @@ def _follower_step_robot(
         robot[0, d], robot[1, d], robot[2, d], robot[3, d] = x, v, vp, anchor
         rows[0, R_XR, d] = x
         rows[0, R_RX_AGE_F, d] = rx_age
+    copy_row(rows, out, columns)
 
 
 def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
@@ -533,6 +573,8 @@ class LeaderNode:
         self._sim = isinstance(self.device, SimulatedHand) and batch == 1
         if self._sim:  # the compiled step reads and steps the simulated hand's own state
             self._hand = self.device.buffer.reshape(1, 2, self.dof)
+        self._no_msg = np.zeros((len(F2L._fields), self.dof))  # what a step without a message passes
+        self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
     def warm_up(self) -> None:
         """Load (or compile) the compiled ticks and the device's now, on no trial: a live
@@ -549,10 +591,34 @@ class LeaderNode:
             np.zeros((0, len(LEADER_SERIES), self.dof)),
         )
         if len(self.state) == 1:  # the one-trial step, on copies of the state
-            ls, gain, hand, rows, sent = (a.copy() for a in (self.state, self.gain, self._hand, self.rows, self._sent))
-            leader_receive(ls, self.run.copy(), 0, np.zeros((len(F2L._fields), self.dof))[None, None], 0, 0)
+            ls, run, gain, hand, rows, sent = (
+                a.copy() for a in (self.state, self.run, self.gain, self._hand, self.rows, self._sent)
+            )
+            leader_receive(ls, run, 0, self._no_msg[None, None], 0, 0)
+            copy_row(rows, self._out.copy(), self._columns)
             if self._sim:
-                self._step_hand(ls, gain, hand, rows, sent, False, np.zeros((1, self.dof)), 0, math.nan)
+                f_star = np.zeros((1, self.dof))
+                _leader_step_hand(
+                    self.half.params,
+                    self.step_gain,
+                    ls,
+                    run,
+                    gain,
+                    True,
+                    self._no_msg,
+                    0,
+                    False,
+                    hand,
+                    self.device.constants,
+                    f_star,
+                    0,
+                    math.nan,
+                    self.dt,
+                    rows,
+                    sent,
+                    self._out.copy(),
+                    self._columns,
+                )
             else:
                 self._tick_one(ls, gain, hand, rows, sent, False)
         warm = getattr(self.device, "warm_up", None)
@@ -571,9 +637,19 @@ class LeaderNode:
         ``(2, dof)`` float64 (raw energies), from peer run ``run`` (≥ 0)."""
         leader_receive(self.state, self.run, 0, values[None, None], 0, run)
 
-    def step(self, fresh: bool, f_star: Array, i: int, rx_age: float) -> None:
+    def copy_row_to(self, out: Array, columns: IntArray) -> None:
+        """From now on every :meth:`step` also copies :attr:`rows` into ``out`` (flat
+        float64), value ``j`` of the row (series after series, ``dof`` each) to
+        ``out[columns[j]]`` (int64, ``-1``: not copied): a driver's recorded row filled
+        by the step's own compiled call."""
+        if columns.shape != (self.rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
+            raise ValueError(f"columns: {self.rows.size} int64 indices below {out.size}")
+        self._out, self._columns = out, columns
+
+    def step(self, fresh: bool, f_star: Array, i: int, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, LEADER_SERIES,
-        dof)``, the recorded row) and :attr:`sent` (``(L2F fields, dof)``, the message).
+        dof)``, the recorded row, also copied as :meth:`copy_row_to` says) and :attr:`sent`
+        (``(L2F fields, dof)``, the message).
 
         The live leader's tick, without allocating: with the simulated hand one compiled
         call (:func:`_leader_step_hand`), with another device its ``read`` and ``render``
@@ -583,45 +659,42 @@ class LeaderNode:
             fresh: Whether the held message is fresh.
             f_star: Exogenous force at this tick, N: row ``i`` of ``(n, dof)``.
             rx_age: Time since the held message was sent, s (NaN: none; recorded only).
+            msg: A newer follower message to receive first (:meth:`receive_one`), C-contiguous,
+                or None.
+            run: Its peer run id (≥ 0).
         """
         if self._sim:
-            self._step_hand(self.state, self.gain, self._hand, self.rows, self._sent, fresh, f_star, i, rx_age)
+            _leader_step_hand(
+                self.half.params,
+                self.step_gain,
+                self.state,
+                self.run,
+                self.gain,
+                msg is not None,
+                self._no_msg if msg is None else msg,
+                run,
+                fresh,
+                self._hand,
+                self.device.constants,
+                f_star,
+                i,
+                rx_age,
+                self.dt,
+                self.rows,
+                self._sent,
+                self._out,
+                self._columns,
+            )
             return
+        if msg is not None:
+            self.receive_one(msg, run)
         x, v = self.device.read()
         hand, rows = self._hand, self.rows
         hand[0, 0], hand[0, 1] = x[0], v[0]
         self._tick_one(self.state, self.gain, hand, rows, self._sent, fresh)
         x0 = self.device.render(rows[:, R_F0].copy(), f_star[i : i + 1])
         rows[0, R_X0], rows[0, R_FSTAR], rows[0, R_RX_AGE_L] = x0[0], f_star[i], rx_age
-
-    def _step_hand(
-        self,
-        ls: Array,
-        gain: Array,
-        hand: Array,
-        rows: Array,
-        sent: Array,
-        fresh: bool,
-        f_star: Array,
-        i: int,
-        age: float,
-    ) -> None:
-        """The simulated hand's one compiled call on these buffers (the node's, or warm-up copies)."""
-        _leader_step_hand(
-            self.half.params,
-            self.step_gain,
-            ls,
-            gain,
-            fresh,
-            hand,
-            self.device.constants,
-            f_star,
-            i,
-            age,
-            self.dt,
-            rows,
-            sent,
-        )
+        copy_row(rows, self._out, self._columns)
 
     def _tick_one(self, ls: Array, gain: Array, hand: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
@@ -703,6 +776,10 @@ class FollowerNode:
         self._sent = self.sent.reshape(1, 1, *self.sent.shape)  # the same, as a one-slot message ring
         self._f3 = np.zeros((1, self.dof))  # the force measured at a step, N
         self._sim = isinstance(self.device, SimulatedRobot) and batch == 1
+        if self._sim:  # the environment's kind and yield time, as the compiled step takes them
+            self._env = (int(self.device.env.code), float(self.device.env.yield_tau))
+        self._no_msg = np.zeros((len(L2F._fields), self.dof))  # what a step without a message passes
+        self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
     def warm_up(self) -> None:
         """Load (or compile) the compiled ticks and the device's now (see :meth:`LeaderNode.warm_up`)."""
@@ -718,9 +795,28 @@ class FollowerNode:
         )
         if len(self.state) == 1:  # the one-trial step, on copies of the state
             fs, fi, f3, rows, sent = (a.copy() for a in (self.state, self.ints, self._f3, self.rows, self._sent))
-            follower_receive(fs, fi, 0, np.zeros((len(L2F._fields), self.dof))[None, None], 0, 0)
+            follower_receive(fs, fi, 0, self._no_msg[None, None], 0, 0)
+            copy_row(rows, self._out.copy(), self._columns)
             if self._sim:
-                self._step_robot(fs, fi, f3, rows, sent, self.device.buffer.copy(), False, math.nan)  # type: ignore[attr-defined]
+                _follower_step_robot(
+                    self.half.params,
+                    fs,
+                    fi,
+                    True,
+                    self._no_msg,
+                    0,
+                    False,
+                    *self._env,
+                    self.device.constants,  # type: ignore[attr-defined]
+                    self.device.buffer.copy(),
+                    math.nan,
+                    self.dt,
+                    f3,
+                    rows,
+                    sent,
+                    self._out.copy(),
+                    self._columns,  # type: ignore[attr-defined]
+                )
             else:
                 self._tick_one(fs, fi, f3, rows, sent, False)
         warm = getattr(self.device, "warm_up", None)
@@ -738,17 +834,50 @@ class FollowerNode:
         ``(5, dof)`` float64 (raw energies), from peer run ``run`` (≥ 0)."""
         follower_receive(self.state, self.ints, 0, values[None, None], 0, run)
 
-    def step(self, fresh: bool, rx_age: float) -> None:
+    def copy_row_to(self, out: Array, columns: IntArray) -> None:
+        """From now on every :meth:`step` also copies :attr:`rows` into ``out`` (see
+        :meth:`LeaderNode.copy_row_to`)."""
+        if columns.shape != (self.rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
+            raise ValueError(f"columns: {self.rows.size} int64 indices below {out.size}")
+        self._out, self._columns = out, columns
+
+    def step(self, fresh: bool, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, FOLLOWER_SERIES,
-        dof)``) and :attr:`sent` (``(F2L fields, dof)``); see :meth:`LeaderNode.step`.
+        dof)``, also copied as :meth:`copy_row_to` says) and :attr:`sent` (``(F2L fields,
+        dof)``); see :meth:`LeaderNode.step`.
 
         Args:
             fresh: Whether the held message is fresh.
             rx_age: Time since the held message was sent, s (NaN: none; recorded only).
+            msg: A newer leader message to receive first (:meth:`receive_one`), C-contiguous,
+                or None.
+            run: Its peer run id (≥ 0).
         """
         if self._sim:
-            self._step_robot(self.state, self.ints, self._f3, self.rows, self._sent, self.device.buffer, fresh, rx_age)  # type: ignore[attr-defined]
+            code, yield_tau = self._env
+            _follower_step_robot(
+                self.half.params,
+                self.state,
+                self.ints,
+                msg is not None,
+                self._no_msg if msg is None else msg,
+                run,
+                fresh,
+                code,
+                yield_tau,
+                self.device.constants,
+                self.device.buffer,
+                rx_age,
+                self.dt,
+                self._f3,  # type: ignore[attr-defined]
+                self.rows,
+                self._sent,
+                self._out,
+                self._columns,
+            )
             return
+        if msg is not None:
+            self.receive_one(msg, run)
         x_meas, f3 = self.device.read()
         if getattr(self.device, "measures_position", False):  # a robot with dynamics: the half sees where it is
             self.state[0, X3] = x_meas[0]
@@ -757,28 +886,7 @@ class FollowerNode:
         self._tick_one(self.state, self.ints, self._f3, rows, self._sent, fresh)
         rows[0, R_XR] = self.device.command(rows[:, R_V3].copy())[0]
         rows[0, R_RX_AGE_F] = rx_age
-
-    def _step_robot(
-        self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, robot: Array, fresh: bool, age: float
-    ) -> None:
-        """The simulated robot's one compiled call on these buffers (the node's, or warm-up copies)."""
-        env = self.device.env  # type: ignore[attr-defined]
-        constants = self.device.constants  # type: ignore[attr-defined]
-        _follower_step_robot(
-            self.half.params,
-            fs,
-            fi,
-            fresh,
-            env.code,
-            float(env.yield_tau),
-            constants,
-            robot,
-            age,
-            self.dt,
-            f3,
-            rows,
-            sent,
-        )
+        copy_row(rows, self._out, self._columns)
 
     def _tick_one(self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""

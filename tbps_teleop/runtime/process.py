@@ -86,7 +86,7 @@ class Endpoint:
     Args:
         cfg: The scenario (uses ``dof`` and ``live.timeout``).
         auth: Tags the packets sent.
-        node: The side's node, a batch of one (``step``, ``rows``, ``sent``, ``receive_one``).
+        node: The side's node, a batch of one (``step``, ``rows``, ``sent``, ``copy_row_to``).
         dt: The side's tick period, s.
         kind: What this side sends (``l2f`` or ``f2l``).
         fields: Recorded fields, (name, one value per DoF): :data:`RUNTIME_FIELDS`, the
@@ -136,33 +136,31 @@ class Endpoint:
             self.columns[name] = col
             col += max(width, 1)
         self.row = np.zeros(col)
-        # The node's series, in its rows' order, are gathered from its (1, series, dof) rows in one call.
+        # The node's step copies its (1, series, dof) rows into the row itself: value j of
+        # its rows to column columns[j] (a scalar series: its first DoF's value only).
         first = [n for n, _ in self.fields].index(series[0])
         if [n for n, _ in self.fields[first : first + len(series)]] != list(series):
             raise ValueError("the node's series follow each other in the row, in the node's order")
-        src: list[int] = []
-        for j, (_, width) in enumerate(self.fields[first : first + len(series)]):
-            src += [j * self.dof + d for d in range(width)] if width else [j * self.dof]
-        start = self.columns[series[0]]
-        self._node_src = np.array(src, np.intp)
-        self._node_dst = self.row[start : start + len(src)]
-        self._node_rows = node.rows.reshape(-1)
-        self._node_same = src == list(range(len(src)))  # one DoF: the rows are the columns, copied whole
+        columns = np.full(len(series) * self.dof, -1, np.int64)
+        for j, (name, width) in enumerate(self.fields[first : first + len(series)]):
+            for d in range(max(width, 1)):
+                columns[j * self.dof + d] = self.columns[name] + d
+        node.copy_row_to(self.row, columns)
 
-    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, float]:
-        """Freshness of the held packet at clock ``now`` (s), handing it to the node if new;
-        also its age since it was sent, s (NaN: none; the sender's stamp on this clock,
-        as if the two clocks were one)."""
+    def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, float, np.ndarray | None]:
+        """Freshness of the held packet at clock ``now`` (s); its age since it was sent, s
+        (NaN: none; the sender's stamp on this clock, as if the two clocks were one); its
+        signals if it is new, for the node's step to receive (else None)."""
         if pkt is None:
-            return False, math.nan
-        if self.held.is_new(pkt):
-            self.node.receive_one(pkt.values, pkt.run)
-            if pkt.echo is not None:
-                self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
-        return bool(is_fresh(now - arrival, self.timeout)), now - pkt.t
+            return False, math.nan, None
+        new = self.held.is_new(pkt)
+        if new and pkt.echo is not None:
+            self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
+        return is_fresh(now - arrival, self.timeout), now - pkt.t, pkt.values if new else None
 
     def stamp(self, t: float, wall: float, lateness: float, pkt: Packet | None, arrival: float) -> None:
-        """The runtime fields of :attr:`row` (:data:`RUNTIME_FIELDS`) and the node's series."""
+        """The runtime fields of :attr:`row` (:data:`RUNTIME_FIELDS`); the node's step
+        fills its series."""
         row = self.row
         row[0], row[1], row[2] = t, wall, lateness
         if pkt is not None:
@@ -170,10 +168,6 @@ class Endpoint:
         else:
             row[3], row[4] = -1.0, math.nan
         row[5] = self.sync.offset
-        if self._node_same:
-            self._node_dst[:] = self._node_rows
-        else:
-            np.take(self._node_rows, self._node_src, out=self._node_dst, mode="clip")
 
     def send(self, pkt: Packet | None, arrival: float) -> bytes:
         """The tagged packet of the node's message (:attr:`node.sent`), echoing ``pkt``'s
