@@ -119,6 +119,7 @@ _DECODER = msgspec.msgpack.Decoder(_Body)
 _ENCODER = msgspec.msgpack.Encoder()
 _AT = re.compile(r"at `\$\[(\d+)\]")
 _MAX_INT = 2**63 - 1
+_new_tuple = tuple.__new__
 
 
 def encode_body(
@@ -201,8 +202,8 @@ def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
         n, code, lo, hi = _SCAN_LAYOUT[kind]
         values = np.empty((n, dof))
         ok, run, seq, t, dt, et, eh = _scan(body, code, dof, lo, hi, values)
-        if ok >= 0:
-            return Packet(kind, run, seq, t, dt, values, (et, eh) if ok else None)
+        if ok >= 0:  # (the tuple's own constructor: the named tuple's __new__ is a Python call)
+            return _new_tuple(Packet, (kind, run, seq, t, dt, values, (et, eh) if ok else None))
     return _decode(body, kind, dof)
 
 
@@ -449,14 +450,18 @@ class Receiver:
 
     def offer(self, data: bytes, now: float) -> bool:
         """Consider one raw packet received at ``now`` (s); True if it became the freshest."""
-        if self._tokens < 0:  # the first packet finds a full bucket
-            self._tokens, self._refilled = self.burst, now
-        self._tokens = min(self.burst, self._tokens + (now - self._refilled) * self.max_rate)
+        tokens = self._tokens
+        if tokens < 0:  # the first packet finds a full bucket
+            tokens, self._refilled = self.burst, now
+        tokens += (now - self._refilled) * self.max_rate
+        if tokens > self.burst:
+            tokens = self.burst
         self._refilled = now
-        if self._tokens < 1.0:  # (offer runs on one transport thread: no lock needed here)
+        if tokens < 1.0:  # (offer runs on one transport thread: no lock needed here)
+            self._tokens = tokens
             self.stats.overrun += 1
             return False
-        self._tokens -= 1.0
+        self._tokens = tokens - 1.0
         body = self._open(data) if len(data) <= MAX_PACKET + TAG else None
         if body is None:
             with self._lock:
@@ -472,29 +477,31 @@ class Receiver:
                 self.stats.malformed += 1
                 self.stats.last_error = str(e)
             return False
+        stats = self.stats
         with self._lock:
-            self.stats.received += 1
+            stats.received += 1
             best = self._best
             if best is not None and pkt.run == best.run:
-                if pkt.seq == best.seq:
-                    self.stats.duplicate += 1
+                gap = pkt.seq - best.seq
+                if gap == 0:
+                    stats.duplicate += 1
                     return False
-                if pkt.seq < best.seq:
-                    self.stats.stale += 1
+                if gap < 0:
+                    stats.stale += 1
                     return False
-                if pkt.seq - best.seq > MAX_SEQ_JUMP:
-                    self.stats.malformed += 1
-                    self.stats.last_error = f"seq: jump of {pkt.seq - best.seq}"
+                if gap > MAX_SEQ_JUMP:
+                    stats.malformed += 1
+                    stats.last_error = f"seq: jump of {gap}"
                     return False
-                self.stats.lost += pkt.seq - best.seq - 1
+                stats.lost += gap - 1
             elif best is not None:
                 if now - self._arrival <= self.timeout:  # the followed run is alive
-                    self.stats.foreign += 1
+                    stats.foreign += 1
                     return False
-                self.stats.restarts += 1
+                stats.restarts += 1
             self._best, self._arrival = pkt, now
             self._latest = (pkt, now)  # one assignment: read whole by latest(), without the lock
-            self.stats.accepted += 1
+            stats.accepted += 1
             return True
 
     def latest(self) -> tuple[Packet | None, float]:
