@@ -2,7 +2,8 @@
 between sleeps (a 1 kHz sleep-paced loop, as the control loop runs).
 
 The demo's scenario, a keyed session, no network: the leader's and the follower's
-endpoint tick (node step, packet encoded and tagged, row filled), the node's compiled
+endpoint tick (node step, packet encoded and tagged, row filled; the leader's also with
+a new follower packet to receive, as most live ticks have), the node's compiled
 step alone, the packet's decode and the receiver's whole ``offer`` (tag, decode,
 compare), the telemetry's batch, the netem proxy's decision on a message. Prints µs per
 call warm, then each piece's cost between sleeps: the median over ``--rounds`` of a
@@ -95,6 +96,9 @@ def main() -> int:
     to_fol = Receiver("l2f", cfg.dof, auth, cfg.live.timeout, max_rate=1e12, burst=1e12)
     to_lead = Receiver("f2l", cfg.dof, auth, cfg.live.timeout, max_rate=1e12, burst=1e12)
     packets = [lead.tick(k, k * 1e-3, 0.0, None, -math.inf) for k in range(50_000)]
+    # The follower's packets as the leader's receiver hands them over: a new one each tick.
+    f_pkts = [decode(fol.tick(k, k * 1.25e-3, 0.0, None, -math.inf)[16:], "f2l", cfg.dof) for k in range(50_000)]
+    fresh = itertools.cycle(f_pkts)
     f_one = lead.force(0.0)  # (1, dof), N
     tel = Telemetry(_Sink(), "leader", lead, cfg, auth)  # type: ignore[arg-type]
     extra = telemetry_extra(lead, Rate(lead.dt), to_lead)
@@ -103,6 +107,7 @@ def main() -> int:
     env["ks"] = itertools.count(len(packets))  # tick numbers after the packets': the scripted force's block goes on
     rows = [
         ("leader endpoint tick (step, encode, tag, row)", "lead.tick(next(ks), 1.0, 0.0, None, -math.inf)"),
+        ("leader endpoint tick, a new follower packet held", "lead.tick(next(ks), 1.0, 0.0, next(fresh), 0.999)"),
         ("follower endpoint tick", "fol.tick(5, 1.0, 0.0, None, -math.inf)"),
         ("leader node step (one compiled call)", "lead.node.step(True, f_one, 0, 0.01)"),
         ("follower node step", "fol.node.step(True, 0.01)"),
@@ -126,6 +131,7 @@ def main() -> int:
     proxy_engine = Impairer(netem.l2f.link(), seed=1, rate=netem.l2f.rate, start=time.monotonic())
     pieces: list[tuple[str, Callable[[], object]]] = [
         ("leader endpoint tick", lambda: lead.tick(next(ks), 1.0, 0.0, None, -math.inf)),
+        ("leader endpoint tick, a new follower packet held", lambda: lead.tick(next(ks), 1.0, 0.0, next(fresh), 0.999)),
         ("follower endpoint tick", lambda: fol.tick(5, 1.0, 0.0, None, -math.inf)),
         ("leader node step", lambda: lead.node.step(True, f_one, 0, 0.01)),
         ("encode and tag a packet (the writer)", lambda: lead.writer.write(next(ks), 1.0, lead.node.sent, None)),
