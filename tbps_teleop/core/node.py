@@ -508,6 +508,17 @@ def _follower_step_robot(
     copy_row(rows, out, columns)
 
 
+def _row_copy(rows: Array, out: Array, columns: IntArray) -> tuple[Array, IntArray]:
+    """``(out, columns)``, checked for :func:`copy_row` of ``rows``.
+
+    Raises:
+        ValueError: ``columns`` is not one int64 index per value of ``rows`` below ``out``'s size.
+    """
+    if columns.shape != (rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
+        raise ValueError(f"columns: expected {rows.size} int64 indices below {out.size}")
+    return out, columns
+
+
 def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
     return np.ones(batch, bool) if have is None else np.asarray(have, bool)
 
@@ -642,9 +653,7 @@ class LeaderNode:
         float64), value ``j`` of the row (series after series, ``dof`` each) to
         ``out[columns[j]]`` (int64, ``-1``: not copied): a driver's recorded row filled
         by the step's own compiled call."""
-        if columns.shape != (self.rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
-            raise ValueError(f"columns: {self.rows.size} int64 indices below {out.size}")
-        self._out, self._columns = out, columns
+        self._out, self._columns = _row_copy(self.rows, out, columns)
 
     def step(self, fresh: bool, f_star: Array, i: int, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, LEADER_SERIES,
@@ -808,14 +817,14 @@ class FollowerNode:
                     False,
                     *self._env,
                     self.device.constants,  # type: ignore[attr-defined]
-                    self.device.buffer.copy(),
+                    self.device.buffer.copy(),  # type: ignore[attr-defined]
                     math.nan,
                     self.dt,
                     f3,
                     rows,
                     sent,
                     self._out.copy(),
-                    self._columns,  # type: ignore[attr-defined]
+                    self._columns,
                 )
             else:
                 self._tick_one(fs, fi, f3, rows, sent, False)
@@ -837,9 +846,7 @@ class FollowerNode:
     def copy_row_to(self, out: Array, columns: IntArray) -> None:
         """From now on every :meth:`step` also copies :attr:`rows` into ``out`` (see
         :meth:`LeaderNode.copy_row_to`)."""
-        if columns.shape != (self.rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
-            raise ValueError(f"columns: {self.rows.size} int64 indices below {out.size}")
-        self._out, self._columns = out, columns
+        self._out, self._columns = _row_copy(self.rows, out, columns)
 
     def step(self, fresh: bool, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, FOLLOWER_SERIES,
@@ -865,11 +872,11 @@ class FollowerNode:
                 fresh,
                 code,
                 yield_tau,
-                self.device.constants,
-                self.device.buffer,
+                self.device.constants,  # type: ignore[attr-defined]
+                self.device.buffer,  # type: ignore[attr-defined]
                 rx_age,
                 self.dt,
-                self._f3,  # type: ignore[attr-defined]
+                self._f3,
                 self.rows,
                 self._sent,
                 self._out,
