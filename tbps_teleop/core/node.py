@@ -508,15 +508,14 @@ def _follower_step_robot(
     copy_row(rows, out, columns)
 
 
-def _row_copy(rows: Array, out: Array, columns: IntArray) -> tuple[Array, IntArray]:
-    """``(out, columns)``, checked for :func:`copy_row` of ``rows``.
+def _check_row_copy(rows: Array, out: Array, columns: IntArray) -> None:
+    """Check ``out`` and ``columns`` for :func:`copy_row` of ``rows``.
 
     Raises:
         ValueError: ``columns`` is not one int64 index per value of ``rows`` below ``out``'s size.
     """
     if columns.shape != (rows.size,) or columns.dtype != np.int64 or columns.max(initial=-1) >= out.size:
         raise ValueError(f"columns: expected {rows.size} int64 indices below {out.size}")
-    return out, columns
 
 
 def _have_all(have: np.ndarray | None, batch: int) -> np.ndarray:
@@ -605,33 +604,13 @@ class LeaderNode:
             ls, run, gain, hand, rows, sent = (
                 a.copy() for a in (self.state, self.run, self.gain, self._hand, self.rows, self._sent)
             )
-            leader_receive(ls, run, 0, self._no_msg[None, None], 0, 0)
-            copy_row(rows, self._out.copy(), self._columns)
+            out, f_star = self._out.copy(), np.zeros((1, self.dof))
             if self._sim:
-                f_star = np.zeros((1, self.dof))
-                _leader_step_hand(
-                    self.half.params,
-                    self.step_gain,
-                    ls,
-                    run,
-                    gain,
-                    True,
-                    self._no_msg,
-                    0,
-                    False,
-                    hand,
-                    self.device.constants,
-                    f_star,
-                    0,
-                    math.nan,
-                    self.dt,
-                    rows,
-                    sent,
-                    self._out.copy(),
-                    self._columns,
-                )
-            else:
+                self._step_hand(ls, run, gain, hand, rows, sent, out, True, self._no_msg, 0, False, f_star, 0, math.nan)
+            else:  # what the general path calls
+                leader_receive(ls, run, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(ls, gain, hand, rows, sent, False)
+                copy_row(rows, out, self._columns)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -653,7 +632,8 @@ class LeaderNode:
         float64), value ``j`` of the row (series after series, ``dof`` each) to
         ``out[columns[j]]`` (int64, ``-1``: not copied): a driver's recorded row filled
         by the step's own compiled call."""
-        self._out, self._columns = _row_copy(self.rows, out, columns)
+        _check_row_copy(self.rows, out, columns)
+        self._out, self._columns = out, columns
 
     def step(self, fresh: bool, f_star: Array, i: int, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, LEADER_SERIES,
@@ -673,26 +653,22 @@ class LeaderNode:
             run: Its peer run id (≥ 0).
         """
         if self._sim:
-            _leader_step_hand(
-                self.half.params,
-                self.step_gain,
+            new = msg is not None
+            self._step_hand(
                 self.state,
                 self.run,
                 self.gain,
-                msg is not None,
-                self._no_msg if msg is None else msg,
-                run,
-                fresh,
                 self._hand,
-                self.device.constants,
-                f_star,
-                i,
-                rx_age,
-                self.dt,
                 self.rows,
                 self._sent,
                 self._out,
-                self._columns,
+                new,
+                msg if new else self._no_msg,
+                run,
+                fresh,
+                f_star,
+                i,
+                rx_age,
             )
             return
         if msg is not None:
@@ -704,6 +680,47 @@ class LeaderNode:
         x0 = self.device.render(rows[:, R_F0].copy(), f_star[i : i + 1])
         rows[0, R_X0], rows[0, R_FSTAR], rows[0, R_RX_AGE_L] = x0[0], f_star[i], rx_age
         copy_row(rows, self._out, self._columns)
+
+    def _step_hand(
+        self,
+        ls: Array,
+        run_of: Array,
+        gain: Array,
+        hand: Array,
+        rows: Array,
+        sent: Array,
+        out: Array,
+        new: bool,
+        msg: Array,
+        run: int,
+        fresh: bool,
+        f_star: Array,
+        i: int,
+        rx_age: float,
+    ) -> None:
+        """The simulated hand's one compiled call (:func:`_leader_step_hand`) on these
+        buffers (the node's, or warm-up copies)."""
+        _leader_step_hand(
+            self.half.params,
+            self.step_gain,
+            ls,
+            run_of,
+            gain,
+            new,
+            msg,
+            run,
+            fresh,
+            hand,
+            self.device.constants,
+            f_star,
+            i,
+            rx_age,
+            self.dt,
+            rows,
+            sent,
+            out,
+            self._columns,
+        )
 
     def _tick_one(self, ls: Array, gain: Array, hand: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
@@ -804,30 +821,14 @@ class FollowerNode:
         )
         if len(self.state) == 1:  # the one-trial step, on copies of the state
             fs, fi, f3, rows, sent = (a.copy() for a in (self.state, self.ints, self._f3, self.rows, self._sent))
-            follower_receive(fs, fi, 0, self._no_msg[None, None], 0, 0)
-            copy_row(rows, self._out.copy(), self._columns)
+            out = self._out.copy()
             if self._sim:
-                _follower_step_robot(
-                    self.half.params,
-                    fs,
-                    fi,
-                    True,
-                    self._no_msg,
-                    0,
-                    False,
-                    *self._env,
-                    self.device.constants,  # type: ignore[attr-defined]
-                    self.device.buffer.copy(),  # type: ignore[attr-defined]
-                    math.nan,
-                    self.dt,
-                    f3,
-                    rows,
-                    sent,
-                    self._out.copy(),
-                    self._columns,
-                )
-            else:
+                robot = self.device.buffer.copy()  # type: ignore[attr-defined]
+                self._step_robot(fs, fi, f3, rows, sent, out, robot, True, self._no_msg, 0, False, math.nan)
+            else:  # what the general path calls
+                follower_receive(fs, fi, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(fs, fi, f3, rows, sent, False)
+                copy_row(rows, out, self._columns)
         warm = getattr(self.device, "warm_up", None)
         if warm is not None:
             warm()
@@ -846,7 +847,8 @@ class FollowerNode:
     def copy_row_to(self, out: Array, columns: IntArray) -> None:
         """From now on every :meth:`step` also copies :attr:`rows` into ``out`` (see
         :meth:`LeaderNode.copy_row_to`)."""
-        self._out, self._columns = _row_copy(self.rows, out, columns)
+        _check_row_copy(self.rows, out, columns)
+        self._out, self._columns = out, columns
 
     def step(self, fresh: bool, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, FOLLOWER_SERIES,
@@ -861,26 +863,20 @@ class FollowerNode:
             run: Its peer run id (≥ 0).
         """
         if self._sim:
-            code, yield_tau = self._env
-            _follower_step_robot(
-                self.half.params,
+            new = msg is not None
+            self._step_robot(
                 self.state,
                 self.ints,
-                msg is not None,
-                self._no_msg if msg is None else msg,
-                run,
-                fresh,
-                code,
-                yield_tau,
-                self.device.constants,  # type: ignore[attr-defined]
-                self.device.buffer,  # type: ignore[attr-defined]
-                rx_age,
-                self.dt,
                 self._f3,
                 self.rows,
                 self._sent,
                 self._out,
-                self._columns,
+                self.device.buffer,  # type: ignore[attr-defined]
+                new,
+                msg if new else self._no_msg,
+                run,
+                fresh,
+                rx_age,
             )
             return
         if msg is not None:
@@ -894,6 +890,45 @@ class FollowerNode:
         rows[0, R_XR] = self.device.command(rows[:, R_V3].copy())[0]
         rows[0, R_RX_AGE_F] = rx_age
         copy_row(rows, self._out, self._columns)
+
+    def _step_robot(
+        self,
+        fs: Array,
+        fi: Array,
+        f3: Array,
+        rows: Array,
+        sent: Array,
+        out: Array,
+        robot: Array,
+        new: bool,
+        msg: Array,
+        run: int,
+        fresh: bool,
+        rx_age: float,
+    ) -> None:
+        """The simulated robot's one compiled call (:func:`_follower_step_robot`) on these
+        buffers (the node's, or warm-up copies)."""
+        code, yield_tau = self._env
+        _follower_step_robot(
+            self.half.params,
+            fs,
+            fi,
+            new,
+            msg,
+            run,
+            fresh,
+            code,
+            yield_tau,
+            self.device.constants,  # type: ignore[attr-defined]
+            robot,
+            rx_age,
+            self.dt,
+            f3,
+            rows,
+            sent,
+            out,
+            self._columns,
+        )
 
     def _tick_one(self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
