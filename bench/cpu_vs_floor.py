@@ -14,8 +14,19 @@ loop), the other Python threads (subscriber callbacks, the proxy's release threa
 zenoh's own (``tx-*``, ``rx-*``, ``net-*``, ``acc-*``). Prints, per process, its share
 of a core by group and its ratio to the floor of its role (leader / publisher,
 follower / follower-like, netem / relay); with ``--rounds N`` the medians of N rounds.
+With ``--before``, the two trees take turns at running first (ABBA...): whichever demo
+runs first after the floors costs more (the same tree twice: 0.9–2.2 points more when
+first, 2026-12-21), so a fixed order would favour the second.
 
-    python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [-- DEMO ARGS]
+With ``--instructions`` (Linux ``perf`` with hardware counters), each process's user-space
+instructions per second are also counted, thread group by thread group, in a second
+window right after the first (``perf stat --per-thread``: the counters' own cost on a VM
+would inflate the CPU figures if both were read at once). Instructions do not depend on
+how fast the host runs that minute, so their ratio to the floor's is the steadier
+figure; what one costs in CPU depends on the caches it finds cold.
+
+    python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [--instructions]
+                                 [-- DEMO ARGS]
 """
 
 from __future__ import annotations
@@ -23,6 +34,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -80,24 +92,75 @@ def measure(pids: dict[str, int], window: float) -> dict[str, dict[str, float]]:
     return out
 
 
-def floor(window: float, follower: str) -> dict[str, dict[str, float]]:
+def instructions(pids: dict[str, int], window: float) -> dict[str, dict[str, float]]:
+    """Per process, user-space instructions per second by thread group over ``window`` s,
+    millions (and ``total``), from ``perf stat --per-thread``."""
+    groups = {
+        k: {thread_id: group_of(pid, thread_id, name) for thread_id, (name, _) in thread_cpu(pid).items()}
+        for k, pid in pids.items()
+    }
+    out = subprocess.run(
+        [
+            "perf",
+            "stat",
+            "-x,",
+            "-e",
+            "instructions:u",
+            "--per-thread",
+            "-p",
+            ",".join(map(str, pids.values())),
+            "--",
+            "sleep",
+            str(window),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stderr
+    got = {k: dict.fromkeys((*GROUPS, "total"), 0.0) for k in pids}
+    for line in out.splitlines():
+        cells = line.split(",")
+        if len(cells) < 4 or not cells[1].isdigit() or "-" not in cells[0]:
+            continue
+        thread_id = int(cells[0].rsplit("-", 1)[1])
+        for k, by_thread in groups.items():
+            if thread_id in by_thread:
+                got[k][by_thread[thread_id]] += int(cells[1]) / window / 1e6
+                got[k]["total"] += int(cells[1]) / window / 1e6
+    return got
+
+
+def floor(window: float, follower: str, count: bool = False) -> dict[str, dict[str, float]]:
     """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
     ``clocked``, :mod:`zenoh_floor`) and ``relay``."""
-    cmd = [sys.executable, str(HERE / "zenoh_floor.py"), "--relay", "--seconds", str(window + 6), "--role"]
+    cmd = [
+        sys.executable,
+        str(HERE / "zenoh_floor.py"),
+        "--relay",
+        "--seconds",
+        str(window * (2 if count else 1) + 6),
+        "--role",
+    ]
     procs = {}
     for role, pause in (("relay", 0.7), (follower, 0.7), ("pub", 0.0)):
         procs[role] = subprocess.Popen([*cmd, role], stdout=subprocess.DEVNULL)
         time.sleep(pause)
     try:
         time.sleep(3.0)  # connected and publishing
-        got = measure({k: p.pid for k, p in procs.items()}, window)
+        pids = {k: p.pid for k, p in procs.items()}
+        got = measure(pids, window)
+        if count:
+            for k, n in instructions(pids, window).items():
+                got[k].update({f"instr_{g}": v for g, v in n.items()})
         return {"pub": got["pub"], "follower": got[follower], "relay": got["relay"]}
     finally:
         for p in procs.values():
             p.wait(timeout=window + 40)
 
 
-def demo(settle: float, window: float, extra: list[str], tree: str | None) -> dict[str, dict[str, float]]:
+def demo(
+    settle: float, window: float, extra: list[str], tree: str | None, count: bool = False
+) -> dict[str, dict[str, float]]:
     """The demo's processes' CPU by thread group, by name; ``tree``: a directory the
     package is installed in (None: the one this interpreter imports)."""
     env = dict(os.environ)
@@ -119,14 +182,18 @@ def demo(settle: float, window: float, extra: list[str], tree: str | None) -> di
             raise RuntimeError(f"teleop demo did not start: {log.read_text()[-300:]}")
         pids = {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
         time.sleep(settle)
-        return measure(pids, window)
+        got = measure(pids, window)
+        if count:
+            for k, n in instructions(pids, window).items():
+                got[k].update({f"instr_{g}": v for g, v in n.items()})
+        return got
     finally:
         stop_demo(proc, log)
 
 
 def median(rounds: list[dict[str, dict[str, float]]], name: str) -> dict[str, float]:
     """The median over rounds of each figure of process ``name``."""
-    return {g: statistics.median(r[name][g] for r in rounds) for g in (*GROUPS, "total")}
+    return {g: statistics.median(r[name][g] for r in rounds) for g in rounds[0][name]}
 
 
 def round_ratio(
@@ -155,18 +222,23 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window, s")
     p.add_argument("--settle", type=float, default=15.0, help="seconds of demo before measuring")
     p.add_argument("--rounds", type=int, default=1, help="rounds of every measurement; the medians are printed")
-    p.add_argument("--before", metavar="DIR", help="also measure the package installed in DIR, first")
+    p.add_argument(
+        "--before", metavar="DIR", help="also measure the package installed in DIR (the trees take turns first)"
+    )
+    p.add_argument("--instructions", action="store_true", help="also count user-space instructions (perf)")
     p.add_argument("demo_args", nargs="*", help="teleop demo arguments (after --)")
     args = p.parse_args()
+    if args.instructions and shutil.which("perf") is None:
+        p.error("--instructions needs Linux perf (Debian: apt install linux-perf)")
     runs = [("before", args.before)] if args.before else []
     runs.append(("this tree", None))
     floors: dict[str, list[dict[str, dict[str, float]]]] = {"echo": [], "clocked": []}
     lives: dict[str, list[dict[str, dict[str, float]]]] = {label: [] for label, _ in runs}
-    for _ in range(args.rounds):
+    for r in range(args.rounds):
         for follower in floors:
-            floors[follower].append(floor(args.seconds, follower))
-        for label, tree in runs:
-            lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree))
+            floors[follower].append(floor(args.seconds, follower, args.instructions))
+        for label, tree in runs if r % 2 == 0 else runs[::-1]:  # ABBA: each tree first in every other round
+            lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree, args.instructions))
     print(
         f"Medians of {args.rounds} round(s); ratio: the median of each round's ratio to its clocked floor "
         "(to its echo floor in brackets).\n"
@@ -188,7 +260,26 @@ def main() -> int:
             print(row(role, label, live, ratio))
     for label, _ in runs:
         print(row("dashboard", label, median(lives[label], "dashboard"), None))
+    if args.instructions:
+        print(
+            "\nUser-space instructions, millions per second (main / other Python / zenoh threads), medians; "
+            "ratio to the clocked floor's:\n"
+        )
+        print("| process | run | total | main | other Python | zenoh | ratio |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for role, ref in FLOOR_OF.items():
+            base = median(floors["clocked"], ref)
+            print(instr_row(f"{ref} floor", "clocked follower", base, None))
+            for label, _ in runs:
+                live = median(lives[label], role)
+                print(instr_row(role, label, live, f"{live['instr_total'] / base['instr_total']:.2f}"))
     return 0
+
+
+def instr_row(name: str, run: str, r: dict[str, float], ratio: str | None) -> str:
+    """One row of the instructions table; ``ratio``: its last column (None: —)."""
+    cells = " | ".join(f"{r[f'instr_{g}']:.1f}" for g in ("total", *GROUPS))
+    return f"| {name} | {run} | {cells} | {ratio or '—'} |"
 
 
 if __name__ == "__main__":

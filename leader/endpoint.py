@@ -128,5 +128,5 @@ class LeaderEndpoint(Endpoint):
         self.node.step(fresh, f, i, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)
-        self.row[self._rtt_col] = self.rtt
+        self.cells[self._rtt_col] = self.rtt
         return data

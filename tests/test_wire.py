@@ -16,7 +16,7 @@ from tbps_teleop.core import config
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.core.node import RX_EIN, RX_ERET, FollowerNode, LeaderNode
 from tbps_teleop.runtime.auth import Authenticator
-from tbps_teleop.runtime.realtime import Rate
+from tbps_teleop.runtime.realtime import Rate, quantiles
 from tbps_teleop.runtime.recording import Recorder, load
 from tbps_teleop.runtime.wire import (
     ENERGIES,
@@ -265,6 +265,20 @@ def test_rate_sleeps_to_deadlines_catches_up_and_drops() -> None:
     assert r.stats.overruns == 1
     s = r.stats.summary()
     assert s["ticks"] == 15 and s["lateness_max_s"] == pytest.approx(0.005) and s["skipped"] == 44
+    lat = np.frombuffer(r.stats.lateness)[:15]
+    assert s["lateness_p50_s"] == float(np.percentile(lat, 50)) and s["lateness_p99_s"] == float(np.percentile(lat, 99))
+
+
+def test_loop_quantiles_are_numpys() -> None:
+    """The loop statistics' quantiles (one partial sort) are numpy's default quantiles to
+    the bit, for rings of every length, ties and zeros included."""
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 5, 100, 4095, 4096, *rng.integers(1, 4097, 40)):
+        a = rng.random((2, int(n))) * 1e-3
+        a[:, rng.random(int(n)) < 0.5] = 0.0  # a loop on time: most lateness values are 0
+        got = quantiles(a, (0.0, 0.5, 0.99, 1.0))
+        for q, row in zip((0.0, 0.5, 0.99, 1.0), got, strict=True):
+            assert row == np.quantile(a, q, axis=1).tolist(), (n, q)
 
 
 def test_thread_raiser_raises_each_calling_thread_once_enabled() -> None:

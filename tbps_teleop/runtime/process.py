@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import msgpack
+import msgspec
 import numpy as np
 import zenoh
 
@@ -99,6 +99,7 @@ class Endpoint:
             recording and the telemetry carry.
         columns: Each field's first column in :attr:`row`, in :attr:`fields` order.
         row: The last tick's row, float64 in :attr:`fields` order (overwritten every tick).
+        cells: :attr:`row` as a memoryview, for the tick's single stores.
     """
 
     device: ZenohDevice | None = None
@@ -136,6 +137,7 @@ class Endpoint:
             self.columns[name] = col
             col += max(width, 1)
         self.row = np.zeros(col)
+        self.cells = memoryview(self.row)  # the row's doubles: an item store at half numpy's cost
         # The node's step copies its (1, series, dof) rows into the row itself: value j of
         # its rows to column columns[j] (a scalar series: its first DoF's value only).
         first = [n for n, _ in self.fields].index(series[0])
@@ -161,13 +163,13 @@ class Endpoint:
     def stamp(self, t: float, wall: float, lateness: float, pkt: Packet | None, arrival: float) -> None:
         """The runtime fields of :attr:`row` (:data:`RUNTIME_FIELDS`); the node's step
         fills its series."""
-        row = self.row
-        row[0], row[1], row[2] = t, wall, lateness
+        cells = self.cells
+        cells[0], cells[1], cells[2] = t, wall, lateness
         if pkt is not None:
-            row[3], row[4] = pkt.seq, arrival - pkt.t
+            cells[3], cells[4] = pkt.seq, arrival - pkt.t
         else:
-            row[3], row[4] = -1.0, math.nan
-        row[5] = self.sync.offset
+            cells[3], cells[4] = -1.0, math.nan
+        cells[5] = self.sync.offset
 
     def send(self, pkt: Packet | None, arrival: float) -> bytes:
         """The tagged packet of the node's message (:attr:`node.sent`), echoing ``pkt``'s
@@ -255,6 +257,11 @@ class DelayedReceiver(Receiver):
             self._queue.append((now + self.delay, bytes(data)))
         return True
 
+    def intake(self) -> Callable[[bytes, float], bool]:
+        """What the transport calls per packet: :meth:`offer`, or with no delay the plain
+        receiver's (the same, one Python call fewer per packet)."""
+        return self.offer if self.delay > 0 else super().offer
+
     def release(self, now: float) -> None:
         """Hand over every queued packet that is due at ``now`` (s)."""
         while True:
@@ -326,7 +333,7 @@ class Telemetry:
         self.n += 1
         if self.n == len(self.rows):
             msg = {**self.head, "ticks": k + 1, "samples": self.samples(), **extra()}
-            self.pub.put(self.auth.seal("telemetry", msgpack.packb(msg, default=_nan_safe)))
+            self.pub.put(self.auth.seal("telemetry", _TELEMETRY_ENCODER.encode(msg)))
             self.n = 0
             self.published += 1
 
@@ -339,10 +346,15 @@ class Telemetry:
         }
 
 
-def _nan_safe(o: object) -> object:
+def _numpy_scalar(o: object) -> object:
+    """A numpy scalar as the Python number msgpack can write."""
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"cannot serialise {type(o).__name__}")
+
+
+#: The telemetry's msgpack writer (the bytes of ``msgpack.packb``, at a sixth of its cost).
+_TELEMETRY_ENCODER = msgspec.msgpack.Encoder(enc_hook=_numpy_scalar)
 
 
 @dataclass
@@ -416,7 +428,7 @@ def declare_links(
     endpoint: LiveEndpoint,
     cfg: Config,
     auth: Authenticator,
-    receiver: Receiver,
+    receiver: DelayedReceiver,
     raiser: ThreadRaiser,
     rx_kind: Kind,
     tx_kind: Kind,
@@ -429,10 +441,11 @@ def declare_links(
     (:class:`tbps_teleop.runtime.wire.Receiver`).
     """
     keys = Keys(cfg.live.session)
+    offer, clock = receiver.intake(), time.monotonic
 
     def on_packet(sample: zenoh.Sample) -> None:
         raiser()
-        receiver.offer(sample.payload.to_bytes(), time.monotonic())
+        offer(sample.payload.to_bytes(), clock())
 
     session.declare_subscriber(keys.rx(rx_kind), on_packet)
     for key, handler in endpoint.inputs.items():

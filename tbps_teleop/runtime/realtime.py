@@ -9,10 +9,12 @@ them (counted in ``skipped``) and re-anchors the schedule.
 
 from __future__ import annotations
 
+import array
+import math
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,27 +41,51 @@ class LoopStats:
     late: int = 0
     overruns: int = 0
     skipped: int = 0
-    # Python lists, not arrays: the loop stores one float per tick, which a list takes
-    # for a fraction of an array's item assignment; the summary converts them.
-    lateness: list[float] = field(default_factory=lambda: [0.0] * RING)
-    work: list[float] = field(default_factory=lambda: [0.0] * RING)
+    # C doubles in a Python array: the loop stores one float per tick at about a list's
+    # cost, and the summary reads them without a copy (numpy.frombuffer).
+    lateness: array.array = field(default_factory=lambda: array.array("d", bytes(8 * RING)))
+    work: array.array = field(default_factory=lambda: array.array("d", bytes(8 * RING)))
 
     def summary(self) -> dict[str, float | int]:
         """Counters plus median/p99/max of lateness and work over the ring, s."""
         n = min(self.ticks, RING)
-        lat, wrk = np.array(self.lateness[:n]), np.array(self.work[:n])
-        q = lambda a, p: float(np.percentile(a, p)) if len(a) else 0.0  # noqa: E731
+        if n:
+            rings = np.empty((2, n))
+            rings[0], rings[1] = np.frombuffer(self.lateness)[:n], np.frombuffer(self.work)[:n]
+            (lat50, wrk50), (lat99, wrk99), (lat_max, _) = quantiles(rings, (0.5, 0.99, 1.0))
+        else:
+            lat50 = wrk50 = lat99 = wrk99 = lat_max = 0.0
         return {
             "ticks": self.ticks,
             "late": self.late,
             "overruns": self.overruns,
             "skipped": self.skipped,
-            "lateness_p50_s": q(lat, 50),
-            "lateness_p99_s": q(lat, 99),
-            "lateness_max_s": float(lat.max()) if n else 0.0,
-            "work_p50_s": q(wrk, 50),
-            "work_p99_s": q(wrk, 99),
+            "lateness_p50_s": lat50,
+            "lateness_p99_s": lat99,
+            "lateness_max_s": lat_max,
+            "work_p50_s": wrk50,
+            "work_p99_s": wrk99,
         }
+
+
+def quantiles(a: np.ndarray, qs: Sequence[float]) -> list[list[float]]:
+    """Quantiles ``qs`` (each in [0, 1]) of each row of ``a`` (``(rows, n)``, n ≥ 1):
+    ``out[j][r]`` is row ``r``'s quantile ``qs[j]``, the same values as
+    ``numpy.quantile``'s default (linear interpolation between the order statistics at
+    ``q·(n − 1)``), from one partial sort instead of a full one per quantile."""
+    n = a.shape[1]
+    pos = [q * (n - 1) for q in qs]
+    lo = [math.floor(p) for p in pos]
+    hi = [min(i + 1, n - 1) for i in lo]
+    part = np.partition(a, sorted({*lo, *hi}), axis=1)
+    out = []
+    for p, i, j in zip(pos, lo, hi, strict=True):
+        t = p - i
+        below, above = part[:, i], part[:, j]
+        d = above - below
+        # numpy's own interpolation, exact at both ends: from above when t ≥ 1/2
+        out.append((above - d * (1 - t) if t >= 0.5 else below + d * t).tolist())
+    return out
 
 
 class Rate:
