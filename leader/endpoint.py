@@ -124,7 +124,11 @@ class LeaderEndpoint(Endpoint):
         fresh, age, msg = self.take(now, pkt, arrival)
         if fresh and pkt.echo is not None:  # type: ignore[union-attr]
             self.rtt = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
-        f, i = self._force(k)
+        i = k - self._block_start
+        if self.target is None and 0 <= i < len(self._block):  # the scripted block in force: no call
+            f = self._block
+        else:
+            f, i = self._force(k)
         self.node.step(fresh, f, i, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)

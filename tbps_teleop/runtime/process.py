@@ -100,6 +100,7 @@ class Endpoint:
         columns: Each field's first column in :attr:`row`, in :attr:`fields` order.
         row: The last tick's row, float64 in :attr:`fields` order (overwritten every tick).
         cells: :attr:`row` as a memoryview, for the tick's single stores.
+        sent: The node's message (``node.sent``) as a flat view, what each packet carries.
     """
 
     device: ZenohDevice | None = None
@@ -148,6 +149,7 @@ class Endpoint:
             for d in range(max(width, 1)):
                 columns[j * self.dof + d] = self.columns[name] + d
         node.copy_row_to(self.row, columns)
+        self.sent = node.sent.reshape(-1)  # the node's message flat: a view of its C-contiguous buffer
 
     def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, float, np.ndarray | None]:
         """Freshness of the held packet at clock ``now`` (s); its age since it was sent, s
@@ -176,7 +178,7 @@ class Endpoint:
         stamp and how long it was held."""
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = self.writer.write(self.seq, sent, self.node.sent, echo)
+        data = self.writer.write(self.seq, sent, self.sent, echo)
         self.seq += 1
         return data
 

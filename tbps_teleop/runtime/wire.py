@@ -175,13 +175,17 @@ class PacketWriter:
     """
 
     def __init__(self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int) -> None:
-        self.kind, self.run, self.dt, self.dof = kind, run, dt, dof
+        self.kind, self.run, self.dt, self.dof = kind, run, float(dt), dof
         self._seal = auth.sealer(kind)
+        self._encode = _ENCODER.encode
 
     def write(self, seq: int, t: float, values: np.ndarray, echo: tuple[float, float] | None) -> bytes:
-        """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s) with the signals ``values``
-        (``(fields, dof)`` float64) and the echo of the peer's clock, or None."""
-        return self._seal(_pack(self.kind, self.run, seq, t, self.dt, self.dof, values.ravel().tolist(), echo))
+        """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s, a float) with the signals
+        ``values`` (``(fields, dof)`` float64, or its flat view ``(fields·dof,)``: one call
+        fewer) and the echo of the peer's clock (two floats), or None."""
+        flat = values.tolist() if values.ndim == 1 else values.ravel().tolist()
+        e0, e1 = echo if echo is not None else (None, None)
+        return self._seal(self._encode([VERSION, self.kind, self.run, seq, t, self.dt, self.dof, flat, e0, e1]))
 
 
 def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
