@@ -130,6 +130,16 @@ def instructions(pids: dict[str, int], window: float) -> dict[str, dict[str, flo
     return got
 
 
+def measure_all(pids: dict[str, int], window: float, count: bool) -> dict[str, dict[str, float]]:
+    """:func:`measure`, then with ``count`` :func:`instructions` in a second window (as
+    ``instr_<group>`` figures)."""
+    got = measure(pids, window)
+    if count:
+        for k, n in instructions(pids, window).items():
+            got[k].update({f"instr_{g}": v for g, v in n.items()})
+    return got
+
+
 def floor(window: float, follower: str, count: bool = False) -> dict[str, dict[str, float]]:
     """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
     ``clocked``, :mod:`zenoh_floor`) and ``relay``."""
@@ -147,11 +157,7 @@ def floor(window: float, follower: str, count: bool = False) -> dict[str, dict[s
         time.sleep(pause)
     try:
         time.sleep(3.0)  # connected and publishing
-        pids = {k: p.pid for k, p in procs.items()}
-        got = measure(pids, window)
-        if count:
-            for k, n in instructions(pids, window).items():
-                got[k].update({f"instr_{g}": v for g, v in n.items()})
+        got = measure_all({k: p.pid for k, p in procs.items()}, window, count)
         return {"pub": got["pub"], "follower": got[follower], "relay": got["relay"]}
     finally:
         for p in procs.values():
@@ -182,11 +188,7 @@ def demo(
             raise RuntimeError(f"teleop demo did not start: {log.read_text()[-300:]}")
         pids = {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
         time.sleep(settle)
-        got = measure(pids, window)
-        if count:
-            for k, n in instructions(pids, window).items():
-                got[k].update({f"instr_{g}": v for g, v in n.items()})
-        return got
+        return measure_all(pids, window, count)
     finally:
         stop_demo(proc, log)
 
