@@ -98,24 +98,24 @@ class LeaderEndpoint(Endpoint):
     def _force(self, k: int) -> tuple[np.ndarray, int]:
         """The exogenous force of tick ``k``: row ``i`` of ``(n, dof)``, N."""
         target = self.target
-        if target is None:
-            return self._scripted(k)
+        if target is None:  # the scripted profile, FORCE_BLOCK ticks evaluated at a time
+            i = k - self._block_start
+            if not 0 <= i < len(self._block):
+                self._next_block(k)
+                i = 0
+            return self._block, i
         x, spring = target
         f = np.zeros((1, self.dof))
         n = min(3, self.dof)
         f[0, :n] = spring * (x[:n] - self.x0[:n])
         return f, 0
 
-    def _scripted(self, k: int) -> tuple[np.ndarray, int]:
-        """The scripted profile at tick ``k``, evaluated :data:`FORCE_BLOCK` ticks at a time
-        (one vectorised call instead of one per tick; the same values)."""
-        i = k - self._block_start
-        if not 0 <= i < len(self._block):
-            self._block_start = k
-            ts = (k + np.arange(FORCE_BLOCK)) * self.dt
-            self._block = self.cfg.leader.force(ts, self.dof)
-            i = 0
-        return self._block, i
+    def _next_block(self, k: int) -> None:
+        """The scripted profile of ticks ``k`` to ``k + FORCE_BLOCK − 1`` (one vectorised
+        call instead of one per tick; the same values)."""
+        self._block_start = k
+        ts = (k + np.arange(FORCE_BLOCK)) * self.dt
+        self._block = self.cfg.leader.force(ts, self.dof)
 
     def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
         """Advance one leader tick ``k`` at clock ``now`` (s; ``lateness`` s after its
@@ -124,11 +124,7 @@ class LeaderEndpoint(Endpoint):
         fresh, age, msg = self.take(now, pkt, arrival)
         if fresh and pkt.echo is not None:  # type: ignore[union-attr]
             self.rtt = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
-        i = k - self._block_start
-        if self.target is None and 0 <= i < len(self._block):  # the scripted block in force: no call
-            f = self._block
-        else:
-            f, i = self._force(k)
+        f, i = self._force(k)
         self.node.step(fresh, f, i, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)

@@ -137,15 +137,17 @@ def encode_body(
         flat, dof = signals.ravel().tolist(), signals.shape[1]
     else:
         flat, dof = np.concatenate(signals).tolist(), len(signals[0])
-    return _pack(kind, run, seq, t, dt, dof, flat, echo)
+    echo = (float(echo[0]), float(echo[1])) if echo is not None else None
+    return _pack(kind, run, seq, float(t), float(dt), dof, flat, echo)
 
 
 def _pack(
     kind: Kind, run: int, seq: int, t: float, dt: float, dof: int, flat: list[float], echo: tuple[float, float] | None
 ) -> bytes:
-    """The body's msgpack array, the signals given flat (field after field)."""
-    e0, e1 = (float(echo[0]), float(echo[1])) if echo is not None else (None, None)
-    return _ENCODER.encode([VERSION, kind, run, seq, float(t), float(dt), dof, flat, e0, e1])
+    """The body's msgpack array, the signals given flat (field after field); ``t``,
+    ``dt`` and the echo's two values as Python floats."""
+    e0, e1 = echo if echo is not None else (None, None)
+    return _ENCODER.encode([VERSION, kind, run, seq, t, dt, dof, flat, e0, e1])
 
 
 def encode(
@@ -177,15 +179,13 @@ class PacketWriter:
     def __init__(self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int) -> None:
         self.kind, self.run, self.dt, self.dof = kind, run, float(dt), dof
         self._seal = auth.sealer(kind)
-        self._encode = _ENCODER.encode
 
     def write(self, seq: int, t: float, values: np.ndarray, echo: tuple[float, float] | None) -> bytes:
         """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s, a float) with the signals
         ``values`` (``(fields, dof)`` float64, or its flat view ``(fields·dof,)``: one call
         fewer) and the echo of the peer's clock (two floats), or None."""
         flat = values.tolist() if values.ndim == 1 else values.ravel().tolist()
-        e0, e1 = echo if echo is not None else (None, None)
-        return self._seal(self._encode([VERSION, self.kind, self.run, seq, t, self.dt, self.dof, flat, e0, e1]))
+        return self._seal(_pack(self.kind, self.run, seq, t, self.dt, self.dof, flat, echo))
 
 
 def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
