@@ -83,8 +83,9 @@ def test_driver_processes_drive_the_leader_and_the_robot_at_their_rates(tmp_path
     rendered = set(L["f0"][:, 0].tolist())
     got = H["cmd"][:, 0][H["cmd"][:, 0] != 0]
     assert got.size > 0.8 * len(H["cmd"]) and np.isin(got, list(rendered)).mean() > 0.99
-    # The driver runs at 1 kHz and the leader took nearly every state (the rest counted).
-    assert abs(len(H["wall"]) - 5000) < 50 and np.median(np.diff(H["wall"])) == pytest.approx(1e-3, abs=1e-4)
+    # The driver runs at 1 kHz: its 5000 ticks span its 5 s (a starved machine makes it run
+    # late ticks back to back, so single intervals say nothing; a dropped tick lengthens the span).
+    assert len(H["wall"]) == 5000 and H["wall"][-1] - H["wall"][0] == pytest.approx(5.0, rel=0.05)
     # Two free-running 1 kHz clocks beat: a tick sometimes finds no newer state and reuses
     # the last one (about a third of the ticks on idle cores, more when they are loaded and
     # states arrive in bursts), but it never goes back to an older one.
