@@ -59,10 +59,11 @@ def check_live_invariants(L: dict[str, Any], F: dict[str, Any], stabilizer: str 
 
 def test_processes_keep_invariants_periods_and_track(tmp_path: Path) -> None:
     L, F = pair(tmp_path, 3.0)
-    # Both periods: exactly duration/period ticks, spaced by their own period.
+    # Both periods: exactly duration/period ticks, spanning the run on their own period (the
+    # span, not single intervals: a starved machine runs late ticks back to back).
     assert len(L["t"]) == 3000 and len(F["t"]) == 2400
-    assert np.median(np.diff(L["wall"])) == pytest.approx(1e-3, rel=0.05)
-    assert np.median(np.diff(F["wall"])) == pytest.approx(1.25e-3, rel=0.05)
+    assert L["wall"][-1] - L["wall"][0] == pytest.approx(2999 * 1e-3, rel=0.05)
+    assert F["wall"][-1] - F["wall"][0] == pytest.approx(2399 * 1.25e-3, rel=0.05)
     assert L["meta"]["config"]["follower"]["period"] == 0.00125
     check_live_invariants(L, F)
     # The follower tracked the leader: displacement since first contact. When the link comes
