@@ -9,6 +9,10 @@ sleeps on a shared machine is 5–10 times their warm time (``bench/tick_cost.py
 live processes' own counts, thread by thread against zenoh-python's floor, come from
 ``bench/cpu_vs_floor.py --instructions``.
 
+The last two pieces are empty kernels of the house's decorator, called with the leader
+step's arguments and with the fewer arguments its buffers would take packed into one
+array per dtype: what the step's dispatch costs, and what packing them would save.
+
 The demo's scenario, a keyed session, no network. With ``--before DIR`` the same pieces
 are also counted on the package installed in ``DIR`` (``pip install --no-deps --target
 DIR <checkout>``), side by side. Needs Linux ``perf`` with hardware counters (Debian:
@@ -29,6 +33,10 @@ import subprocess
 import sys
 from collections.abc import Callable
 
+import numpy as np
+
+from tbps_teleop.core.compiler import Array, IntArray, kernel
+
 #: The pieces, in print order: (name, what one call does).
 PIECES = {
     "leader_tick": "leader endpoint tick, a new follower packet held",
@@ -43,7 +51,53 @@ PIECES = {
     "loop_summary": "loop statistics, per tick (a summary every 500th)",
     "rate": "the loop's wait and done, the sleep left out",
     "nothing": "an empty loop turn",
+    "call_step": "an empty kernel called with the leader step's 19 arguments (12 arrays)",
+    "call_packed": "the same with its buffers packed per dtype (6 arrays, 5 scalars)",
 }
+
+
+@kernel
+def _call_step(
+    lp: Array,
+    step_gain: float,
+    ls: Array,
+    run_of: IntArray,
+    gain: Array,
+    new: bool,
+    msg: Array,
+    run: int,
+    fresh: bool,
+    hand: Array,
+    hp: Array,
+    f_star: Array,
+    i: int,
+    rx_age: float,
+    dt: float,
+    rows: Array,
+    sent: Array,
+    out: Array,
+    columns: IntArray,
+) -> None:
+    """Nothing, with the leader step's arguments: what its compiled call costs before its
+    first instruction (numba types and adapts every argument on every call)."""
+
+
+@kernel
+def _call_packed(
+    floats: Array,
+    ints: IntArray,
+    hand: Array,
+    msg: Array,
+    f_star: Array,
+    out: Array,
+    new: bool,
+    run: int,
+    fresh: bool,
+    i: int,
+    rx_age: float,
+) -> None:
+    """Nothing, with the arguments the step would take if the node's own buffers were
+    packed into one array per dtype."""
 
 
 def _piece(name: str, calls: int, pool: int) -> None:
@@ -91,6 +145,16 @@ def _piece(name: str, calls: int, pool: int) -> None:
         "rate": lambda: (rate.wait(), rate.done()),
         "nothing": lambda: None,
     }
+    if name.startswith("call_"):  # the leader step's buffers by shape (the step itself: leader_step)
+        z, i64, dof = np.zeros, np.int64, cfg.dof
+        msg, hand, f_star, out = z((2, dof)), z((1, 2, dof)), z((1000, dof)), z(100)
+        if name == "call_step":
+            state = (z(10), 1e-3, z((1, 8, dof)), z(1, i64), z(1), True, msg, 0, True, hand, z(4), f_star, 0, 0.01)
+            step_args = (*state, 1e-3, z((1, 15, dof)), z((1, 1, 5, dof)), out, z(15 * dof, i64))
+            run[name] = lambda: _call_step(*step_args)
+        else:
+            packed_args = (z(200), z(50, i64), hand, msg, f_star, out, True, 0, True, 0, 0.01)
+            run[name] = lambda: _call_packed(*packed_args)
     if name == "telemetry":
         for k in range(calls):
             if not k % tel.every:
@@ -110,6 +174,10 @@ def count(name: str, calls: int, tree: str | None) -> float:
     env = dict(os.environ, PYTHONHASHSEED="0")  # the same dictionaries in both runs
     if tree is not None:
         env["PYTHONPATH"] = tree
+    # An uncounted run first: a kernel compiled on first use (a tree in a new directory, a
+    # kernel of this file) is then loaded from numba's cache by both counted runs.
+    warm = ["--piece", name, "1", str(3 * calls)]
+    subprocess.run([sys.executable, __file__, *warm], capture_output=True, env=env, check=True)
     totals = []
     for n in (calls, 3 * calls):  # the same set-up (a pool for the longer run) in both
         piece = ["--piece", name, str(n), str(3 * calls)]
