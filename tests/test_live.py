@@ -121,6 +121,9 @@ def test_live_run_is_the_simulator_on_its_own_schedule(tmp_path: Path) -> None:
     assert config.to_dict(config.from_dict(F["meta"]["config"])) == config.to_dict(cfg)
     r = replay(cfg, Schedule.of_recording(L), Schedule.of_recording(F))
     assert (F["fresh"] > 0).mean() > 0.5 and np.abs(F["x2"] - F["x3"]).max() > 0.05  # linked; the PCs act
+    # The operator's force is the simulator's to the bit, f*(k·ΔT_L): an ulp of it, amplified
+    # by the PCs' ill-conditioned gains, would leave the hand's velocity beyond rounding.
+    assert np.array_equal(L["f_star"], r.leader["f_star"][:, 0])
     assert_reproduced(L, F, r)
 
 

@@ -626,7 +626,10 @@ def _run(
     env = Environment.stack([c.follower.environment for c in configs])
     follower = FollowerNode(c0, env)
     forces = list(dict.fromkeys(c.leader.force for c in configs))
-    f_unique = np.ascontiguousarray(np.stack([f(tl_ns * 1e-9, dof) for f in forces], axis=1))  # (n_l, distinct, dof)
+    # At tick k the force is f*(k·ΔT_L), as a live leader evaluates it (not (k·ΔT_L in ns)·1e-9:
+    # an ulp apart at about one tick in five, which a PC's ill-conditioned gains can amplify).
+    t_l = np.arange(n_l) * c0.leader.period
+    f_unique = np.ascontiguousarray(np.stack([f(t_l, dof) for f in forces], axis=1))  # (n_l, distinct, dof)
     which_f = np.array([forces.index(c.leader.force) for c in configs], np.int64)
     op = c0.leader.operator
     hand = np.zeros((batch, 2, dof))  # x0, v0
