@@ -114,8 +114,7 @@ class LeaderEndpoint(Endpoint):
         """The scripted profile of ticks ``k`` to ``k + FORCE_BLOCK − 1`` (one vectorised
         call instead of one per tick; the same values)."""
         self._block_start = k
-        ts = (k + np.arange(FORCE_BLOCK)) * self.dt
-        self._block = self.cfg.leader.force(ts, self.dof)
+        self._block = self.cfg.leader.force.at_ticks(k, FORCE_BLOCK, self.dt, self.dof)
 
     def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
         """Advance one leader tick ``k`` at clock ``now`` (s; ``lateness`` s after its

@@ -189,6 +189,12 @@ class ForceProfile:
             return np.zeros((*t.shape, dof))
         raise ValueError(f"unknown force kind {self.kind!r}")
 
+    def at_ticks(self, k0: int, n: int, period: float, dof: int) -> Array:
+        """Force at ticks ``k0 … k0 + n − 1`` of a side ticking every ``period`` s, ``(n,
+        dof)``: ``f*(k·period)``, the tick times the simulator and a live leader share (to
+        the bit: a time an ulp apart gives a force an ulp apart, which the PCs amplify)."""
+        return self((k0 + np.arange(n)) * period, dof)
+
     def _square(self, t: Array, axis: int) -> Array:
         t_end = float(np.max(t, initial=0.0)) + self.hold_max
         need = int(t_end / max(self.hold_min, 1e-6)) + 2

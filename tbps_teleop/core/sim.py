@@ -626,10 +626,8 @@ def _run(
     env = Environment.stack([c.follower.environment for c in configs])
     follower = FollowerNode(c0, env)
     forces = list(dict.fromkeys(c.leader.force for c in configs))
-    # At tick k the force is f*(k·ΔT_L), as a live leader evaluates it (not (k·ΔT_L in ns)·1e-9:
-    # an ulp apart at about one tick in five, which a PC's ill-conditioned gains can amplify).
-    t_l = np.arange(n_l) * c0.leader.period
-    f_unique = np.ascontiguousarray(np.stack([f(t_l, dof) for f in forces], axis=1))  # (n_l, distinct, dof)
+    f_star = [f.at_ticks(0, n_l, c0.leader.period, dof) for f in forces]  # as a live leader evaluates it
+    f_unique = np.ascontiguousarray(np.stack(f_star, axis=1))  # (n_l, distinct, dof)
     which_f = np.array([forces.index(c.leader.force) for c in configs], np.int64)
     op = c0.leader.operator
     hand = np.zeros((batch, 2, dof))  # x0, v0
@@ -764,7 +762,7 @@ def _run_nodes(
     n_l, n_f = n
     clock_l, clock_f = (np.asarray(c, np.int64) for c in clocks)
     leader, follower = LeaderNode(c0, 1), FollowerNode(c0)
-    f_star = c0.leader.force(np.arange(n_l) * c0.leader.period, dof)
+    f_star = c0.leader.force.at_ticks(0, n_l, c0.leader.period, dof)
     sent_l = np.zeros((n_l, len(L2F._fields), dof))
     sent_f = np.zeros((n_f, len(F2L._fields), dof))
     rows_l = {name: np.zeros((n_l, 1, dof)) for name in LEADER_SERIES}
