@@ -13,10 +13,11 @@
    lateness p50/p99/max from the decimated telemetry samples (100 Hz of each loop),
    skipped ticks, the proxy's release residual, and (``--scenario rtt``: leader,
    follower and proxy at a constant 100 ms each way) the round trip against 200 ms.
-   ``--tree DIR`` runs another checkout (for before/after in one session).
+   ``--tree DIR`` runs another checkout (for before/after in one session); ``--pin`` runs
+   ``teleop demo --pin``.
 
     python bench/live_timing.py [--seconds 20]
-    python bench/live_timing.py --scenario demo [--browser] [--seconds 600] [--tree DIR]
+    python bench/live_timing.py --scenario demo [--browser] [--seconds 600] [--tree DIR] [--pin]
     python bench/live_timing.py --scenario rtt [--seconds 60] [--tree DIR]
 """
 
@@ -124,7 +125,17 @@ def demo(args: argparse.Namespace) -> None:
     procs: dict[str, subprocess.Popen[str]] = {}
     if args.scenario == "demo":
         d = subprocess.Popen(
-            [*command(), "demo", "--session", session, "--port", str(port), "--duration", str(args.seconds + 30)],
+            [
+                *command(),
+                "demo",
+                "--session",
+                session,
+                "--port",
+                str(port),
+                "--duration",
+                str(args.seconds + 30),
+                *(["--pin"] if args.pin else []),
+            ],
             cwd=tree,
             env=env,
             text=True,
@@ -259,6 +270,7 @@ def main() -> None:
     ap.add_argument("--scenario", choices=("processes", "demo", "rtt"), default="processes")
     ap.add_argument("--browser", action="store_true", help="demo: one headless Chromium page on the dashboard")
     ap.add_argument("--tree", help="run the processes of another checkout (before/after)")
+    ap.add_argument("--pin", action="store_true", help="demo: teleop demo --pin (each process's threads on one core)")
     args = ap.parse_args()
     if args.scenario != "processes":
         demo(args)

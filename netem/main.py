@@ -25,6 +25,7 @@ from tbps_teleop.netem.proxy import Proxy, open_log
 from tbps_teleop.runtime.args import entry_parser
 from tbps_teleop.runtime.auth import add_key_args, seal_request, session_auth
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
+from tbps_teleop.runtime.process import add_cpus_arg, place_process
 from tbps_teleop.runtime.signals import stop_on_signals
 
 
@@ -50,6 +51,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="ask for SCHED_FIFO (priority 40) for the release thread, as live.realtime does",
     )
+    add_cpus_arg(p)
     p.set_defaults(func=cmd_run)
     sub = p.add_subparsers(dest="netem_command")
     s = sub.add_parser("set", help="change the running proxy's settings")
@@ -70,6 +72,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    place_process(args)
     sets = list(args.set) + ([f"seed={args.seed}"] if args.seed is not None else [])
     settings = st.load(args.config, sets)
     steps = scen.load(args.scenario, settings) if args.scenario else []
@@ -103,6 +106,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 break
         if not args.quiet:
             rt = "SCHED_FIFO 40" if proxy.rt_priority and proxy.rt_refused is None else f"normal ({proxy.rt_refused})"
+            rt += f", cores {args.cpus}" if args.cpus is not None else ""
             print(
                 f"teleop netem: release thread scheduling {rt}; stopped, {json.dumps(proxy.snapshot()['stats'])}",
                 file=sys.stderr,

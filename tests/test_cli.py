@@ -121,6 +121,21 @@ def test_bad_input_exits_2_naming_the_problem(args: list[str], needle: str, tmp_
 
 
 @pytest.mark.parametrize(
+    ("role", "cpus", "needle"),
+    [
+        ("leader", "x", "--cpus 'x': not a list of cores"),
+        ("follower", "1-0", "--cpus '1-0': not a list of cores"),
+        ("netem", "4096", "--cpus '4096': 4096 not among the cores"),
+    ],
+)
+def test_bad_cpus_exit_2_before_anything_starts(role: str, cpus: str, needle: str) -> None:
+    """A live process given cores it cannot run on says so and exits 2, before it builds
+    its node or opens a session."""
+    r = run_teleop(role, "--cpus", cpus, "--session", "cpus", "--duration", "1", timeout=60)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(
     ("text", "needle"),
     [
         ("leader:\n  perod: 0.001\n", "leader.perod"),

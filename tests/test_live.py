@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import time
@@ -18,6 +20,7 @@ from tbps_teleop.core import config
 from tbps_teleop.core.sim import Schedule, replay
 from tbps_teleop.runtime.auth import session_key_path
 from tbps_teleop.runtime.launch import command
+from tbps_teleop.tools.demo import pin_plan
 
 from .live import finish, free_port, last_before, poll, rows, start, stop
 
@@ -283,12 +286,24 @@ def run_status(*args: str) -> str:
     return r.stdout
 
 
+def cores_of(pid: int) -> set[str]:
+    """The cores each thread of ``pid`` may run on, as ``Cpus_allowed_list`` shows them."""
+    out = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):  # the thread ended meanwhile
+            status = (task / "status").read_text()
+            out.add(next(line.split()[1] for line in status.splitlines() if line.startswith("Cpus_allowed_list")))
+    return out
+
+
 def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> None:
+    """The demo with ``--pin``: every process up and seen by ``teleop status``, each live
+    process's threads on its core, the dashboard's on any; Ctrl-C stops them all."""
     port = free_port()
     session = f"demo{port}"
     base = 26000 + (port % 500) * 10  # --zenoh-port moves the demo off the standard 7447..7449
     p = subprocess.Popen(
-        [*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base)],
+        [*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base), "--pin"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -308,6 +323,11 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         assert session_key_path(session).is_file()
         assert seen["leader"]["period_s"] == 1e-3 and seen["leader"]["stabilizer"] == "tbps2", seen
         assert report["telemetry_refused"] == 0
+        (lead_core, fol_core), *_ = pin_plan(1, os.sched_getaffinity(0))
+        every = cores_of(os.getpid())
+        want = {"leader": lead_core, "follower": fol_core, "netem": fol_core}
+        assert {r: cores_of(pids[r]) for r in want} == {r: {c} for r, c in want.items()}
+        assert cores_of(pids["dashboard"]) == every
         # Without --session: the sessions seen on the mesh, and the endpoints tried.
         listing = json.loads(
             run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port", str(base)).splitlines()[-1]

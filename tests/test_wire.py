@@ -313,6 +313,38 @@ def test_thread_raiser_raises_each_calling_thread_once_enabled() -> None:
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's own thread untouched
 
 
+def test_cpu_lists_parse_and_name_what_is_wrong() -> None:
+    """``--cpus`` lists: single cores, ranges and commas; anything else, or a core this
+    process may not use, is refused naming the flag and the list."""
+    import os
+
+    from tbps_teleop.core.config import ConfigError
+    from tbps_teleop.runtime.realtime import parse_cpus
+
+    mine = sorted(os.sched_getaffinity(0))
+    assert parse_cpus(str(mine[0])) == {mine[0]}
+    if mine == list(range(mine[0], mine[-1] + 1)):
+        assert parse_cpus(f"{mine[0]}-{mine[-1]}") == set(mine)
+    assert parse_cpus(",".join(map(str, mine))) == set(mine)
+    for bad in ("", "x", "1-0", "-1", "0,,1", "0-", "1.5"):
+        with pytest.raises(ConfigError, match=r"--cpus .*not a list of cores"):
+            parse_cpus(bad)
+    with pytest.raises(ConfigError, match=r"--cpus '100000': 100000 not among the cores"):
+        parse_cpus("100000")
+
+
+def test_pin_plan_puts_each_pair_across_the_last_two_cores() -> None:
+    """``teleop demo --pin``: the leader on one of the last two cores, its follower and
+    proxy on the other, a second pair mirrored; one core is refused."""
+    from tbps_teleop.core.config import ConfigError
+    from tbps_teleop.tools.demo import pin_plan
+
+    assert pin_plan(1, {0, 1}) == [("0", "1")]
+    assert pin_plan(2, {0, 1, 2, 3}) == [("2", "3"), ("3", "2")]
+    with pytest.raises(ConfigError, match="--pin: needs two cores"):
+        pin_plan(1, {3})
+
+
 def equal_or_same_refusal(data: bytes, kind: Kind, dof: int) -> bool:
     """Whether the compiled reader and the full decoder give the same packet (values to
     the bit) or refuse with the same message."""

@@ -31,7 +31,7 @@ from tbps_teleop.runtime.args import entry_parser, output_file
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
 from tbps_teleop.runtime.device_link import ZenohDevice
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
-from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, request_realtime
+from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, parse_cpus, pin_process, request_realtime
 from tbps_teleop.runtime.recording import Recorder
 from tbps_teleop.runtime.signals import stop_on_signals
 from tbps_teleop.runtime.timesync import OffsetEstimator
@@ -286,6 +286,27 @@ def add_process_args(p: argparse.ArgumentParser, role: str) -> None:
     p.add_argument("--record", metavar="FILE", help="record every tick (load with tbps_teleop.runtime.recording.load)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s (0: run until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="no start/stop lines on stderr")
+    add_cpus_arg(p)
+
+
+def add_cpus_arg(p: argparse.ArgumentParser) -> None:
+    """``--cpus LIST``: the cores every thread of a live process runs on."""
+    p.add_argument(
+        "--cpus",
+        metavar="LIST",
+        help="run every thread of the process on these cores only, e.g. 1, 2,3 or 0-1 (default: any core)",
+    )
+
+
+def place_process(args: argparse.Namespace) -> None:
+    """Pin this process to ``--cpus`` if given (:func:`tbps_teleop.runtime.realtime.pin_process`),
+    before Zenoh and the control loop start their threads.
+
+    Raises:
+        ConfigError: a ``--cpus`` list that does not parse or names a core not allowed.
+    """
+    if getattr(args, "cpus", None) is not None:
+        pin_process(parse_cpus(args.cpus))
 
 
 def load_process_config(args: argparse.Namespace) -> Config:
@@ -588,7 +609,8 @@ def run_process(
             f"session {cfg.live.session!r}, {cfg.stabilizer.name}, {1 / endpoint.dt:.0f} Hz, "
             f"publishing {links.out_key}, listening {listen} connecting {connect}"
         )
-        say(f"control loop scheduling {schedule(cfg, raiser)}")
+        cores = f", cores {args.cpus}" if getattr(args, "cpus", None) is not None else ""
+        say(f"control loop scheduling {schedule(cfg, raiser)}{cores}")
         freeze_heap()
         rate = Rate(endpoint.dt, max_catchup=cfg.live.max_catchup)
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / endpoint.dt)
@@ -626,6 +648,7 @@ def role_entry(
     """
 
     def cmd(args: argparse.Namespace) -> int:
+        place_process(args)
         cfg = load_process_config(args)
         listen, connect = endpoints(role, args)
         auth = session_auth(args, cfg.live.session, [*listen, *connect])

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tbps_teleop.core.config import ConfigError
+
 #: Ticks the lateness and work rings hold (the percentiles' window).
 RING = 4096
 
@@ -185,6 +187,46 @@ def request_realtime(priority: int) -> str | None:
     except OSError as e:
         return str(e)
     return None
+
+
+def parse_cpus(text: str, flag: str = "--cpus") -> frozenset[int]:
+    """The cores of a list such as ``0``, ``2,3`` or ``0-1,4`` (Linux's numbering).
+
+    Raises:
+        ConfigError: naming ``flag``, for a list that does not parse, or a core this
+            process may not run on (outside its ``sched_getaffinity``).
+    """
+    cpus: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, dash, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi if dash else lo)
+            if first < 0 or last < first:
+                raise ValueError(part)
+            cpus.update(range(first, last + 1))
+    except ValueError:
+        raise ConfigError(f"{flag} {text!r}: not a list of cores (e.g. 0, 2,3 or 0-1)") from None
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        outside = ",".join(map(str, sorted(cpus - allowed)))
+        mine = ",".join(map(str, sorted(allowed)))
+        raise ConfigError(f"{flag} {text!r}: {outside} not among the cores this process may run on ({mine})")
+    return frozenset(cpus)
+
+
+def pin_process(cpus: frozenset[int]) -> None:
+    """Run every thread of this process on ``cpus`` only, and the threads it starts later
+    (they inherit their creator's cores): Zenoh's, the callbacks', the control loop.
+
+    On a VM each wake-up of a thread on another core costs an inter-processor interrupt
+    through the hypervisor; a process whose threads share one core avoids those between
+    its control loop, its packet callback and Zenoh's threads (``bench/affinity.py``).
+    """
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
 
 
 class ThreadRaiser:

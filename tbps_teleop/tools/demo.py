@@ -62,6 +62,12 @@ def add_args(p: argparse.ArgumentParser) -> None:
         help=f"with --compare on fewer than {SMALL_MACHINE_CORES} cores, keep the scenario's loop rates "
         f"(by default both pairs run {SMALL_MACHINE_SLOWDOWN}x slower there, so that the page gets the CPU)",
     )
+    p.add_argument(
+        "--pin",
+        action="store_true",
+        help="each process's threads on one core: the leader on one of the last two cores, the follower and "
+        "its proxy on the other (--compare: the second pair the other way round); the dashboard on any",
+    )
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
     p.add_argument(
@@ -159,6 +165,25 @@ def compare_rates(leader_period: float, follower_period: float, cores: int, full
         f"full rate take ~1.7 cores and leave the page a minute to draw; --full-rate keeps them)"
     )
     return ["--set", f"leader.period={lp!r}", "--set", f"follower.period={fp!r}"], line
+
+
+def pin_plan(pairs: int, cores: set[int]) -> list[tuple[str, str]]:
+    """``--pin``: per pair, the cores of its leader and of its follower and proxy, ``--cpus``
+    lists. Two of ``cores`` (the last two: the first cores of a machine take most of its
+    interrupts); the second pair mirrors the first, so each core gets one pair's leader and
+    the other pair's follower and proxy.
+
+    Measured on two cores (``bench/affinity.py``): the three processes of one pair take
+    about a fifth less CPU with their threads kept on one core each, their loops' lateness
+    unchanged.
+
+    Raises:
+        ConfigError: fewer than two cores to run on.
+    """
+    if len(cores) < 2:
+        raise ConfigError(f"--pin: needs two cores, this process may run on {len(cores)}")
+    a, b = (str(c) for c in sorted(cores)[-2:])
+    return [(a, b), (b, a)][:pairs]
 
 
 def _session_env(args: argparse.Namespace, sessions: list[str]) -> tuple[dict[str, str], list[tuple[Path, bytes]]]:
@@ -266,15 +291,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for base in bases:
         one_machine_ports(base)  # checked before anything starts
     sessions = [args.session, f"{args.session}-b"][: len(stabs)]  # one per pair
+    plan = pin_plan(len(stabs), os.sched_getaffinity(0)) if args.pin else None
     specs = []
     for i, stab in enumerate(stabs):  # pair 0 on the one-machine endpoints, pair 1 on the next ports
         s_i, zp = ["--session", sessions[i]], ["--zenoh-port", str(bases[i])]
         side = [*s_i, "--config", args.config, *slow, "--stabilizer", stab, "--link", "proxy", "--quiet", *zp]
+        lead, fol = (["--cpus", plan[i][0]], ["--cpus", plan[i][1]]) if plan is not None else ([], [])
         tag = "" if i == 0 else "-b"
         specs += [
-            (f"leader{tag}", ["leader", *side, *rec["leader"]]),
-            (f"follower{tag}", ["follower", *side, *rec["follower"]]),
-            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet"]),
+            (f"leader{tag}", ["leader", *side, *rec["leader"], *lead]),
+            (f"follower{tag}", ["follower", *side, *rec["follower"], *fol]),
+            (f"netem{tag}", ["netem", *s_i, *net, "--seed", "0", *zp, "--quiet", *fol]),
         ]
     dash = ["--session", args.session, "--port", str(args.port), "--host", args.host]
     dash += ["--token-file", args.token_file] if args.token_file else []
