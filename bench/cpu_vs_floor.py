@@ -25,8 +25,13 @@ would inflate the CPU figures if both were read at once). Instructions do not de
 how fast the host runs that minute, so their ratio to the floor's is the steadier
 figure; what one costs in CPU depends on the caches it finds cold.
 
+With ``--tick-floor``, a third floor: the same processes, the publisher and the clocked
+side sending what one compiled call writes, tagged with the product's key, and checking
+and reading what they receive (``zenoh_floor.py --variant tick``, ``compiled_tick.py``):
+what a live side would cost if its whole tick were one compiled call, against the floor.
+
     python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [--instructions]
-                                 [-- DEMO ARGS]
+                                 [--tick-floor] [-- DEMO ARGS]
 """
 
 from __future__ import annotations
@@ -140,12 +145,14 @@ def measure_all(pids: dict[str, int], window: float, count: bool) -> dict[str, d
     return got
 
 
-def floor(window: float, follower: str, count: bool = False) -> dict[str, dict[str, float]]:
+def floor(window: float, follower: str, count: bool = False, variant: str = "express") -> dict[str, dict[str, float]]:
     """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
-    ``clocked``, :mod:`zenoh_floor`) and ``relay``."""
+    ``clocked``, :mod:`zenoh_floor`) and ``relay``; ``variant``: :mod:`zenoh_floor`'s."""
     cmd = [
         sys.executable,
         str(HERE / "zenoh_floor.py"),
+        "--variant",
+        variant,
         "--relay",
         "--seconds",
         str(window * (2 if count else 1) + 6),
@@ -228,6 +235,12 @@ def main() -> int:
         "--before", metavar="DIR", help="also measure the package installed in DIR (the trees take turns first)"
     )
     p.add_argument("--instructions", action="store_true", help="also count user-space instructions (perf)")
+    p.add_argument(
+        "--tick-floor",
+        action="store_true",
+        help="also measure the floor's sides sending and checking tagged packets of one compiled call "
+        "(zenoh_floor.py --variant tick: what a wholly compiled tick would cost)",
+    )
     p.add_argument("demo_args", nargs="*", help="teleop demo arguments (after --)")
     args = p.parse_args()
     if args.instructions and shutil.which("perf") is None:
@@ -235,10 +248,14 @@ def main() -> int:
     runs = [("before", args.before)] if args.before else []
     runs.append(("this tree", None))
     floors: dict[str, list[dict[str, dict[str, float]]]] = {"echo": [], "clocked": []}
+    if args.tick_floor:
+        floors["tick"] = []
     lives: dict[str, list[dict[str, dict[str, float]]]] = {label: [] for label, _ in runs}
     for r in range(args.rounds):
         for follower in floors:
-            floors[follower].append(floor(args.seconds, follower, args.instructions))
+            variant = "tick" if follower == "tick" else "express"
+            side = "clocked" if follower == "tick" else follower
+            floors[follower].append(floor(args.seconds, side, args.instructions, variant))
         for label, tree in runs if r % 2 == 0 else runs[::-1]:  # ABBA: each tree first in every other round
             lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree, args.instructions))
     print(
@@ -253,6 +270,10 @@ def main() -> int:
         print(row(f"{ref} floor", "clocked follower", clocked, None))
         if ref != "pub" or echo["total"] != clocked["total"]:
             print(row(f"{ref} floor", "echo follower", echo, None))
+        if args.tick_floor:
+            tick = median(floors["tick"], ref)
+            each = round_ratios(floors["tick"], floors["clocked"], ref, ref)
+            print(row(f"{ref} floor", "compiled tick", tick, f"{statistics.median(each):.2f} to the clocked floor"))
         for label, _ in runs:
             live = median(lives[label], role)
             each = round_ratios(lives[label], floors["clocked"], role, ref)

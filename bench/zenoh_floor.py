@@ -20,9 +20,12 @@ and prints a Markdown row. The variants: ``default`` (peer, TCP), ``express``
 (publishers skip batching), ``noqos`` (``transport/unicast/qos/enabled: false``),
 ``udp``, and ``direct`` (express, with the subscriber callbacks run on zenoh's receiving
 thread, ``zenoh.handlers.Callback(f, indirect=False)``, instead of handed to a Python
-thread of their own), and ``poll`` (express; the publisher's and the clocked side's
+thread of their own), ``poll`` (express; the publisher's and the clocked side's
 subscribers queue their samples in a channel that their loop empties each tick with
-``try_recv``: no Python callback thread).
+``try_recv``: no Python callback thread), and ``tick`` (express; the publisher and the
+clocked side send what one compiled call writes, tagged with the product's key, and check
+and read what they receive: what a live side would still run in Python if its whole tick
+were compiled, ``bench/compiled_tick.py``).
 
     python bench/zenoh_floor.py [--seconds 10] [--variant default] [--relay]
 """
@@ -63,7 +66,7 @@ def _cpu() -> float:
 
 def role_main(role: str, variant: str, seconds: float, relay: bool, follower_period: float = 1.25e-3) -> None:
     """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
-    express = variant in ("express", "direct", "poll")
+    express = variant in ("express", "direct", "poll", "tick")
     tx, rx = ("/tx", "/rx") if relay else ("", "")
 
     def handler(f: Callable[[zenoh.Sample], None]) -> Any:
@@ -91,14 +94,16 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
                 sub.undeclare()
         elif role == "clocked":
             pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
+            check = _checker(variant, "l2f")
 
             def take(sample: zenoh.Sample) -> None:
-                sample.payload.to_bytes()
+                check(sample.payload.to_bytes())
                 got[0] += 1
 
             sub = _subscribe(session, f"floor/l2f{rx}", handler(take), variant == "poll")
             time.sleep(1.5)  # the publisher connects and starts
-            print(f"clocked {_paced(pub, follower_period, seconds, _poller(sub, got))} {got[0]}", flush=True)
+            make = _maker(variant, "f2l")
+            print(f"clocked {_paced(pub, follower_period, seconds, _poller(sub, got), make)} {got[0]}", flush=True)
         elif role == "echo":
             pub = session.declare_publisher(f"floor/f2l{tx}", express=express)
 
@@ -115,15 +120,34 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
             sub.undeclare()  # no reply after the session closes
         else:
             pub = session.declare_publisher(f"floor/l2f{tx}", express=express)
+            check = _checker(variant, "f2l")
 
             def count(sample: zenoh.Sample) -> None:
-                sample.payload.to_bytes()
+                check(sample.payload.to_bytes())
                 got[0] += 1
 
             sub = _subscribe(session, f"floor/f2l{rx}", handler(count), variant == "poll")
             time.sleep(1.0)
-            print(f"pub {_paced(pub, 1e-3, seconds, _poller(sub, got))} {got[0]}", flush=True)
+            print(f"pub {_paced(pub, 1e-3, seconds, _poller(sub, got), _maker(variant, 'l2f'))} {got[0]}", flush=True)
             time.sleep(1.0)  # the other side finishes its window
+
+
+def _maker(variant: str, purpose: str) -> Callable[[float], bytes] | None:
+    """Variant ``tick``: what a sender's tick at clock ``now`` (s) puts; else None (:data:`PAYLOAD`)."""
+    if variant != "tick":
+        return None
+    from compiled_tick import sender
+
+    return sender(purpose)
+
+
+def _checker(variant: str, purpose: str) -> Callable[[bytes], object]:
+    """What a receiver does with a packet's bytes: nothing, or (``tick``) check and read them."""
+    if variant != "tick":
+        return lambda data: None
+    from compiled_tick import receiver
+
+    return receiver(purpose)
 
 
 def _subscribe(session: zenoh.Session, key: str, callback: Any, poll: bool) -> Any:
@@ -145,9 +169,16 @@ def _poller(sub: Any, got: list[int]) -> Callable[[], None] | None:
     return poll
 
 
-def _paced(pub: zenoh.Publisher, period: float, seconds: float, poll: Callable[[], None] | None = None) -> str:
-    """Publish :data:`PAYLOAD` every ``period`` s (sleep-paced) for ``seconds``, first
-    taking what ``poll`` finds; returns the CPU share over it, % of a core."""
+def _paced(
+    pub: zenoh.Publisher,
+    period: float,
+    seconds: float,
+    poll: Callable[[], None] | None = None,
+    make: Callable[[float], bytes] | None = None,
+) -> str:
+    """Publish :data:`PAYLOAD` (or what ``make`` returns for the tick's clock) every
+    ``period`` s (sleep-paced) for ``seconds``, first taking what ``poll`` finds; returns
+    the CPU share over it, % of a core."""
     c0 = _cpu()
     t0 = due = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -157,14 +188,16 @@ def _paced(pub: zenoh.Publisher, period: float, seconds: float, poll: Callable[[
             time.sleep(wait)
         if poll is not None:
             poll()
-        pub.put(PAYLOAD)
+        pub.put(PAYLOAD if make is None else make(time.monotonic()))
     return f"{100 * (_cpu() - c0) / (time.monotonic() - t0):.1f}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--variant", choices=("default", "express", "noqos", "udp", "direct", "poll"), default="express")
+    ap.add_argument(
+        "--variant", choices=("default", "express", "noqos", "udp", "direct", "poll", "tick"), default="express"
+    )
     ap.add_argument("--relay", action="store_true", help="a proxy-like relay process between the two")
     ap.add_argument("--clocked", action="store_true", help="the follower-like side on its own clock, not an echo")
     ap.add_argument("--follower-period", type=float, default=1.25e-3, help="the clocked side's period, s")
