@@ -19,18 +19,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import re
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from cpu_vs_floor import FLOOR_OF, measure  # noqa: E402
-from demo_health import stop_demo, wait_for  # noqa: E402
+from cpu_vs_floor import FLOOR_OF, measure, running_demo, running_floor  # noqa: E402
 
 #: Seconds after a placement changes before its window opens.
 SETTLE_PLACEMENT = 1.5
@@ -62,47 +58,17 @@ def paired(
 
 def floor(plan: dict[str, set[int]], pairs: int, window: float) -> dict[str, list[dict[str, dict[str, float]]]]:
     """The floor's processes, named as the live roles they stand for."""
-    seconds = pairs * 2 * (window + SETTLE_PLACEMENT) + 8
-    cmd = [sys.executable, str(HERE / "zenoh_floor.py"), "--relay", "--seconds", str(seconds), "--role"]
-    procs = {}
-    for role in ("relay", "clocked", "pub"):
-        procs[role] = subprocess.Popen([*cmd, role], stdout=subprocess.DEVNULL)
-        time.sleep(0.7)
-    try:
-        time.sleep(3.0)  # connected and publishing
-        return paired(
-            {"pub": procs["pub"].pid, "follower": procs["clocked"].pid, "relay": procs["relay"].pid},
-            plan,
-            pairs,
-            window,
-        )
-    finally:
-        for p in procs.values():
-            p.wait(timeout=seconds + 40)
+    with running_floor(pairs * 2 * (window + SETTLE_PLACEMENT) + 8) as pids:
+        return paired(pids, plan, pairs, window)
 
 
 def demo(
     plan: dict[str, set[int]], pairs: int, window: float, settle: float
 ) -> dict[str, list[dict[str, dict[str, float]]]]:
     """``teleop demo``'s leader, follower and proxy."""
-    log = Path(tempfile.mkstemp(prefix="affinity-", suffix=".log")[1])
-    with log.open("w") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "tbps_teleop", "demo"],
-            stdout=out,
-            stderr=out,
-            cwd=tempfile.gettempdir(),
-            start_new_session=True,
-        )
-    try:
-        m = wait_for(log, r"pids (.+)\n", 60.0)
-        if m is None:
-            raise RuntimeError(f"teleop demo did not start: {log.read_text()[-300:]}")
-        pids = {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1)) if k in FLOOR_OF}
+    with running_demo() as pids:
         time.sleep(settle)
-        return paired(pids, plan, pairs, window)
-    finally:
-        stop_demo(proc, log)
+        return paired({k: v for k, v in pids.items() if k in FLOOR_OF}, plan, pairs, window)
 
 
 def main() -> int:

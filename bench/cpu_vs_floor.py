@@ -37,6 +37,7 @@ what a live side would cost if its whole tick were one compiled call, against th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import shutil
@@ -45,6 +46,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -145,37 +147,36 @@ def measure_all(pids: dict[str, int], window: float, count: bool) -> dict[str, d
     return got
 
 
-def floor(window: float, follower: str, count: bool = False, variant: str = "express") -> dict[str, dict[str, float]]:
-    """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
-    ``clocked``, :mod:`zenoh_floor`) and ``relay``; ``variant``: :mod:`zenoh_floor`'s."""
-    cmd = [
-        sys.executable,
-        str(HERE / "zenoh_floor.py"),
-        "--variant",
-        variant,
-        "--relay",
-        "--seconds",
-        str(window * (2 if count else 1) + 6),
-        "--role",
-    ]
+@contextlib.contextmanager
+def running_floor(seconds: float, follower: str = "clocked", variant: str = "express") -> Iterator[dict[str, int]]:
+    """The floor's three processes (:mod:`zenoh_floor`, ``--relay``), each running its own
+    ``seconds`` s window once connected: their pids by the live role they stand for
+    (``pub``, ``follower``: ``echo`` or ``clocked``, ``relay``); waited for on exit."""
+    cmd = [sys.executable, str(HERE / "zenoh_floor.py"), "--variant", variant, "--relay", "--seconds", str(seconds)]
     procs = {}
     for role, pause in (("relay", 0.7), (follower, 0.7), ("pub", 0.0)):
-        procs[role] = subprocess.Popen([*cmd, role], stdout=subprocess.DEVNULL)
+        procs[role] = subprocess.Popen([*cmd, "--role", role], stdout=subprocess.DEVNULL)
         time.sleep(pause)
     try:
         time.sleep(3.0)  # connected and publishing
-        got = measure_all({k: p.pid for k, p in procs.items()}, window, count)
-        return {"pub": got["pub"], "follower": got[follower], "relay": got["relay"]}
+        yield {"pub": procs["pub"].pid, "follower": procs[follower].pid, "relay": procs["relay"].pid}
     finally:
         for p in procs.values():
-            p.wait(timeout=window + 40)
+            p.wait(timeout=seconds + 40)
 
 
-def demo(
-    settle: float, window: float, extra: list[str], tree: str | None, count: bool = False
-) -> dict[str, dict[str, float]]:
-    """The demo's processes' CPU by thread group, by name; ``tree``: a directory the
-    package is installed in (None: the one this interpreter imports)."""
+def floor(window: float, follower: str, count: bool = False, variant: str = "express") -> dict[str, dict[str, float]]:
+    """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
+    ``clocked``, :mod:`zenoh_floor`) and ``relay``; ``variant``: :mod:`zenoh_floor`'s."""
+    with running_floor(window * (2 if count else 1) + 6, follower, variant) as pids:
+        return measure_all(pids, window, count)
+
+
+@contextlib.contextmanager
+def running_demo(extra: Sequence[str] = (), tree: str | None = None) -> Iterator[dict[str, int]]:
+    """``teleop demo`` with ``extra`` arguments, its package from ``tree`` (a directory
+    it is installed in; None: the one this interpreter imports): its processes' pids by
+    name; stopped on exit."""
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = tree
@@ -193,11 +194,19 @@ def demo(
         m = wait_for(log, r"pids (.+)\n", 60.0)
         if m is None:
             raise RuntimeError(f"teleop demo did not start: {log.read_text()[-300:]}")
-        pids = {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
-        time.sleep(settle)
-        return measure_all(pids, window, count)
+        yield {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
     finally:
         stop_demo(proc, log)
+
+
+def demo(
+    settle: float, window: float, extra: list[str], tree: str | None, count: bool = False
+) -> dict[str, dict[str, float]]:
+    """The demo's processes' CPU by thread group, by name; ``tree``: a directory the
+    package is installed in (None: the one this interpreter imports)."""
+    with running_demo(extra, tree) as pids:
+        time.sleep(settle)
+        return measure_all(pids, window, count)
 
 
 def median(rounds: list[dict[str, dict[str, float]]], name: str) -> dict[str, float]:

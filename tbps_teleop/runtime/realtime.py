@@ -218,9 +218,11 @@ def pin_process(cpus: frozenset[int]) -> None:
     """Run every thread of this process on ``cpus`` only, and the threads it starts later
     (they inherit their creator's cores): Zenoh's, the callbacks', the control loop.
 
-    On a VM each wake-up of a thread on another core costs an inter-processor interrupt
-    through the hypervisor; a process whose threads share one core avoids those between
-    its control loop, its packet callback and Zenoh's threads (``bench/affinity.py``).
+    On a VM, waking a thread on another core is an inter-processor interrupt through the
+    hypervisor; a process whose threads share one core has none of those between its
+    control loop, its packet callback and Zenoh's threads (what it saves:
+    ``bench/affinity.py``). A pinned thread cannot move to another core when its own is
+    busy.
     """
     for tid in os.listdir("/proc/self/task"):
         try:

@@ -169,13 +169,13 @@ def compare_rates(leader_period: float, follower_period: float, cores: int, full
 
 def pin_plan(pairs: int, cores: set[int]) -> list[tuple[str, str]]:
     """``--pin``: per pair, the cores of its leader and of its follower and proxy, ``--cpus``
-    lists. Two of ``cores`` (the last two: the first cores of a machine take most of its
-    interrupts); the second pair mirrors the first, so each core gets one pair's leader and
-    the other pair's follower and proxy.
+    lists. Two of ``cores``, the last two (the first is where interrupts and housekeeping
+    usually land); the second pair mirrors the first, so each core gets one pair's leader
+    and the other pair's follower and proxy.
 
-    Measured on two cores (``bench/affinity.py``): the three processes of one pair take
-    about a fifth less CPU with their threads kept on one core each, their loops' lateness
-    unchanged.
+    Measured on a 2 vCPU VM (``bench/affinity.py``, ``docs/benchmarks.md``): in paired runs
+    the live processes took 2–33 % less CPU pinned in all pairs but one (7 % more, in a
+    slow phase of the host), their loops' lateness no worse than unpinned at the same hour.
 
     Raises:
         ConfigError: fewer than two cores to run on.
