@@ -2,9 +2,10 @@
 compiled call: ``bench/zenoh_floor.py --variant tick``.
 
 A sender's tick is one compiled call that advances a state of 15 doubles and writes them
-as the packet's 120 bytes, then the product's tag (:meth:`tbps_teleop.runtime.auth.
-Authenticator.sealer`, BLAKE2b-128) and Zenoh's ``put``. A receiver checks the tag
-(:meth:`~tbps_teleop.runtime.auth.Authenticator.opener`) and reads the values with one
+as the packet's 120 bytes, then the product's tag (BLAKE2b-128, made by
+:meth:`tbps_teleop.runtime.auth.Authenticator.sealer` with a fixed bench key) and Zenoh's
+``put``. A receiver checks the tag
+(:meth:`tbps_teleop.runtime.auth.Authenticator.opener`) and reads the values with one
 compiled call. This is a lower bound on the Python a compiled tick keeps: the loop's
 scheduler, its statistics, the recording and the telemetry are left out.
 """

@@ -26,7 +26,7 @@ how fast the host runs that minute, so their ratio to the floor's is the steadie
 figure; what one costs in CPU depends on the caches it finds cold.
 
 With ``--tick-floor``, a third floor: the same processes, the publisher and the clocked
-side sending what one compiled call writes, tagged with the product's key, and checking
+side sending what one compiled call writes, tagged by the product's sealer, and checking
 and reading what they receive (``zenoh_floor.py --variant tick``, ``compiled_tick.py``):
 what a live side would cost if its whole tick were one compiled call, against the floor.
 

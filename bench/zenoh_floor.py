@@ -23,7 +23,7 @@ thread, ``zenoh.handlers.Callback(f, indirect=False)``, instead of handed to a P
 thread of their own), ``poll`` (express; the publisher's and the clocked side's
 subscribers queue their samples in a channel that their loop empties each tick with
 ``try_recv``: no Python callback thread), and ``tick`` (express; the publisher and the
-clocked side send what one compiled call writes, tagged with the product's key, and check
+clocked side send what one compiled call writes, tagged by the product's sealer, and check
 and read what they receive: what a live side would still run in Python if its whole tick
 were compiled, ``bench/compiled_tick.py``).
 
