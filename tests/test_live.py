@@ -297,13 +297,16 @@ def cores_of(pid: int) -> set[str]:
 
 
 def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> None:
-    """The demo with ``--pin``: every process up and seen by ``teleop status``, each live
-    process's threads on its core, the dashboard's on any; Ctrl-C stops them all."""
+    """The demo with ``--pin`` (on two cores or more): every process up and seen by
+    ``teleop status``, each live process's threads on its core, the dashboard's on any;
+    Ctrl-C stops them all."""
     port = free_port()
     session = f"demo{port}"
     base = 26000 + (port % 500) * 10  # --zenoh-port moves the demo off the standard 7447..7449
+    pin = len(os.sched_getaffinity(0)) >= 2
     p = subprocess.Popen(
-        [*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base), "--pin"],
+        [*command(), "demo", "--session", session, "--port", str(port), "--zenoh-port", str(base)]
+        + (["--pin"] if pin else []),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -323,11 +326,11 @@ def test_demo_starts_everything_and_stops_without_orphans(tmp_path: Path) -> Non
         assert session_key_path(session).is_file()
         assert seen["leader"]["period_s"] == 1e-3 and seen["leader"]["stabilizer"] == "tbps2", seen
         assert report["telemetry_refused"] == 0
-        (lead_core, fol_core), *_ = pin_plan(1, os.sched_getaffinity(0))
-        every = cores_of(os.getpid())
-        want = {"leader": lead_core, "follower": fol_core, "netem": fol_core}
-        assert {r: cores_of(pids[r]) for r in want} == {r: {c} for r, c in want.items()}
-        assert cores_of(pids["dashboard"]) == every
+        if pin:
+            (lead_core, fol_core), *_ = pin_plan(1, os.sched_getaffinity(0))
+            want = {"leader": lead_core, "follower": fol_core, "netem": fol_core}
+            assert {r: cores_of(pids[r]) for r in want} == {r: {c} for r, c in want.items()}
+            assert cores_of(pids["dashboard"]) == cores_of(os.getpid())
         # Without --session: the sessions seen on the mesh, and the endpoints tried.
         listing = json.loads(
             run_status("--json", "--count", "2", "--interval", "0.5", "--zenoh-port", str(base)).splitlines()[-1]

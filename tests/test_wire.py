@@ -333,14 +333,18 @@ def test_cpu_lists_parse_and_name_what_is_wrong() -> None:
         parse_cpus("100000")
 
 
-def test_pin_plan_puts_each_pair_across_the_last_two_cores() -> None:
+def test_pin_plan_gives_each_pair_two_of_the_last_cores() -> None:
     """``teleop demo --pin``: the leader on one of the last two cores, its follower and
-    proxy on the other, a second pair mirrored; one core is refused."""
+    proxy on the other; a second pair on the two cores before those, or mirrored on the
+    same two when there are only two; one core is refused."""
     from tbps_teleop.core.config import ConfigError
     from tbps_teleop.tools.demo import pin_plan
 
     assert pin_plan(1, {0, 1}) == [("0", "1")]
-    assert pin_plan(2, {0, 1, 2, 3}) == [("2", "3"), ("3", "2")]
+    assert pin_plan(1, {0, 1, 2, 3}) == [("2", "3")]
+    assert pin_plan(2, {0, 1}) == [("0", "1"), ("1", "0")]
+    assert pin_plan(2, {0, 1, 2}) == [("1", "2"), ("2", "1")]
+    assert pin_plan(2, {0, 1, 2, 3, 5}) == [("3", "5"), ("1", "2")]
     with pytest.raises(ConfigError, match="--pin: needs two cores"):
         pin_plan(1, {3})
 

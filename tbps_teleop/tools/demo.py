@@ -66,7 +66,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
         "--pin",
         action="store_true",
         help="each process's threads on one core: the leader on one of the last two cores, the follower and "
-        "its proxy on the other (--compare: the second pair the other way round); the dashboard on any",
+        "its proxy on the other (--compare: the second pair on the two cores before those, or the other way "
+        "round on two cores); the dashboard on any",
     )
     p.add_argument("--netem", metavar="FILE", help="netem settings YAML (default: 100 + 20 sin(t) ms each way)")
     p.add_argument("--port", type=int, default=8080, help="dashboard HTTP port")
@@ -168,9 +169,12 @@ def compare_rates(leader_period: float, follower_period: float, cores: int, full
 
 
 def pin_plan(pairs: int, cores: set[int]) -> list[tuple[str, str]]:
-    """``--pin``: per pair, the cores of its leader and of its follower and proxy, ``--cpus``
-    lists. Two of ``cores``, the last two (the first is where interrupts and housekeeping
-    usually land); the second pair mirrors the first, so each core gets one pair's leader
+    """``--pin``: per pair, the core of its leader and the core of its follower and proxy,
+    as ``--cpus`` lists.
+
+    Each pair gets two cores of its own, from the last of ``cores`` down (the first is
+    where interrupts and housekeeping usually land). With fewer than two per pair, the
+    second pair mirrors the first on the same two cores, so each gets one pair's leader
     and the other pair's follower and proxy.
 
     Measured on a 2 vCPU VM (``bench/affinity.py``, ``docs/benchmarks.md``): in paired runs
@@ -182,7 +186,10 @@ def pin_plan(pairs: int, cores: set[int]) -> list[tuple[str, str]]:
     """
     if len(cores) < 2:
         raise ConfigError(f"--pin: needs two cores, this process may run on {len(cores)}")
-    a, b = (str(c) for c in sorted(cores)[-2:])
+    mine = [str(c) for c in sorted(cores, reverse=True)]
+    if len(mine) >= 2 * pairs:
+        return [(mine[2 * i + 1], mine[2 * i]) for i in range(pairs)]
+    a, b = mine[1], mine[0]
     return [(a, b), (b, a)][:pairs]
 
 
