@@ -302,6 +302,11 @@ def main() -> int:
         for role, ref in FLOOR_OF.items():
             base = median(floors["clocked"], ref)
             print(instr_row(f"{ref} floor", "clocked follower", base, None))
+            if args.tick_floor:
+                tick = median(floors["tick"], ref)
+                print(
+                    instr_row(f"{ref} floor", "compiled tick", tick, f"{tick['instr_total'] / base['instr_total']:.2f}")
+                )
             for label, _ in runs:
                 live = median(lives[label], role)
                 print(instr_row(role, label, live, f"{live['instr_total'] / base['instr_total']:.2f}"))
