@@ -179,7 +179,8 @@ def pin_plan(pairs: int, cores: set[int]) -> list[tuple[str, str]]:
 
     Measured on a 2 vCPU VM (``bench/affinity.py``, ``docs/benchmarks.md``): in paired runs
     the live processes took 2–33 % less CPU pinned in all pairs but one (7 % more, in a
-    slower phase of the machine), their loops' lateness no worse than unpinned at the same hour.
+    slower phase of the machine), their loops' lateness in the same range as unpinned at
+    the same hour.
 
     Raises:
         ConfigError: fewer than two cores to run on.
