@@ -17,7 +17,6 @@ ratio of each live process to its floor in the same placement.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import statistics
 import sys
@@ -28,6 +27,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from cpu_vs_floor import FLOOR_OF, measure, running_demo, running_floor  # noqa: E402
 
+from tbps_teleop.runtime.realtime import pin_process  # noqa: E402
+
 #: Seconds after a placement changes before its window opens.
 SETTLE_PLACEMENT = 1.5
 
@@ -37,10 +38,7 @@ def place(pids: dict[str, int], plan: dict[str, set[int]] | None) -> None:
     of this machine's cores)."""
     every = os.sched_getaffinity(0)
     for name, pid in pids.items():
-        cpus = plan[name] if plan is not None and name in plan else every
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            with contextlib.suppress(OSError):  # the thread has exited
-                os.sched_setaffinity(int(tid), cpus)
+        pin_process(plan[name] if plan is not None and name in plan else every, pid)
 
 
 def paired(

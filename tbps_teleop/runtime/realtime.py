@@ -14,7 +14,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Sequence, Set
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -214,9 +214,10 @@ def parse_cpus(text: str, flag: str = "--cpus") -> frozenset[int]:
     return frozenset(cpus)
 
 
-def pin_process(cpus: frozenset[int]) -> None:
-    """Run every thread of this process on ``cpus`` only, and the threads it starts later
-    (they inherit their creator's cores): Zenoh's, the callbacks', the control loop.
+def pin_process(cpus: Set[int], pid: int | None = None) -> None:
+    """Run every thread of process ``pid`` (None: this one) on ``cpus`` only, and the
+    threads it starts later (they inherit their creator's cores): Zenoh's, the callbacks',
+    the control loop.
 
     On a VM, waking a thread on another core is an inter-processor interrupt through the
     hypervisor; a process whose threads share one core has none of those between its
@@ -224,7 +225,7 @@ def pin_process(cpus: frozenset[int]) -> None:
     ``bench/affinity.py``). A pinned thread cannot move to another core when its own is
     busy.
     """
-    for tid in os.listdir("/proc/self/task"):
+    for tid in os.listdir(f"/proc/{'self' if pid is None else pid}/task"):
         try:
             os.sched_setaffinity(int(tid), cpus)
         except ProcessLookupError:  # the thread ended meanwhile
