@@ -133,11 +133,16 @@ def _piece(name: str, calls: int, pool: int) -> None:
     raws = iter(f_raw)
     f_one, opener, body = lead.force(0.0), auth.opener("f2l"), f_raw[0][TAG:]
     message = getattr(lead, "sent", lead.node.sent)  # what the endpoint hands its writer (flat since f4adbc2)
+    writer = lead.writer
+    if hasattr(writer, "write_source"):  # the compiled writer of the node's own buffer
+        write = writer.write_source
+    else:  # a tree before it: the reference writer, as its endpoint called it
+        write = lambda seq, t, echo: writer.write(seq, t, message, echo)  # noqa: E731
     run: dict[str, Callable[[], object]] = {
         "leader_tick": lambda: lead.tick(next(ks), 1.0, 0.0, next(pkts), 0.999),
         "follower_tick": lambda: fol.tick(next(ks), 1.0, 0.0, None, -math.inf),
         "leader_step": lambda: lead.node.step(True, f_one, 0, 0.01, (p := next(pkts)).values, p.run),
-        "writer": lambda: lead.writer.write(next(ks), 1.0, message, (0.5, 1e-3)),
+        "writer": lambda: write(next(ks), 1.0, (0.5, 1e-3)),
         "stamp": lambda: lead.stamp(1.0, 1.0, 0.0, f_pkts[0], 0.99),
         "offer": lambda: to_lead.offer(next(raws), 1.0),
         "open": lambda: opener(f_raw[0]),

@@ -10,10 +10,12 @@ packet and the exogenous force, and encodes the node's message. The process
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import msgpack
 import numpy as np
 
+from tbps_teleop.core.compiler import bind
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.devices import DEVICE_PRESETS
 from tbps_teleop.core.node import LEADER_SERIES, LeaderNode
@@ -21,6 +23,7 @@ from tbps_teleop.runtime.auth import Authenticator, ReplayGuard, open_request
 from tbps_teleop.runtime.device_link import zenoh_device
 from tbps_teleop.runtime.link import Keys
 from tbps_teleop.runtime.process import RUNTIME_FIELDS, Endpoint, node_fields
+from tbps_teleop.runtime.tick import leader_tick
 from tbps_teleop.runtime.wire import Packet
 
 #: Recorded fields, (name, one value per DoF): the runtime's, ``rtt``, the node's.
@@ -54,19 +57,26 @@ class LeaderEndpoint(Endpoint):
         reach = DEVICE_PRESETS[preset].reach
         self.telemetry_head = {"device": {"preset": preset, "reach": reach if math.isfinite(reach) else None}}
         self.replay = ReplayGuard()
-        self.rtt = math.nan
         # Browser gizmo: (target position (3,), m; virtual spring, N/m), or None (scripted).
         self.target: tuple[np.ndarray, float] | None = None
         self.targets_refused = 0
         self._block = np.zeros((0, self.dof))  # scripted force of ticks _block_start.., N
         self._block_start = 0
         self._rtt_col = self.columns["rtt"]
+        self.row[self._rtt_col] = math.nan  # the round trip, s: NaN until a fresh echo
         self.x0 = self.row[self.columns["x0"] : self.columns["x0"] + self.dof]  # hand position after the last tick, m
         # The dashboard's gizmo drives the simulated hand; a driver process the real one.
         self.inputs = {Keys(cfg.live.session).target(): self.on_target}
         if self.device is not None:
             self.inputs.update(self.device.inputs)
             self.outputs.update(self.device.outputs)
+        # The whole tick in one compiled call with the simulated hand (tbps_teleop.runtime.tick).
+        self._wire: Callable[..., int] | None = None
+        buffers = self.node.step_buffers()
+        if buffers is not None:
+            self._fixed = (*buffers, *self.wire_state(), self._rtt_col)
+            per_tick = (np.zeros((1, self.dof)), 0, *self.held_args(None), 0.0, 0.0, 0.0, 0.0, 0.0)  # type: ignore[misc]
+            self._wire = bind(leader_tick, *self._fixed, *per_tick)
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,
@@ -112,20 +122,36 @@ class LeaderEndpoint(Endpoint):
 
     def _next_block(self, k: int) -> None:
         """The scripted profile of ticks ``k`` to ``k + FORCE_BLOCK − 1`` (one vectorised
-        call instead of one per tick; the same values)."""
+        call instead of one per tick; the same values), float64 C-contiguous as the
+        compiled tick takes it."""
         self._block_start = k
-        self._block = self.cfg.leader.force.at_ticks(k, FORCE_BLOCK, self.dt, self.dof)
+        self._block = np.ascontiguousarray(self.cfg.leader.force.at_ticks(k, FORCE_BLOCK, self.dt, self.dof), float)
 
     def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
         """Advance one leader tick ``k`` at clock ``now`` (s; ``lateness`` s after its
         deadline) with the freshest packet (``arrival``: its arrival time, s); fills
-        :attr:`row` and returns the packet to send."""
+        :attr:`row` and returns the packet to send. The round trip (``rtt``, s) is
+        ``arrival − echo_t − echo_held`` of the held packet while it is fresh, and is kept
+        otherwise."""
+        f, i = self._force(k)
+        wire = self._wire
+        if wire is not None:
+            held = self.held_args(pkt)
+            if held is not None:
+                n = wire(*self._fixed, f, i, *held, arrival, now, self.clock(), lateness, k * self.dt)
+                if n >= 0:
+                    return self.writer.finish(n)
+        return self.tick_python(k, now, lateness, pkt, arrival, f, i)
+
+    def tick_python(
+        self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float, f: np.ndarray, i: int
+    ) -> bytes:
+        """:meth:`tick` in Python, with the force row ``i`` of ``f`` (N): what another
+        device runs, and the reference the compiled tick is tested against."""
         fresh, age, msg = self.take(now, pkt, arrival)
         if fresh and pkt.echo is not None:  # type: ignore[union-attr]
-            self.rtt = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
-        f, i = self._force(k)
+            self.cells[self._rtt_col] = arrival - pkt.echo[0] - pkt.echo[1]  # type: ignore[union-attr]
         self.node.step(fresh, f, i, age, msg, pkt.run if msg is not None else 0)  # type: ignore[union-attr]
         data = self.send(pkt, arrival)
         self.stamp(k * self.dt, now, lateness, pkt, arrival)
-        self.cells[self._rtt_col] = self.rtt
         return data

@@ -33,9 +33,9 @@ def test_every_stabilizer_is_documented() -> None:
 
 def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels(tmp_path: Path) -> None:
     """A kernel inlines code from other files, and numba checks only its own: every file
-    with a kernel is in the core, whose every file the cache's digest covers (edited or
-    added), or imports no compiled function (it inlines only its own, which numba's key
-    covers)."""
+    with a kernel is in the core or the runtime, whose every file the cache's digest
+    covers (edited or added), or imports no compiled function (it inlines only its own,
+    which numba's key covers)."""
     import ast
     import importlib
     import shutil
@@ -47,19 +47,22 @@ def test_the_compile_cache_is_keyed_on_every_module_that_defines_kernels(tmp_pat
     pkg = ROOT / "tbps_teleop"
     with_kernels = {p for p in pkg.rglob("*.py") if "\n@kernel" in p.read_text()}
     assert with_kernels
-    for path in (p for p in with_kernels if not p.is_relative_to(pkg / "core")):
+    for path in (p for p in with_kernels if not (p.is_relative_to(pkg / "core") or p.is_relative_to(pkg / "runtime"))):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("tbps_teleop"):
                 module = importlib.import_module(str(node.module))
                 compiled = [a.name for a in node.names if isinstance(getattr(module, a.name), CPUDispatcher)]
                 assert not compiled, f"{path.relative_to(ROOT)} inlines {compiled} from {node.module}"
-    core = shutil.copytree(pkg / "core", tmp_path / "core", ignore=shutil.ignore_patterns("__pycache__"))
-    before = cache_dir(core)
-    assert cache_dir(pkg / "core") == before  # path and contents, not where the tree lies
+    ignore = shutil.ignore_patterns("__pycache__")
+    core, runtime = (shutil.copytree(pkg / d, tmp_path / d, ignore=ignore) for d in ("core", "runtime"))
+    before = cache_dir([core, runtime])
+    assert cache_dir() == cache_dir([pkg / "core", pkg / "runtime"]) == before  # path and contents, not where
     (core / "stabilizers" / "tbps2.py").write_text((core / "stabilizers" / "tbps2.py").read_text() + "\n")
-    edited = cache_dir(core)
+    edited = cache_dir([core, runtime])
+    (runtime / "wire.py").write_text((runtime / "wire.py").read_text() + "\n")
+    edited_runtime = cache_dir([core, runtime])
     (core / "new_kernels.py").write_text("")
-    assert len({before, edited, cache_dir(core)}) == 3
+    assert len({before, edited, edited_runtime, cache_dir([core, runtime])}) == 4
 
 
 def test_the_readme_table_lists_every_module_in_its_folder() -> None:

@@ -24,6 +24,7 @@ from tbps_teleop.runtime.wire import (
     SIGNALS,
     Kind,
     MalformedPacket,
+    PacketReader,
     PacketWriter,
     Receiver,
     decode,
@@ -349,18 +350,23 @@ def test_pin_plan_gives_each_pair_two_of_the_last_cores() -> None:
         pin_plan(1, {3})
 
 
+READERS: dict[tuple[Kind, int], PacketReader] = {}
+
+
 def equal_or_same_refusal(data: bytes, kind: Kind, dof: int) -> bool:
-    """Whether the compiled reader and the full decoder give the same packet (values to
-    the bit) or refuse with the same message."""
+    """Whether the compiled reader (called by the dispatcher, and bound as a receiver's
+    reader binds it) and the full decoder give the same packet (values to the bit) or
+    refuse with the same message."""
+    reader = READERS.setdefault((kind, dof), PacketReader(kind, dof))
     out = []
-    for compiled in (True, False):
+    for read in (lambda b: decode(b, kind, dof), reader.read, lambda b: decode(b, kind, dof, compiled=False)):
         try:
-            p = decode(data, kind, dof, compiled=compiled)
+            p = read(data)
         except MalformedPacket as e:
             out.append(("refused", str(e)))
         else:
             out.append((p.kind, p.run, p.seq, p.t, p.dt, p.echo, p.values.shape, p.values.tobytes()))
-    return out[0] == out[1]
+    return out[0] == out[1] == out[2]
 
 
 FLOATS = st.one_of(st.floats(), st.floats(0.0, 10.0), st.sampled_from([0.0, -0.0, 5e-324, 1e-310, 1e308, -1e-3]))
@@ -430,10 +436,37 @@ def test_a_senders_writer_writes_what_encode_writes(
     names = SIGNALS[kind]
     values = np.array(data.draw(st.lists(FLOATS, min_size=len(names) * dof, max_size=len(names) * dof)))
     values = values.reshape(-1, dof)
-    writer = PacketWriter(AUTH, kind, 1_797_601_153_965_988, 1.25e-3, dof)
-    for echo in (None, (t, 1e-4)):
+    source = np.zeros_like(values)
+    writer = PacketWriter(AUTH, kind, 1_797_601_153_965_988, 1.25e-3, dof, source=source)
+    for echo in (None, (t, 1e-4), (-0.0, t)):
         sent = writer.write(seq, t, values, echo)
         assert sent == encode(AUTH, kind, writer.run, seq, t, 1.25e-3, values, echo)
+        source[:] = values  # the compiled writer of a sender's own buffer: the same bytes
+        if 0 <= seq < 2**63:
+            assert writer.write_source(seq, t, echo) == sent
+        else:
+            with pytest.raises(ValueError, match="seq"):
+                writer.write_source(seq, t, echo)
     ok = writer.write(7, 1.0, np.abs(np.nan_to_num(values)), (0.5, 1e-4))
     p = decode(AUTH.open(kind, ok) or b"", kind, dof)
     assert (p.seq, p.t, p.echo) == (7, 1.0, (0.5, 1e-4)) and np.array_equal(p.values, np.abs(np.nan_to_num(values)))
+
+
+@pytest.mark.parametrize("kind", ["l2f", "f2l"])
+def test_the_compiled_writer_writes_each_integer_width_as_msgpack_does(kind: Kind) -> None:
+    """``run`` and ``seq`` at every boundary of msgpack's integer widths, an array of 16
+    signals or more (6 DoF: array 16), and a source buffer that is not the right one refused."""
+    dof = 6
+    source = np.random.default_rng(5).normal(size=(len(SIGNALS[kind]), dof))
+    edges = [0, 127, 128, 255, 256, 65535, 65536, 2**32 - 1, 2**32, 2**63 - 1]
+    for run in edges:
+        writer = PacketWriter(AUTH, kind, run, 1e-3, dof, source=source)
+        for seq in edges:
+            assert writer.write_source(seq, 2.5, (1.0, 2.0)) == writer.write(seq, 2.5, source, (1.0, 2.0))
+    with pytest.raises(ValueError, match="write_source"):
+        PacketWriter(AUTH, kind, 1, 1e-3, dof).write_source(0, 0.0, None)
+    for bad in (source[:, :3], source.T.copy(), source.astype(np.float32), np.asfortranarray(source)):
+        with pytest.raises(ValueError, match="source"):
+            PacketWriter(AUTH, kind, 1, 1e-3, dof, source=bad)
+    with pytest.raises(ValueError, match="run"):
+        PacketWriter(AUTH, kind, 2**63, 1e-3, dof, source=source)

@@ -4,6 +4,7 @@
   session keys and packet tags; :mod:`~tbps_teleop.runtime.link`: Zenoh keys and
   sessions; :mod:`~tbps_teleop.runtime.timesync`: clock offsets between machines;
 * :mod:`~tbps_teleop.runtime.process`: the live loop around an endpoint;
+  :mod:`~tbps_teleop.runtime.tick`: a side's whole tick in one compiled call;
   :mod:`~tbps_teleop.runtime.realtime`: scheduling and the rate keeper;
   :mod:`~tbps_teleop.runtime.signals`: clean shutdown;
 * :mod:`~tbps_teleop.runtime.recording`: per-tick recordings;

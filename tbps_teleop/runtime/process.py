@@ -25,6 +25,7 @@ import numpy as np
 import zenoh
 
 from tbps_teleop.core import config as cfgmod
+from tbps_teleop.core.compiler import is_carray
 from tbps_teleop.core.config import Config, ConfigError
 from tbps_teleop.core.node import SCALAR_SERIES, is_fresh
 from tbps_teleop.runtime.args import entry_parser, output_file
@@ -34,8 +35,9 @@ from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_sessi
 from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, parse_cpus, pin_process, request_realtime
 from tbps_teleop.runtime.recording import Recorder
 from tbps_teleop.runtime.signals import stop_on_signals
+from tbps_teleop.runtime.tick import HAVE, HELD_RUN, HELD_SEQ, SEQ
 from tbps_teleop.runtime.timesync import OffsetEstimator
-from tbps_teleop.runtime.wire import Kind, Packet, PacketWriter, Receiver, new_run
+from tbps_teleop.runtime.wire import SIGNALS, Kind, Packet, PacketWriter, Receiver, new_run
 
 #: Recorded fields the runtime adds to a node's row, (name, one value per DoF):
 #: nominal tick time ``t`` (s), clock ``wall`` at the tick (s, the machine's monotonic
@@ -101,6 +103,14 @@ class Endpoint:
         row: The last tick's row, float64 in :attr:`fields` order (overwritten every tick).
         cells: :attr:`row` as a memoryview, for the tick's single stores.
         sent: The node's message (``node.sent``) as a flat view, what each packet carries.
+        ints: What the tick keeps between ticks, int64 (:mod:`tbps_teleop.runtime.tick`:
+            whether a packet was taken, the last one's run and seq, the next seq sent).
+        no_values: The signals a tick without a new packet passes, zeros.
+
+    With the simulated devices a side's tick is one compiled call
+    (:mod:`tbps_teleop.runtime.tick`); :meth:`take`, the node's ``step``, :meth:`send`
+    and :meth:`stamp` are the same rule in Python, which other devices run and the
+    compiled tick is tested against.
     """
 
     device: ZenohDevice | None = None
@@ -121,10 +131,13 @@ class Endpoint:
         self.dof = cfg.dof
         self.timeout = cfg.live.timeout
         self.run = new_run()
-        self.writer = PacketWriter(auth, kind, self.run, dt, self.dof)
+        self.writer = PacketWriter(auth, kind, self.run, dt, self.dof, source=node.sent)
         self.clock = time.monotonic  # stamps packets at send (s); replaceable in tests
-        self.seq = 0
-        self.held = Held()
+        # Whether a packet was taken, the last one's run and seq, the next seq sent (tick.HAVE…SEQ).
+        self.ints = np.zeros(4, np.int64)
+        received = "f2l" if kind == "l2f" else "l2f"
+        self.no_values = np.zeros((len(SIGNALS[received]), self.dof))  # what a tick without a packet passes
+        self._checked: np.ndarray | None = None  # the last packet's values checked for the compiled tick
         self.telemetry_head: dict[str, Any] = {}
         self.inputs: dict[str, Callable[[bytes], None]] = {}
         self.outputs: dict[str, Callable[[], bytes | None]] = {}
@@ -151,13 +164,45 @@ class Endpoint:
         node.copy_row_to(self.row, columns)
         self.sent = node.sent.reshape(-1)  # the node's message flat: a view of its C-contiguous buffer
 
+    @property
+    def seq(self) -> int:
+        """The sequence number of the next packet sent."""
+        return int(self.ints[SEQ])
+
+    def wire_state(self) -> tuple[object, ...]:
+        """What the compiled ticks (:mod:`tbps_teleop.runtime.tick`) take from the
+        endpoint after the node's buffers, in order: the values of no packet, ``ints``,
+        the clock-offset state, the writer's buffer, kind code, run, message and scratch,
+        and the freshness timeout (s)."""
+        w = self.writer
+        return (self.no_values, self.ints, self.sync.state, w.buffer, w.code, self.run, w.flat, w.scratch, self.timeout)
+
+    def held_args(self, pkt: Packet | None) -> tuple[object, ...] | None:
+        """The held packet as a compiled tick takes it: ``(have, run, seq, t, values, echo,
+        echo_t, echo_held)``; None if its values are not a float64 C array
+        (:func:`tbps_teleop.core.compiler.is_carray`), which the Python tick then takes."""
+        if pkt is None:
+            return False, 0, 0, 0.0, self.no_values, False, 0.0, 0.0
+        values, echo = pkt.values, pkt.echo
+        if values is not self._checked:
+            if not is_carray(values, 2):
+                return None
+            self._checked = values
+        if echo is None:
+            return True, pkt.run, pkt.seq, pkt.t, values, False, 0.0, 0.0
+        return True, pkt.run, pkt.seq, pkt.t, values, True, echo[0], echo[1]
+
     def take(self, now: float, pkt: Packet | None, arrival: float) -> tuple[bool, float, np.ndarray | None]:
         """Freshness of the held packet at clock ``now`` (s); its age since it was sent, s
         (NaN: none; the sender's stamp on this clock, as if the two clocks were one); its
-        signals if it is new, for the node's step to receive (else None)."""
+        signals if it is new, for the node's step to receive (else None). A packet is
+        new when its run or sequence number differs from the last one taken's."""
         if pkt is None:
             return False, math.nan, None
-        new = self.held.is_new(pkt)
+        ints = self.ints
+        new = not (ints[HAVE] == 1 and ints[HELD_RUN] == pkt.run and ints[HELD_SEQ] == pkt.seq)
+        if new:
+            ints[HAVE], ints[HELD_RUN], ints[HELD_SEQ] = 1, pkt.run, pkt.seq
         if new and pkt.echo is not None:
             self.sync.add(pkt.echo[0], pkt.t, pkt.echo[1], arrival)
         return is_fresh(now - arrival, self.timeout), now - pkt.t, pkt.values if new else None
@@ -178,24 +223,9 @@ class Endpoint:
         stamp and how long it was held."""
         sent = self.clock()  # stamp and hold time at the send itself, not at the tick start
         echo = (pkt.t, sent - arrival) if pkt is not None else None
-        data = self.writer.write(self.seq, sent, self.sent, echo)
-        self.seq += 1
+        data = self.writer.write_source(int(self.ints[SEQ]), sent, echo)
+        self.ints[SEQ] += 1
         return data
-
-
-class Held:
-    """Which packet a node last received: a new one is handed to the node once."""
-
-    def __init__(self) -> None:
-        self._key: tuple[int, int] | None = None
-
-    def is_new(self, pkt: Packet) -> bool:
-        """Whether ``pkt`` differs from the last one seen (and remember it)."""
-        key = (pkt.run, pkt.seq)
-        if key == self._key:
-            return False
-        self._key = key
-        return True
 
 
 #: How often the loop statistics in the telemetry are recomputed, s.

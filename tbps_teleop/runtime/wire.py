@@ -37,8 +37,9 @@ from typing import Literal, NamedTuple, NoReturn
 
 import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
-from tbps_teleop.core.compiler import Array, kernel
+from tbps_teleop.core.compiler import Array, bind, kernel
 from tbps_teleop.core.messages import F2L, L2F
 from tbps_teleop.runtime.auth import TAG, Authenticator
 
@@ -119,6 +120,8 @@ _DECODER = msgspec.msgpack.Decoder(_Body)
 _ENCODER = msgspec.msgpack.Encoder()
 _AT = re.compile(r"at `\$\[(\d+)\]")
 _MAX_INT = 2**63 - 1
+#: A byte buffer kernel argument.
+U8Array = NDArray[np.uint8]
 _new_tuple = tuple.__new__
 
 
@@ -168,17 +171,48 @@ class PacketWriter:
     """Encodes and tags one sender's packets, whose kind, run, period and DoF are fixed:
     the same bytes as :func:`encode`, with what is fixed looked up once.
 
+    A sender that fills one buffer with its message every tick names it as ``source``;
+    :meth:`write_source` then writes the body with one compiled call (:func:`write_body`),
+    the bytes msgspec writes (:meth:`write`, the reference it is tested against). A
+    compiled tick may call :func:`write_body` itself, into :attr:`buffer` with
+    :attr:`code` and :attr:`scratch`, and hand the length to :meth:`finish`.
+
     Args:
         auth: Tags the packets.
         kind: ``l2f`` or ``f2l``.
-        run: The sender's run id.
+        run: The sender's run id, in ``[0, 2⁶³)``.
         dt: The sender's period, s.
         dof: Degrees of freedom.
+        source: The sender's message buffer, ``(fields, dof)`` float64 C-contiguous
+            (read at every :meth:`write_source`), or None.
+
+    Attributes:
+        flat: ``source`` flat (a view), or None.
+        buffer: Where a body is written, uint8 (room for the longest).
+        code: The kind's three name bytes as one integer, as :func:`write_body` takes it.
+        scratch: The compiled writer's one-double scratch.
     """
 
-    def __init__(self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int) -> None:
+    def __init__(
+        self, auth: Authenticator, kind: Kind, run: int, dt: float, dof: int, source: np.ndarray | None = None
+    ) -> None:
         self.kind, self.run, self.dt, self.dof = kind, run, float(dt), dof
         self._seal = auth.sealer(kind)
+        self.source = source
+        self.flat: np.ndarray | None = None
+        n = len(SIGNALS[kind]) * dof
+        self.buffer = np.zeros(_BODY_HEAD + (1 if n < 16 else 3) + 9 * n + 18, np.uint8)
+        self.code = int.from_bytes(kind.encode(), "big")
+        self.scratch = np.zeros(1)
+        self._out = memoryview(self.buffer)
+        if source is not None:
+            if source.shape != (len(SIGNALS[kind]), dof) or source.dtype != np.float64 or not source.flags.c_contiguous:
+                raise ValueError(f"source: expected a C-contiguous float64 array of shape {(len(SIGNALS[kind]), dof)}")
+            if not 0 <= run <= _MAX_INT:
+                raise ValueError(f"run: {run} outside [0, {_MAX_INT}]")
+            self.flat = source.reshape(-1)  # a view: what the sender writes is read at each write
+            args = (self.buffer, self.code, run, 0, 0.0, self.dt, dof, self.flat, False, 0.0, 0.0, self.scratch)
+            self._write = bind(write_body, *args)  # every argument's type fixed here
 
     def write(self, seq: int, t: float, values: np.ndarray, echo: tuple[float, float] | None) -> bytes:
         """``tag ‖ body`` of packet ``seq`` sent at ``t`` (s, a float) with the signals
@@ -186,6 +220,22 @@ class PacketWriter:
         fewer) and the echo of the peer's clock (two floats), or None."""
         flat = values.tolist() if values.ndim == 1 else values.ravel().tolist()
         return self._seal(_pack(self.kind, self.run, seq, t, self.dt, self.dof, flat, echo))
+
+    def write_source(self, seq: int, t: float, echo: tuple[float, float] | None) -> bytes:
+        """:meth:`write` of the ``source`` buffer as it is now: the same bytes.
+
+        Raises:
+            ValueError: no ``source``, or ``seq`` outside ``[0, 2⁶³)``.
+        """
+        if self.flat is None or not 0 <= seq <= _MAX_INT:
+            raise ValueError("write_source: needs a source buffer and a seq in [0, 2**63)")
+        e0, e1 = echo if echo is not None else (0.0, 0.0)
+        args = (self.buffer, self.code, self.run, seq, t, self.dt, self.dof, self.flat, echo is not None, e0, e1)
+        return self.finish(self._write(*args, self.scratch))
+
+    def finish(self, n: int) -> bytes:
+        """``tag ‖ body`` of the body written in the first ``n`` bytes of :attr:`buffer`."""
+        return self._seal(self._out[:n].tobytes())
 
 
 def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
@@ -209,6 +259,36 @@ def decode(body: bytes, kind: Kind, dof: int, compiled: bool = True) -> Packet:
         if ok >= 0:  # (the tuple's own constructor: the named tuple's __new__ is a Python call)
             return _new_tuple(Packet, (kind, run, seq, t, dt, values, (et, eh) if ok else None))
     return _decode(body, kind, dof)
+
+
+class PacketReader:
+    """Validates and decodes one receiver's packet bodies, whose kind and DoF are fixed:
+    :func:`decode`, with what is fixed looked up once and the compiled reader
+    (:func:`_scan`) bound to its argument types (:func:`tbps_teleop.core.compiler.bind`).
+
+    Args:
+        kind: ``l2f`` or ``f2l``.
+        dof: Degrees of freedom.
+    """
+
+    def __init__(self, kind: Kind, dof: int) -> None:
+        self.kind, self.dof = kind, dof
+        n, self._code, self._lo, self._hi = _SCAN_LAYOUT[kind]
+        self._shape = (n, dof)
+        self._scan = bind(_scan, b"", self._code, dof, self._lo, self._hi, np.empty(self._shape))
+
+    def read(self, body: bytes) -> Packet:
+        """:func:`decode` of ``body`` (the bytes after the tag).
+
+        Raises:
+            MalformedPacket: naming the first field that is wrong.
+        """
+        if type(body) is bytes and len(body) <= MAX_PACKET:  # (the bound reader takes bytes only)
+            values = np.empty(self._shape)
+            ok, run, seq, t, dt, et, eh = self._scan(body, self._code, self.dof, self._lo, self._hi, values)
+            if ok >= 0:
+                return _new_tuple(Packet, (self.kind, run, seq, t, dt, values, (et, eh) if ok else None))
+        return _decode(body, self.kind, self.dof)
 
 
 def _decode(body: bytes, kind: Kind, dof: int) -> Packet:
@@ -340,6 +420,81 @@ def _scan(
     return _REFUSED
 
 
+#: Bytes of a body before its signals' array header: fixarray, ``ver``, ``kind`` (4),
+#: ``run`` and ``seq`` (9 each at most), ``t`` and ``dt`` (9 each), ``dof``.
+_BODY_HEAD = 1 + 1 + 4 + 9 + 9 + 9 + 9 + 1
+
+
+@kernel
+def _put_uint(b: U8Array, i: int, u: int) -> int:
+    """Write ``u`` (``0 ≤ u < 2⁶³``) at ``b[i]`` as msgpack writes it, in the fewest bytes
+    (a positive fixint, or ``uint 8/16/32/64``); the index after it."""
+    if u < 0x80:
+        b[i] = u
+        return i + 1
+    w, c = (1, 0xCC) if u <= 0xFF else (2, 0xCD) if u <= 0xFFFF else (4, 0xCE) if u <= 0xFFFFFFFF else (8, 0xCF)
+    b[i] = c
+    for j in range(w):
+        b[i + w - j] = (u >> (8 * j)) & 0xFF
+    return i + 1 + w
+
+
+@kernel
+def _put_float(b: U8Array, i: int, x: float, bits: Array) -> int:
+    """Write ``x`` at ``b[i]`` as a msgpack float 64 (its IEEE 754 bytes, big-endian, as
+    they are: ``-0.0``, subnormals and NaN payloads included), through the one-double
+    scratch ``bits``; the index after it."""
+    bits[0] = x
+    u = bits.view(np.uint64)[0]
+    b[i] = 0xCB
+    for j in range(8):
+        b[i + 8 - j] = (u >> np.uint64(8 * j)) & np.uint64(0xFF)
+    return i + 9
+
+
+@kernel
+def write_body(
+    b: U8Array,
+    kind: int,
+    run: int,
+    seq: int,
+    t: float,
+    dt: float,
+    dof: int,
+    values: Array,
+    echo: bool,
+    et: float,
+    eh: float,
+    bits: Array,
+) -> int:
+    """Write a packet body into ``b`` in the layout msgpack (msgspec) gives it, the one
+    :func:`_scan` reads: ``[2, kind, run, seq, t, dt, dof, [values], et, eh]`` with ``kind``
+    the three name bytes as one integer, ``run`` and ``seq`` in ``[0, 2⁶³)``, ``values``
+    flat (``fields·dof``, fewer than 2¹⁶) and the echo two floats, or two nils without
+    one; the body's length, bytes."""
+    b[0], b[1], b[2] = 0x9A, VERSION, 0xA3
+    b[3], b[4], b[5] = (kind >> 16) & 0xFF, (kind >> 8) & 0xFF, kind & 0xFF
+    i = _put_uint(b, 6, run)
+    i = _put_uint(b, i, seq)
+    i = _put_float(b, i, t, bits)
+    i = _put_float(b, i, dt, bits)
+    b[i] = dof
+    n = values.shape[0]
+    if n < 16:
+        b[i + 1] = 0x90 | n
+        i += 2
+    else:
+        b[i + 1], b[i + 2], b[i + 3] = 0xDC, n >> 8, n & 0xFF
+        i += 4
+    for k in range(n):
+        i = _put_float(b, i, values[k], bits)
+    if not echo:
+        b[i], b[i + 1] = 0xC0, 0xC0
+        return i + 2
+    i = _put_float(b, i, et, bits)
+    return _put_float(b, i, eh, bits)
+
+
 def _refuse(b: _Body, kind: Kind, dof: int) -> NoReturn:
     """Raise :class:`MalformedPacket` naming the first wrong field of a decoded body."""
     if b.ver != VERSION:
@@ -443,14 +598,13 @@ class Receiver:
     _tokens: float = field(default=-1.0, repr=False)
     _refilled: float = field(default=0.0, repr=False)
     _open: Callable[[bytes], bytes | None] = field(init=False, repr=False)
+    _read: Callable[[bytes], Packet] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._open = self.auth.opener(self.kind)
         # The compiled reader is loaded (or compiled, once per machine) before the first
         # packet, so that packet does not wait for it on the transport's thread.
-        decode(
-            encode_body(self.kind, 0, 0, 0.0, 1e-3, np.zeros((len(SIGNALS[self.kind]), self.dof))), self.kind, self.dof
-        )
+        self._read = PacketReader(self.kind, self.dof).read
 
     def offer(self, data: bytes, now: float) -> bool:
         """Consider one raw packet received at ``now`` (s); True if it became the freshest."""
@@ -474,7 +628,7 @@ class Receiver:
                 self.stats.last_error = "auth: bad tag (forged, or another session or key)"
             return False
         try:
-            pkt = decode(body, self.kind, self.dof)
+            pkt = self._read(body)
         except MalformedPacket as e:
             with self._lock:
                 self.stats.received += 1
