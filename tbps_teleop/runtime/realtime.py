@@ -255,7 +255,7 @@ class ThreadRaiser:
     def __call__(self) -> None:
         if not self.priority:
             return
-        tid = threading.get_native_id()
+        tid = threading.get_ident()  # (not get_native_id: that is a system call on every callback)
         if tid in self._raised:
             return
         self._raised.add(tid)
