@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tbps_teleop.core import config
+from tbps_teleop.core.compiler import is_carray
 from tbps_teleop.follower.endpoint import FollowerEndpoint
 from tbps_teleop.leader.endpoint import LeaderEndpoint
 from tbps_teleop.runtime import process
@@ -122,6 +123,20 @@ def test_only_a_receivers_kind_of_values_goes_to_the_compiled_tick() -> None:
     for values in (wide[:, ::2], pkt.values.astype(np.float32), readonly, pkt.values.T):
         assert lead.held_args(pkt._replace(values=values)) is None
     assert lead.held_args(None) == (False, 0, 0, 0.0, lead.no_values, False, 0.0, 0.0)
+
+
+def test_only_float64_c_arrays_may_go_to_a_bound_kernel() -> None:
+    """The guard before a bound kernel (the compiled tick's packet values): float64, the
+    dimensions asked, C order, aligned, writeable, a plain ndarray."""
+    a = np.zeros((4, 3))
+    readonly = a.copy()
+    readonly.setflags(write=False)
+    unaligned = np.frombuffer(bytes(8 * 12 + 1), np.float64, 12, 1).reshape(4, 3)
+    subclass = a.view(type("Sub", (np.ndarray,), {}))
+    assert is_carray(a, 2) and is_carray(a[1:3], 2)
+    for bad in (a[:, ::2], np.asfortranarray(a), a.astype(np.float32), readonly, unaligned, subclass, a[0], [a]):
+        assert not is_carray(bad, 2), bad
+    assert not is_carray(a, 1) and is_carray(a[0], 1)
 
 
 class ReferenceEstimator:

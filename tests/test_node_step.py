@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from tbps_teleop.core import config
-from tbps_teleop.core.compiler import is_carray
 from tbps_teleop.core.devices import SimulatedHand, SimulatedRobot
 from tbps_teleop.core.node import FOLLOWER_SERIES, LEADER_SERIES, SCALAR_SERIES, FollowerNode, LeaderNode
 
@@ -133,36 +132,3 @@ def test_the_simulated_devices_step_in_place_and_read_copies() -> None:
     hand.render(np.zeros((1, 2)), np.ones((1, 2)))
     assert hand.buffer is buf and np.all(buf[1] > 0)  # stepped in place
     assert np.all(v == 0) and np.all(x == 0)  # what was read before is not changed by the step
-
-
-def test_only_float64_c_arrays_may_go_to_a_bound_kernel() -> None:
-    """The guard before the nodes' bound steps: float64, the dimensions asked, C order,
-    aligned, writeable, a plain ndarray; anything else goes through numba's dispatcher."""
-    a = np.zeros((4, 3))
-    readonly = a.copy()
-    readonly.setflags(write=False)
-    unaligned = np.frombuffer(bytes(8 * 12 + 1), np.float64, 12, 1).reshape(4, 3)
-    subclass = a.view(type("Sub", (np.ndarray,), {}))
-    assert is_carray(a, 2) and is_carray(a[1:3], 2)
-    for bad in (a[:, ::2], np.asfortranarray(a), a.astype(np.float32), readonly, unaligned, subclass, a[0], [a]):
-        assert not is_carray(bad, 2), bad
-    assert not is_carray(a, 1) and is_carray(a[0], 1)
-
-
-def test_a_bound_step_and_the_dispatcher_agree_on_any_force_array() -> None:
-    """After warm_up a one-trial leader calls its step's bound machine code; given a
-    strided force array (not C-contiguous) it takes the dispatcher instead. Both nodes
-    step to the same bits."""
-    cfg = config.load_live("demo", ["dof=3"])
-    fast, other = LeaderNode(cfg), LeaderNode(cfg)
-    for node in (fast, other):
-        node.warm_up()
-    f_star = cfg.leader.force(np.arange(400) * cfg.leader.period, 3)
-    wide = np.zeros((400, 6))
-    wide[:, ::2] = f_star
-    for k in range(400):
-        msg = np.array([[-2.0 + 0.01 * k, 1.0, 0.5], [0.001 * k, 0.0, 0.002 * k]]) if k % 4 == 0 else None
-        fast.step(True, f_star, k, 0.01, msg, 3)
-        other.step(True, wide[:, ::2], k, 0.01, msg, 3)
-        assert same(fast.rows, other.rows) and same(fast.sent, other.sent), k
-    assert np.any(fast.rows != 0)

@@ -30,13 +30,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
 from tbps_teleop.core.arm import MujocoArm
-from tbps_teleop.core.compiler import Array, IntArray, bind, is_carray, kernel
+from tbps_teleop.core.compiler import Array, IntArray, kernel
 from tbps_teleop.core.config import Config
 from tbps_teleop.core.devices import DEVICE_PRESETS, FollowerDevice, LeaderDevice, SimulatedHand, SimulatedRobot
 from tbps_teleop.core.messages import F2L, L2F
@@ -585,8 +584,6 @@ class LeaderNode:
         if self._sim:  # the compiled step reads and steps the simulated hand's own state
             self._hand = self.device.buffer.reshape(1, 2, self.dof)
         self._no_msg = np.zeros((len(F2L._fields), self.dof))  # what a step without a message passes
-        self._warm = False  # the one-trial step loaded by warm_up, and bound (_bind)
-        self._force_ok: Array | None = None  # the last force array checked for the bound step
         self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
     def warm_up(self) -> None:
@@ -609,10 +606,7 @@ class LeaderNode:
             )
             out, f_star = self._out.copy(), np.zeros((1, self.dof))
             if self._sim:
-                buffers = (ls, run, gain, hand, rows, sent, out)
-                leader_step_hand(*self._hand_args(*buffers, True, self._no_msg, 0, False, f_star, 0, math.nan))
-                self._warm = True
-                self._bound = self._bind()
+                self._step_hand(ls, run, gain, hand, rows, sent, out, True, self._no_msg, 0, False, f_star, 0, math.nan)
             else:  # what the general path calls
                 leader_receive(ls, run, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(ls, gain, hand, rows, sent, False)
@@ -640,7 +634,6 @@ class LeaderNode:
         by the step's own compiled call."""
         _check_row_copy(self.rows, out, columns)
         self._out, self._columns = out, columns
-        self._bound = self._bind() if self._warm else None
 
     def step(self, fresh: bool, f_star: Array, i: int, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, LEADER_SERIES,
@@ -649,9 +642,7 @@ class LeaderNode:
 
         The live leader's tick, without allocating: with the simulated hand one compiled
         call (:func:`leader_step_hand`), with another device its ``read`` and ``render``
-        around the compiled :func:`leader_tick`. After :meth:`warm_up` the simulated hand's
-        call skips numba's dispatcher when ``f_star`` and ``msg`` are float64 C arrays
-        (:func:`tbps_teleop.core.compiler.bind`); any other array takes the dispatcher.
+        around the compiled :func:`leader_tick`.
 
         Args:
             fresh: Whether the held message is fresh.
@@ -663,33 +654,21 @@ class LeaderNode:
         """
         if self._sim:
             new = msg is not None
-            call = self._bound
-            if (
-                call is None
-                or not (f_star is self._force_ok or self._checked(f_star))
-                or (new and not is_carray(msg, 2))
-            ):
-                call = leader_step_hand  # the dispatcher: any arrays
-            call(
-                self.half.params,
-                self.step_gain,
+            self._step_hand(
                 self.state,
                 self.run,
                 self.gain,
+                self._hand,
+                self.rows,
+                self._sent,
+                self._out,
                 new,
                 msg if new else self._no_msg,
                 run,
                 fresh,
-                self._hand,
-                self.device.constants,
                 f_star,
                 i,
                 rx_age,
-                self.dt,
-                self.rows,
-                self._sent,
-                self._out,
-                self._columns,
             )
             return
         if msg is not None:
@@ -702,7 +681,7 @@ class LeaderNode:
         rows[0, R_X0], rows[0, R_FSTAR], rows[0, R_RX_AGE_L] = x0[0], f_star[i], rx_age
         copy_row(rows, self._out, self._columns)
 
-    def _hand_args(
+    def _step_hand(
         self,
         ls: Array,
         run_of: Array,
@@ -718,10 +697,10 @@ class LeaderNode:
         f_star: Array,
         i: int,
         rx_age: float,
-    ) -> tuple[object, ...]:
-        """The arguments of the simulated hand's one compiled call (:func:`leader_step_hand`)
-        on these buffers (the node's, or warm-up copies)."""
-        return (
+    ) -> None:
+        """The simulated hand's one compiled call (:func:`leader_step_hand`) on these
+        buffers (the node's, or warm-up copies)."""
+        leader_step_hand(
             self.half.params,
             self.step_gain,
             ls,
@@ -766,21 +745,6 @@ class LeaderNode:
             self._out,
             self._columns,
         )
-
-    def _checked(self, f_star: Array) -> bool:
-        """Whether the bound step may be given ``f_star`` (:func:`tbps_teleop.core.compiler.is_carray`);
-        remembered, as a driver passes one block of forces for many ticks."""
-        if is_carray(f_star, 2):
-            self._force_ok = f_star
-            return True
-        return False
-
-    def _bind(self) -> Callable[..., None]:
-        """:func:`leader_step_hand` bound to the types of the node's buffers (and of a
-        float64 C message and force): what :meth:`step` calls."""
-        no_force = np.zeros((1, self.dof))
-        args = (self.state, self.run, self.gain, self._hand, self.rows, self._sent, self._out)
-        return bind(leader_step_hand, *self._hand_args(*args, True, self._no_msg, 0, False, no_force, 0, math.nan))
 
     def _tick_one(self, ls: Array, gain: Array, hand: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
@@ -865,7 +829,6 @@ class FollowerNode:
         if self._sim:  # the environment's kind and yield time, as the compiled step takes them
             self._env = (int(self.device.env.code), float(self.device.env.yield_tau))
         self._no_msg = np.zeros((len(L2F._fields), self.dof))  # what a step without a message passes
-        self._warm = False  # the one-trial step loaded by warm_up, and bound (_bind)
         self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
     def warm_up(self) -> None:
@@ -885,10 +848,7 @@ class FollowerNode:
             out = self._out.copy()
             if self._sim:
                 robot = self.device.buffer.copy()  # type: ignore[attr-defined]
-                buffers = (fs, fi, f3, rows, sent, out, robot)
-                follower_step_robot(*self._robot_args(*buffers, True, self._no_msg, 0, False, math.nan))
-                self._warm = True
-                self._bound = self._bind()
+                self._step_robot(fs, fi, f3, rows, sent, out, robot, True, self._no_msg, 0, False, math.nan)
             else:  # what the general path calls
                 follower_receive(fs, fi, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(fs, fi, f3, rows, sent, False)
@@ -913,12 +873,11 @@ class FollowerNode:
         :meth:`LeaderNode.copy_row_to`)."""
         _check_row_copy(self.rows, out, columns)
         self._out, self._columns = out, columns
-        self._bound = self._bind() if self._warm else None
 
     def step(self, fresh: bool, rx_age: float, msg: Array | None = None, run: int = 0) -> None:
         """Advance one tick of a one-trial node, into :attr:`rows` (``(1, FOLLOWER_SERIES,
         dof)``, also copied as :meth:`copy_row_to` says) and :attr:`sent` (``(F2L fields,
-        dof)``); see :meth:`LeaderNode.step` (the simulated robot's call is bound as the hand's).
+        dof)``); see :meth:`LeaderNode.step`.
 
         Args:
             fresh: Whether the held message is fresh.
@@ -929,29 +888,19 @@ class FollowerNode:
         """
         if self._sim:
             new = msg is not None
-            call = self._bound
-            if call is None or (new and not is_carray(msg, 2)):
-                call = follower_step_robot  # the dispatcher: any arrays
-            code, yield_tau = self._env
-            call(
-                self.half.params,
+            self._step_robot(
                 self.state,
                 self.ints,
-                new,
-                msg if new else self._no_msg,
-                run,
-                fresh,
-                code,
-                yield_tau,
-                self.device.constants,  # type: ignore[attr-defined]
-                self.device.buffer,  # type: ignore[attr-defined]
-                rx_age,
-                self.dt,
                 self._f3,
                 self.rows,
                 self._sent,
                 self._out,
-                self._columns,
+                self.device.buffer,  # type: ignore[attr-defined]
+                new,
+                msg if new else self._no_msg,
+                run,
+                fresh,
+                rx_age,
             )
             return
         if msg is not None:
@@ -966,7 +915,7 @@ class FollowerNode:
         rows[0, R_RX_AGE_F] = rx_age
         copy_row(rows, self._out, self._columns)
 
-    def _robot_args(
+    def _step_robot(
         self,
         fs: Array,
         fi: Array,
@@ -980,11 +929,11 @@ class FollowerNode:
         run: int,
         fresh: bool,
         rx_age: float,
-    ) -> tuple[object, ...]:
-        """The arguments of the simulated robot's one compiled call (:func:`follower_step_robot`)
-        on these buffers (the node's, or warm-up copies)."""
+    ) -> None:
+        """The simulated robot's one compiled call (:func:`follower_step_robot`) on these
+        buffers (the node's, or warm-up copies)."""
         code, yield_tau = self._env
-        return (
+        follower_step_robot(
             self.half.params,
             fs,
             fi,
@@ -1019,13 +968,6 @@ class FollowerNode:
         constants = self.device.constants  # type: ignore[attr-defined]
         head = (self.half.params, self.state, self.ints, code, yield_tau, constants, robot, self.dt, self._f3)
         return (*head, self.rows, self._sent, self._out, self._columns)
-
-    def _bind(self) -> Callable[..., None]:
-        """:func:`follower_step_robot` bound to the types of the node's buffers (and of a
-        float64 C message): what :meth:`step` calls."""
-        robot = self.device.buffer  # type: ignore[attr-defined]
-        args = (self.state, self.ints, self._f3, self.rows, self._sent, self._out, robot)
-        return bind(follower_step_robot, *self._robot_args(*args, True, self._no_msg, 0, False, math.nan))
 
     def _tick_one(self, fs: Array, fi: Array, f3: Array, rows: Array, sent: Array, fresh: bool) -> None:
         """The compiled tick and message of trial 0 on these buffers, around another device's calls."""
