@@ -17,6 +17,7 @@ from tbps_teleop.follower.endpoint import FollowerEndpoint
 from tbps_teleop.leader.endpoint import LeaderEndpoint
 from tbps_teleop.runtime import process
 from tbps_teleop.runtime.auth import TAG, Authenticator
+from tbps_teleop.runtime.tick import SEQ
 from tbps_teleop.runtime.timesync import BLOCK, WINDOW, OffsetEstimator
 from tbps_teleop.runtime.wire import ENERGIES, SIGNALS, Packet, decode
 
@@ -50,7 +51,7 @@ def packets(sender: object, n: int, rng: np.random.Generator) -> list[tuple[Pack
         if pkt is None or rng.random() < 0.7:
             echo = None if rng.random() < 0.2 else (9.99 + 1e-3 * k, float(rng.uniform(0, 2e-3)))
             raw = sender.writer.write_source(sender.seq, 10.0 + 1e-3 * k, echo)  # type: ignore[attr-defined]
-            sender.ints[3] += 1  # type: ignore[attr-defined]
+            sender.ints[SEQ] += 1  # type: ignore[attr-defined]
             values = rng.normal(size=sender.node.sent.shape)  # type: ignore[attr-defined]
             energies = [j for j, name in enumerate(SIGNALS[kind]) if name in ENERGIES]
             values[energies] = np.abs(values[energies])
