@@ -56,6 +56,7 @@ class FollowerEndpoint(Endpoint):
         if buffers is not None:
             self._fixed = (*buffers, *self.wire_state())
             self._wire = bind(follower_tick, *self._fixed, *self.held_args(None), 0.0, 0.0, 0.0, 0.0, 0.0)  # type: ignore[misc]
+        self.warm_up(compiled=self._wire is not None)
 
     def tick(self, k: int, now: float, lateness: float, pkt: Packet | None, arrival: float) -> bytes:
         """Advance one follower tick ``k`` at clock ``now`` (s; ``lateness`` s after its

@@ -77,6 +77,7 @@ class LeaderEndpoint(Endpoint):
             self._fixed = (*buffers, *self.wire_state(), self._rtt_col)
             per_tick = (np.zeros((1, self.dof)), 0, *self.held_args(None), 0.0, 0.0, 0.0, 0.0, 0.0)  # type: ignore[misc]
             self._wire = bind(leader_tick, *self._fixed, *per_tick)
+        self.warm_up(compiled=self._wire is not None)
 
     def on_target(self, data: bytes) -> None:
         """A tagged gizmo message, ``tag ‖ {"x": [x, y, z], "k": N/m, "enabled": bool,

@@ -127,7 +127,6 @@ class Endpoint:
         extra: Sequence[tuple[str, int]] = (),
     ) -> None:
         self.cfg, self.auth, self.node, self.dt, self.kind = cfg, auth, node, dt, kind
-        node.warm_up()  # compiled ticks loaded before the loop's clock starts
         self.dof = cfg.dof
         self.timeout = cfg.live.timeout
         self.run = new_run()
@@ -168,6 +167,17 @@ class Endpoint:
     def seq(self) -> int:
         """The sequence number of the next packet sent."""
         return int(self.ints[SEQ])
+
+    def warm_up(self, compiled: bool) -> None:
+        """Load (or compile) what the tick will run before the loop's clock starts, so that
+        its first tick is not late: with ``compiled`` (the tick's one compiled call, bound
+        already) only the device's own warm-up, else the node's compiled step
+        (``node.warm_up``). The Python tick of a side with a compiled one loads the node's
+        step on its first call."""
+        if not compiled:
+            self.node.warm_up()
+        elif (warm := getattr(self.node.device, "warm_up", None)) is not None:
+            warm()
 
     def wire_state(self) -> tuple[object, ...]:
         """What the compiled ticks (:mod:`tbps_teleop.runtime.tick`) take from the
