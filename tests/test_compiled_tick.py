@@ -67,45 +67,38 @@ def same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
-@pytest.mark.parametrize("stabilizer", ["tbps2", "tdpa-cf", "none"])
-def test_the_compiled_leader_tick_is_the_python_tick(stabilizer: str, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(
+    ("side", "stabilizer"),
+    [("leader", "tbps2"), ("leader", "tdpa-cf"), ("leader", "none"), ("follower", "tbps2"), ("follower", "tdpa-eng")],
+)
+def test_the_compiled_tick_is_the_python_tick(side: str, stabilizer: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """1,500 ticks of each through :func:`packets`; the leader's gizmo spring from tick 700."""
     cfg = config.load_live("demo", [f"stabilizer.name={stabilizer}"])
-    fast, ref = endpoints(LeaderEndpoint, cfg, monkeypatch)
+    leader = side == "leader"
+    cls, peer_cls = (LeaderEndpoint, FollowerEndpoint) if leader else (FollowerEndpoint, LeaderEndpoint)
+    fast, ref = endpoints(cls, cfg, monkeypatch)
     assert fast._wire is not None  # type: ignore[attr-defined]
-    peer = FollowerEndpoint(cfg, AUTH)
-    rng = np.random.default_rng(1)
+    period = 1e-3 if leader else 1.25e-3
+    rng = np.random.default_rng(1 if leader else 2)
     fresh_echoes = 0
-    for k, (pkt, arrival) in enumerate(packets(peer, 1500, rng)):
-        if k == 700:  # the gizmo's spring instead of the scripted force
-            for e in (fast, ref):
-                e.target = (np.array([0.01, -0.02, 0.0]), 300.0)  # type: ignore[attr-defined]
-        now = 10.0 + 1e-3 * k
-        f, i = ref._force(k)  # type: ignore[attr-defined]
-        a = fast.tick(k, now, 1e-5 * (k % 7), pkt, arrival)  # type: ignore[attr-defined]
-        b = ref.tick_python(k, now, 1e-5 * (k % 7), pkt, arrival, f, i)  # type: ignore[attr-defined]
+    for k, (pkt, arrival) in enumerate(packets(peer_cls(cfg, AUTH), 1500, rng)):
+        force: tuple[object, ...] = ()
+        if leader:
+            if k == 700:  # the gizmo's spring instead of the scripted force
+                for e in (fast, ref):
+                    e.target = (np.array([0.01, -0.02, 0.0]), 300.0)  # type: ignore[attr-defined]
+            force = ref._force(k)  # type: ignore[attr-defined]
+        now, lateness = 10.0 + period * k, 1e-5 * (k % 7)
+        a = fast.tick(k, now, lateness, pkt, arrival)  # type: ignore[attr-defined]
+        b = ref.tick_python(k, now, lateness, pkt, arrival, *force)  # type: ignore[attr-defined]
         assert a == b, k
         assert same(fast.row, ref.row) and same(fast.ints, ref.ints), k  # type: ignore[attr-defined]
         assert same(fast.sync.state, ref.sync.state), k  # type: ignore[attr-defined]
-        fresh_echoes += math.isfinite(ref.row[ref.columns["rtt"]])  # type: ignore[attr-defined]
-    assert fresh_echoes > 1000 and ref.sync.samples > 500  # type: ignore[attr-defined]
-    assert np.any(ref.row[ref.columns["f0"] :] != 0)  # type: ignore[attr-defined]
-
-
-@pytest.mark.parametrize("stabilizer", ["tbps2", "tdpa-eng"])
-def test_the_compiled_follower_tick_is_the_python_tick(stabilizer: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    cfg = config.load_live("demo", [f"stabilizer.name={stabilizer}"])
-    fast, ref = endpoints(FollowerEndpoint, cfg, monkeypatch)
-    assert fast._wire is not None  # type: ignore[attr-defined]
-    peer = LeaderEndpoint(cfg, AUTH)
-    rng = np.random.default_rng(2)
-    for k, (pkt, arrival) in enumerate(packets(peer, 1500, rng)):
-        now = 10.0 + 1.25e-3 * k
-        a = fast.tick(k, now, 0.0, pkt, arrival)  # type: ignore[attr-defined]
-        b = ref.tick_python(k, now, 0.0, pkt, arrival)  # type: ignore[attr-defined]
-        assert a == b, k
-        assert same(fast.row, ref.row) and same(fast.ints, ref.ints), k  # type: ignore[attr-defined]
-        assert same(fast.sync.state, ref.sync.state), k  # type: ignore[attr-defined]
-    assert np.any(ref.row[ref.columns["v3"] :] != 0)  # type: ignore[attr-defined]
+        if leader:
+            fresh_echoes += math.isfinite(ref.row[ref.columns["rtt"]])  # type: ignore[attr-defined]
+    if leader:
+        assert fresh_echoes > 1000 and ref.sync.samples > 500  # type: ignore[attr-defined]
+    assert np.any(ref.row[ref.columns["f0" if leader else "v3"] :] != 0)  # type: ignore[attr-defined]
 
 
 def test_only_a_receivers_kind_of_values_goes_to_the_compiled_tick() -> None:

@@ -124,11 +124,18 @@ def cmd_study(args: argparse.Namespace) -> int:
     for r in result.runs:
         m = r["metrics"]
         print(
-            f"{r['name']}: drift {m['drift_mean_m']:.3g} m, true error {m['tracking_error_mean_m']:.3g} m, "
-            f"Spearman v {m['spearman_v']:.3f}, f {m['spearman_f']:.3f}"
+            f"{r['name']}: drift {_shown(m['drift_mean_m'], '.3g')} m, "
+            f"true error {_shown(m['tracking_error_mean_m'], '.3g')} m, "
+            f"Spearman v {_shown(m['spearman_v'], '.3f')}, f {_shown(m['spearman_f'], '.3f')}"
         )
     print(
         f"{len(result.runs)} live runs in {result.wall_s:.1f} s; wrote {out / 'report.md'}, "
         f"{out / 'results.json'}, {len(figs)} figures"
     )
     return 0
+
+
+def _shown(value: float | None, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``n/a`` where the run left it undefined
+    (``None``: e.g. the true error of a follower that never held a leader packet)."""
+    return "n/a" if value is None else format(value, spec)

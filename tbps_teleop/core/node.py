@@ -539,6 +539,14 @@ def _row_dict(rows: Array, names: tuple[str, ...]) -> dict[str, Array]:
     return {n: rows[:, j, :1] if n in SCALAR_SERIES else rows[:, j] for j, n in enumerate(names)}
 
 
+def warm_device(device: object) -> None:
+    """Run a device's own ``warm_up()`` if it has one (what it loads or compiles before a
+    live loop's clock starts)."""
+    warm = getattr(device, "warm_up", None)
+    if warm is not None:
+        warm()
+
+
 class LeaderNode:
     """Leader side of a batch of trials: operator hand + device model and the leader half.
 
@@ -586,9 +594,16 @@ class LeaderNode:
         self._no_msg = np.zeros((len(F2L._fields), self.dof))  # what a step without a message passes
         self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
-    def warm_up(self) -> None:
-        """Load (or compile) the compiled ticks and the device's now, on no trial: a live
-        loop calls this before its clock starts, so that its first tick is not late."""
+    def warm_up(self, step: bool = True) -> None:
+        """Load (or compile) the compiled ticks (with ``step``) and the device's now, on no
+        trial: a live loop calls this before its clock starts, so that its first tick is
+        not late; one whose whole tick is compiled elsewhere passes ``step=False``."""
+        if step:
+            self._warm_step()
+        warm_device(self.device)
+
+    def _warm_step(self) -> None:
+        """The compiled ticks of :meth:`warm_up`, on no trial and on copies of the state."""
         msgs = np.zeros((0, len(F2L._fields), self.dof))[:, None]
         _leader_receive_all(self.state[:0], self.run[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
         _leader_tick_all(
@@ -611,9 +626,6 @@ class LeaderNode:
                 leader_receive(ls, run, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(ls, gain, hand, rows, sent, False)
                 copy_row(rows, out, self._columns)
-        warm = getattr(self.device, "warm_up", None)
-        if warm is not None:
-            warm()
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer follower messages: stacked :class:`F2L` fields ``(batch, 2, dof)``,
@@ -831,8 +843,15 @@ class FollowerNode:
         self._no_msg = np.zeros((len(L2F._fields), self.dof))  # what a step without a message passes
         self.copy_row_to(np.zeros(0), np.full(self.rows.size, -1, np.int64))
 
-    def warm_up(self) -> None:
-        """Load (or compile) the compiled ticks and the device's now (see :meth:`LeaderNode.warm_up`)."""
+    def warm_up(self, step: bool = True) -> None:
+        """Load (or compile) the compiled ticks (with ``step``) and the device's now (see
+        :meth:`LeaderNode.warm_up`)."""
+        if step:
+            self._warm_step()
+        warm_device(self.device)
+
+    def _warm_step(self) -> None:
+        """The compiled ticks of :meth:`warm_up`, on no trial and on copies of the state."""
         msgs = np.zeros((0, len(L2F._fields), self.dof))[:, None]
         _follower_receive_all(self.state[:0], self.ints[:0], msgs, np.zeros(0, np.int64), np.zeros(0, bool))
         _follower_tick_all(
@@ -853,9 +872,6 @@ class FollowerNode:
                 follower_receive(fs, fi, 0, self._no_msg[None, None], 0, 0)
                 self._tick_one(fs, fi, f3, rows, sent, False)
                 copy_row(rows, out, self._columns)
-        warm = getattr(self.device, "warm_up", None)
-        if warm is not None:
-            warm()
 
     def receive(self, msg: np.ndarray, run: np.ndarray, have: np.ndarray | None = None) -> None:
         """Hold newer leader messages: stacked :class:`L2F` fields ``(batch, 5, dof)``,

@@ -170,14 +170,10 @@ class Endpoint:
 
     def warm_up(self, compiled: bool) -> None:
         """Load (or compile) what the tick will run before the loop's clock starts, so that
-        its first tick is not late: with ``compiled`` (the tick's one compiled call, bound
-        already) only the device's own warm-up, else the node's compiled step
-        (``node.warm_up``). The Python tick of a side with a compiled one loads the node's
-        step on its first call."""
-        if not compiled:
-            self.node.warm_up()
-        elif (warm := getattr(self.node.device, "warm_up", None)) is not None:
-            warm()
+        its first tick is not late: the device's own warm-up, and the node's compiled step
+        unless ``compiled`` (the tick's one compiled call, bound already). The Python tick
+        of a side with a compiled one loads the node's step on its first call."""
+        self.node.warm_up(step=not compiled)
 
     def wire_state(self) -> tuple[object, ...]:
         """What the compiled ticks (:mod:`tbps_teleop.runtime.tick`) take from the

@@ -62,6 +62,32 @@ def take(
 
 
 @kernel
+def take_checked(
+    ints: IntArray,
+    sync: Array,
+    no_msg: Array,
+    have: bool,
+    run: int,
+    seq: int,
+    t: float,
+    values: Array,
+    echo: bool,
+    et: float,
+    eh: float,
+    arrival: float,
+    now: float,
+    timeout: float,
+) -> tuple[bool, bool, bool, float]:
+    """:func:`take` behind the shape check of the held packet's ``values`` against the
+    node's ``no_msg``: ``(ok, new, fresh, age)``, with nothing taken and ``ok`` false if
+    they differ."""
+    if have and (values.shape[0] != no_msg.shape[0] or values.shape[1] != no_msg.shape[1]):
+        return False, False, False, math.nan
+    new, fresh, age = take(ints, sync, have, run, seq, t, echo, et, eh, arrival, now, timeout)
+    return True, new, fresh, age
+
+
+@kernel
 def send(
     ints: IntArray,
     sync: Array,
@@ -144,9 +170,11 @@ def leader_tick(
     ``columns``: :meth:`tbps_teleop.core.node.LeaderNode.step_buffers`) with the exogenous
     force row ``i`` of ``f_star`` (N), then :func:`send` into ``out``. Returns the packet
     body's length, bytes, or −1 with nothing done if ``values`` is not ``no_msg``'s shape."""
-    if have and (values.shape[0] != no_msg.shape[0] or values.shape[1] != no_msg.shape[1]):
+    ok, new, fresh, age = take_checked(
+        ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout
+    )
+    if not ok:
         return -1
-    new, fresh, age = take(ints, sync, have, run, seq, t, echo, et, eh, arrival, now, timeout)
     if fresh and echo:
         out[rtt_col] = arrival - et - eh
     msg = values if new else no_msg
@@ -238,9 +266,11 @@ def follower_tick(
     (:func:`tbps_teleop.core.node.follower_step_robot`, the node's buffers from ``fp`` to
     ``columns``: :meth:`tbps_teleop.core.node.FollowerNode.step_buffers`), then
     :func:`send` into ``out``; returns as :func:`leader_tick`."""
-    if have and (values.shape[0] != no_msg.shape[0] or values.shape[1] != no_msg.shape[1]):
+    ok, new, fresh, age = take_checked(
+        ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout
+    )
+    if not ok:
         return -1
-    new, fresh, age = take(ints, sync, have, run, seq, t, echo, et, eh, arrival, now, timeout)
     msg = values if new else no_msg
     peer = run if new else 0
     follower_step_robot(

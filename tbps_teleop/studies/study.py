@@ -21,10 +21,11 @@ A sweep axis is a key of the file (``duration``, ``config.<key>``, ``netem.<key>
 ``events.<i>.<key>``), or several separated by commas that take each value together,
 with a non-empty list of values; the conditions are every combination, each crossed
 with the stabilizers and repeats. Everything (every condition) is validated before any
-process starts. Each run starts the proxy (its clock
-is the timeline's zero), then the follower and the leader (``--link proxy``, their own
-ports on 127.0.0.1 and a session of their own), records both sides, and stops them. The
-metrics are those of ``teleop sim --json``, computed from the recordings; run ``r`` of
+process starts. Each run starts the follower and waits for its control loop (a first
+start compiles its kernels), then the proxy (its clock is the timeline's zero) and the
+leader (``--link proxy``, their own ports on 127.0.0.1 and a session of their own); it
+records both sides, and stops the follower and the proxy ``TAIL`` s after the leader's
+``duration``. The metrics are those of ``teleop sim --json``, computed from the recordings; run ``r`` of
 every stabilizer uses proxy seed ``seed + r``, so stabilizers meet the same decisions.
 """
 
@@ -34,6 +35,7 @@ import json
 import os
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +56,10 @@ SCENARIO_KEYS = ("duration", "config", "netem", "events", "seed", "sweep")
 SWEEP_ROOTS = ("duration", "config", "netem", "events")
 #: Seconds the follower and proxy outlive the leader, so its last packets are answered.
 TAIL = 1.0
+#: Seconds a live process may take to start (a first start compiles its kernels).
+START_TIMEOUT = 180.0
+#: What the follower prints to stderr as its control loop starts.
+READY = b"control loop scheduling"
 
 
 @dataclass(frozen=True)
@@ -225,77 +231,65 @@ def run_one(
     ep_f = ["--listen", f"tcp/127.0.0.1:{pf}", "--connect", f"tcp/127.0.0.1:{pl}"]
     ep_n = ["--connect", f"tcp/127.0.0.1:{pl}", "--connect", f"tcp/127.0.0.1:{pf}"]
     dur = scn.duration
-    specs = [
-        (
-            "netem",
-            [
-                "netem",
-                *session,
-                *ep_n,
-                "--config",
-                str(files["netem"]),
-                "--scenario",
-                str(files["timeline"]),
-                "--seed",
-                str(scn.seed + run),
-                "--duration",
-                f"{dur + 2 * TAIL}",
-                "--quiet",
-                *(["--log", str(files["log"])] if log else []),
-            ],
-        ),
-        (
-            "follower",
-            [
-                "follower",
-                *session,
-                *ep_f,
-                "--config",
-                str(files["config"]),
-                "--link",
-                "proxy",
-                "--record",
-                str(files["follower"]),
-                "--duration",
-                f"{dur + TAIL}",
-                "--quiet",
-            ],
-        ),
-        (
-            "leader",
-            [
-                "leader",
-                *session,
-                *ep_l,
-                "--config",
-                str(files["config"]),
-                "--link",
-                "proxy",
-                "--record",
-                str(files["leader"]),
-                "--duration",
-                f"{dur}",
-                "--quiet",
-            ],
-        ),
-    ]
+    # The follower and the proxy run until stopped (capped at START_TIMEOUT + dur + 2
+    # TAIL as a safety net); the leader for ``dur`` s.
+    cap = f"{START_TIMEOUT + dur + 2 * TAIL}"
+    netem = ["netem", *session, *ep_n, "--config", str(files["netem"]), "--scenario", str(files["timeline"])]
+    netem += ["--seed", str(scn.seed + run), "--duration", cap, "--quiet"]
+    netem += ["--log", str(files["log"])] if log else []
+    common = [*session, "--config", str(files["config"]), "--link", "proxy", "--record"]
+    follower = ["follower", *common, str(files["follower"]), *ep_f, "--duration", cap]
+    leader = ["leader", *common, str(files["leader"]), *ep_l, "--duration", f"{dur}", "--quiet"]
+    logs = {name: workdir / f"{name}.log" for name in ("follower", "netem", "leader")}
     procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def failed(name: str, what: str) -> StudyError:
+        err = logs[name].read_text(errors="replace").strip() if logs[name].exists() else ""
+        return StudyError(f"{stabilizer} run {run}: {name} {what}: {err[-2000:]}")
+
     try:
-        for name, args in specs:
-            procs[name] = spawn(args, log=workdir / f"{name}.log")
-        deadline = time.monotonic() + dur + 60.0
-        for name in ("leader", "follower", "netem"):
-            p = procs[name]
+        procs["follower"] = spawn(follower, log=logs["follower"])
+        _wait_ready(procs["follower"], logs["follower"], time.monotonic() + START_TIMEOUT, failed)
+        procs["netem"] = spawn(netem, log=logs["netem"])
+        procs["leader"] = spawn(leader, log=logs["leader"])
+        try:
+            code = procs["leader"].wait(timeout=START_TIMEOUT + dur)
+        except subprocess.TimeoutExpired:
+            raise StudyError(f"{stabilizer} run {run}: leader did not stop in time") from None
+        if code != 0:
+            raise failed("leader", f"exited with {code}")
+        time.sleep(TAIL)  # the run's tail: the leader's last packets answered and recorded
+        for name in ("follower", "netem"):
+            if procs[name].poll() is not None:
+                raise failed(name, f"exited with {procs[name].returncode} before the leader's run ended")
+            procs[name].terminate()
+        for name in ("follower", "netem"):
             try:
-                code = p.wait(timeout=max(1.0, deadline - time.monotonic()))
+                code = procs[name].wait(timeout=30.0)
             except subprocess.TimeoutExpired:
                 raise StudyError(f"{stabilizer} run {run}: {name} did not stop in time") from None
             if code != 0:
-                err = (workdir / f"{name}.log").read_text(errors="replace").strip()
-                raise StudyError(f"{stabilizer} run {run}: {name} exited with {code}: {err[-2000:]}")
+                raise failed(name, f"exited with {code}")
     finally:
         terminate(procs.values())
     return files
+
+
+def _wait_ready(
+    proc: subprocess.Popen[bytes], log: Path, deadline: float, failed: Callable[[str, str], StudyError]
+) -> None:
+    """Poll ``log`` until the live process ``proc`` has started its control loop
+    (:data:`READY`), by ``deadline`` (monotonic clock, s).
+
+    Raises:
+        StudyError: it exited or did not start in time (``failed``'s message).
+    """
+    while READY not in log.read_bytes():
+        if proc.poll() is not None:
+            raise failed("follower", f"exited with {proc.returncode} before its control loop started")
+        if time.monotonic() > deadline:
+            raise failed("follower", f"did not start its control loop within {START_TIMEOUT:.0f} s")
+        time.sleep(0.05)
 
 
 #: Series of each run kept in memory for the figures (the recordings hold everything).
