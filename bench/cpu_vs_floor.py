@@ -30,8 +30,14 @@ side sending what one compiled call writes, tagged by the product's sealer, and 
 and reading what they receive (``zenoh_floor.py --variant tick``, ``compiled_tick.py``):
 what a live side would cost if its whole tick were one compiled call, against the floor.
 
+With ``--delay-floor S``, a fourth: the clocked floor with its relay holding every message
+``S`` s before republishing it (``zenoh_floor.py --relay-delay``: a heap and a release
+thread woken per message, as the proxy's), and the proxy's ratio to it beside the ratio to
+the bare relay: what holding messages costs zenoh-python and Python's threads, with none
+of the proxy's decisions.
+
     python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [--instructions]
-                                 [--tick-floor] [-- DEMO ARGS]
+                                 [--tick-floor] [--delay-floor S] [-- DEMO ARGS]
 """
 
 from __future__ import annotations
@@ -148,11 +154,15 @@ def measure_all(pids: dict[str, int], window: float, count: bool) -> dict[str, d
 
 
 @contextlib.contextmanager
-def running_floor(seconds: float, follower: str = "clocked", variant: str = "express") -> Iterator[dict[str, int]]:
-    """The floor's three processes (:mod:`zenoh_floor`, ``--relay``), each running its own
-    ``seconds`` s window once connected: their pids by the live role they stand for
-    (``pub``, ``follower``: ``echo`` or ``clocked``, ``relay``); waited for on exit."""
+def running_floor(
+    seconds: float, follower: str = "clocked", variant: str = "express", relay_delay: float = 0.0
+) -> Iterator[dict[str, int]]:
+    """The floor's three processes (:mod:`zenoh_floor`, ``--relay``, the relay holding
+    each message ``relay_delay`` s), each running its own ``seconds`` s window once
+    connected: their pids by the live role they stand for (``pub``, ``follower``: ``echo``
+    or ``clocked``, ``relay``); waited for on exit."""
     cmd = [sys.executable, str(HERE / "zenoh_floor.py"), "--variant", variant, "--relay", "--seconds", str(seconds)]
+    cmd += ["--relay-delay", str(relay_delay)]
     procs = {}
     for role, pause in (("relay", 0.7), (follower, 0.7), ("pub", 0.0)):
         procs[role] = subprocess.Popen([*cmd, "--role", role], stdout=subprocess.DEVNULL)
@@ -165,10 +175,13 @@ def running_floor(seconds: float, follower: str = "clocked", variant: str = "exp
             p.wait(timeout=seconds + 40)
 
 
-def floor(window: float, follower: str, count: bool = False, variant: str = "express") -> dict[str, dict[str, float]]:
+def floor(
+    window: float, follower: str, count: bool = False, variant: str = "express", relay_delay: float = 0.0
+) -> dict[str, dict[str, float]]:
     """The floor processes' CPU by thread group: ``pub``, ``follower`` (``echo`` or
-    ``clocked``, :mod:`zenoh_floor`) and ``relay``; ``variant``: :mod:`zenoh_floor`'s."""
-    with running_floor(window * (2 if count else 1) + 6, follower, variant) as pids:
+    ``clocked``, :mod:`zenoh_floor`) and ``relay`` (holding each message ``relay_delay``
+    s); ``variant``: :mod:`zenoh_floor`'s."""
+    with running_floor(window * (2 if count else 1) + 6, follower, variant, relay_delay) as pids:
         return measure_all(pids, window, count)
 
 
@@ -250,6 +263,12 @@ def main() -> int:
         help="also measure the floor's sides sending and checking tagged packets of one compiled call "
         "(zenoh_floor.py --variant tick: what a wholly compiled tick would cost)",
     )
+    p.add_argument(
+        "--delay-floor",
+        type=float,
+        metavar="S",
+        help="also measure the floor with its relay holding every message S s (the demo's base delay: 0.1)",
+    )
     p.add_argument("demo_args", nargs="*", help="teleop demo arguments (after --)")
     args = p.parse_args()
     if args.instructions and shutil.which("perf") is None:
@@ -259,12 +278,15 @@ def main() -> int:
     floors: dict[str, list[dict[str, dict[str, float]]]] = {"echo": [], "clocked": []}
     if args.tick_floor:
         floors["tick"] = []
+    if args.delay_floor:
+        floors["delay"] = []
     lives: dict[str, list[dict[str, dict[str, float]]]] = {label: [] for label, _ in runs}
     for r in range(args.rounds):
         for follower in floors:
             variant = "tick" if follower == "tick" else "express"
-            side = "clocked" if follower == "tick" else follower
-            floors[follower].append(floor(args.seconds, side, args.instructions, variant))
+            side = "clocked" if follower in ("tick", "delay") else follower
+            hold = args.delay_floor if follower == "delay" else 0.0
+            floors[follower].append(floor(args.seconds, side, args.instructions, variant, hold))
         for label, tree in runs if r % 2 == 0 else runs[::-1]:  # ABBA: each tree first in every other round
             lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree, args.instructions))
     print(
@@ -283,12 +305,26 @@ def main() -> int:
             tick = median(floors["tick"], ref)
             each = round_ratios(floors["tick"], floors["clocked"], ref, ref)
             print(row(f"{ref} floor", "compiled tick", tick, f"{statistics.median(each):.2f} to the clocked floor"))
+        held = ref == "relay" and args.delay_floor
+        if held:
+            each = round_ratios(floors["delay"], floors["clocked"], ref, ref)
+            what = f"holding {args.delay_floor:g} s"
+            print(
+                row(
+                    f"{ref} floor",
+                    what,
+                    median(floors["delay"], ref),
+                    f"{statistics.median(each):.2f} to the clocked floor",
+                )
+            )
         for label, _ in runs:
             live = median(lives[label], role)
             each = round_ratios(lives[label], floors["clocked"], role, ref)
             ratio = f"{statistics.median(each):.2f} ({round_ratio(lives[label], floors['echo'], role, ref):.2f})"
             if len(each) > 1:
                 ratio += f", rounds {min(each):.2f}–{max(each):.2f}"
+            if held:
+                ratio += f"; to the holding floor {round_ratio(lives[label], floors['delay'], role, ref):.2f}"
             print(row(role, label, live, ratio))
     for label, _ in runs:
         print(row("dashboard", label, median(lives[label], "dashboard"), None))

@@ -10,6 +10,11 @@ Two processes on loopback, as the live pair's traffic, doing nothing else:
 * with ``--relay``, a third process between them as the netem proxy is: it subscribes
   to both directions and republishes every message (``.../tx`` → ``.../rx``), with no
   delay.
+* with ``--relay-delay S``, the relay holds every message ``S`` s before republishing it,
+  as the proxy does with a constant delay: a heap under a lock, and a release thread that
+  sleeps until the earliest due time (a timed acquire of a lock the callbacks release when
+  a message due sooner arrives). Every message then wakes that thread once, as in the
+  proxy; no loss, jitter or statistics.
 * with ``--clocked``, the follower-like side is ``clocked`` instead of ``echo``: it
   publishes on its own sleep-paced clock every ``--follower-period`` (default 1.25 ms,
   the live follower's ΔT_F) and subscribes to the publisher, as the follower does; the
@@ -27,17 +32,26 @@ clocked side send what one compiled call writes, tagged by the product's sealer,
 and read what they receive: what a live side would still run in Python if its whole tick
 were compiled, ``bench/compiled_tick.py``).
 
-    python bench/zenoh_floor.py [--seconds 10] [--variant default] [--relay]
+With ``--footprint``, each role first builds what the live process of its role holds in
+memory (the leader's and the follower's endpoint of the demo's configuration, with their
+compiled kernels loaded; the proxy's modules), and then runs the same loop: what the
+product's size alone (its modules, its kernels, its address space) costs the floor's
+traffic, with none of its per-tick work.
+
+    python bench/zenoh_floor.py [--seconds 10] [--variant default] [--relay] [--footprint]
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import heapq
+import itertools
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -64,8 +78,35 @@ def _cpu() -> float:
     return t.user + t.system
 
 
-def role_main(role: str, variant: str, seconds: float, relay: bool, follower_period: float = 1.25e-3) -> None:
-    """Run one side for ``seconds`` and print ``role cpu_percent messages``."""
+def _footprint(role: str) -> object:
+    """What the live process of ``role`` holds before its loop starts (kept alive by the
+    caller): the endpoint of the demo's configuration, or (the relay) the proxy's modules."""
+    if role == "relay":
+        import tbps_teleop.netem.main as netem
+
+        return netem
+    from tbps_teleop.core import config
+    from tbps_teleop.follower.endpoint import FollowerEndpoint
+    from tbps_teleop.leader.endpoint import LeaderEndpoint
+    from tbps_teleop.runtime.auth import Authenticator
+
+    cls = LeaderEndpoint if role == "pub" else FollowerEndpoint
+    return cls(config.load_live("demo", []), Authenticator("floor", bytes(32)))
+
+
+def role_main(
+    role: str,
+    variant: str,
+    seconds: float,
+    relay: bool,
+    follower_period: float = 1.25e-3,
+    footprint: bool = False,
+    relay_delay: float = 0.0,
+) -> None:
+    """Run one side for ``seconds`` and print ``role cpu_percent messages`` (with
+    ``footprint``, after building what the live process of its role holds; the relay
+    holds each message ``relay_delay`` s)."""
+    held = _footprint(role) if footprint else None  # noqa: F841 (alive for the run)
     express = variant in ("express", "direct", "poll", "tick")
     tx, rx = ("/tx", "/rx") if relay else ("", "")
 
@@ -77,11 +118,19 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
         if role == "relay":
             pubs = {d: session.declare_publisher(f"floor/{d}/rx", express=express) for d in ("l2f", "f2l")}
 
+            def put(d: str, data: bytes) -> None:
+                with contextlib.suppress(zenoh.ZError):  # a message in flight as the session closes
+                    pubs[d].put(data)
+
+            hold = _delayer(relay_delay, put) if relay_delay > 0 else None
+
             def forward(d: str) -> Callable[[zenoh.Sample], None]:
                 def cb(sample: zenoh.Sample) -> None:
                     got[0] += 1
-                    with contextlib.suppress(zenoh.ZError):  # a message in flight as the session closes
-                        pubs[d].put(sample.payload.to_bytes())
+                    if hold is None:
+                        put(d, sample.payload.to_bytes())
+                    else:
+                        hold(d, sample.payload.to_bytes())
 
                 return cb
 
@@ -130,6 +179,41 @@ def role_main(role: str, variant: str, seconds: float, relay: bool, follower_per
             time.sleep(1.0)
             print(f"pub {_paced(pub, 1e-3, seconds, _poller(sub, got), _maker(variant, 'l2f'))} {got[0]}", flush=True)
             time.sleep(1.0)  # the other side finishes its window
+
+
+def _delayer(delay: float, put: Callable[[str, bytes], None]) -> Callable[[str, bytes], None]:
+    """What holds a message ``delay`` s and then ``put``s it: a heap of due times (monotonic
+    clock, s) and a daemon release thread; returns the callbacks' function."""
+    heap: list[tuple[float, int, str, bytes]] = []
+    lock, wake, count = threading.Lock(), threading.Lock(), itertools.count()
+    wake.acquire()
+
+    def hold(d: str, data: bytes) -> None:
+        due = time.monotonic() + delay
+        with lock:
+            sooner = not heap or due < heap[0][0]
+            heapq.heappush(heap, (due, next(count), d, data))
+        if sooner:
+            with contextlib.suppress(RuntimeError):  # already woken
+                wake.release()
+
+    def release() -> None:
+        while True:
+            with lock:
+                wait = heap[0][0] - time.monotonic() if heap else None
+            if wait is None:
+                wake.acquire()
+            elif wait > 0:
+                wake.acquire(timeout=wait)
+            with lock:
+                now, batch = time.monotonic(), []
+                while heap and heap[0][0] <= now:
+                    batch.append(heapq.heappop(heap))
+            for _, _, d, data in batch:
+                put(d, data)
+
+    threading.Thread(target=release, name="floor-release", daemon=True).start()
+    return hold
 
 
 def _maker(variant: str, purpose: str) -> Callable[[float], bytes] | None:
@@ -201,10 +285,14 @@ def main() -> None:
     ap.add_argument("--relay", action="store_true", help="a proxy-like relay process between the two")
     ap.add_argument("--clocked", action="store_true", help="the follower-like side on its own clock, not an echo")
     ap.add_argument("--follower-period", type=float, default=1.25e-3, help="the clocked side's period, s")
+    ap.add_argument("--relay-delay", type=float, default=0.0, help="the relay holds each message this long, s")
+    ap.add_argument("--footprint", action="store_true", help="each role first builds its live process's endpoint")
     ap.add_argument("--role", choices=("pub", "echo", "clocked", "relay"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role:
-        role_main(args.role, args.variant, args.seconds, args.relay, args.follower_period)
+        role_main(
+            args.role, args.variant, args.seconds, args.relay, args.follower_period, args.footprint, args.relay_delay
+        )
         return
     cmd = [
         sys.executable,
@@ -214,6 +302,9 @@ def main() -> None:
         "--variant",
         args.variant,
         *(["--relay"] if args.relay else []),
+        *(["--footprint"] if args.footprint else []),
+        "--relay-delay",
+        str(args.relay_delay),
         "--follower-period",
         str(args.follower_period),
         "--role",
