@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 from pathlib import Path
 
@@ -10,7 +11,8 @@ import pytest
 
 from tbps_teleop.runtime.launch import command
 from tbps_teleop.runtime.recording import load
-from tbps_teleop.studies.study import load_scenario, recording_metrics
+from tbps_teleop.studies import study
+from tbps_teleop.studies.study import StudyError, load_scenario, recording_metrics
 
 from .conftest import ROOT
 
@@ -29,6 +31,24 @@ events:
 
 def teleop(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False)
+
+
+@pytest.mark.live
+def test_a_follower_that_cannot_start_fails_the_run_naming_it_with_nothing_else_started(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The follower is started first and waited for: its port held by another socket, it
+    exits before its control loop, and neither the proxy nor the leader is started."""
+    scn = tmp_path / "faults.yaml"
+    scn.write_text(SCENARIO)
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        monkeypatch.setattr(study, "free_port", lambda: held.getsockname()[1])
+        with pytest.raises(StudyError, match=r"tbps2 run 0: follower exited with 2 before its control loop started"):
+            study.run_one(load_scenario(scn), "tbps2", 0, tmp_path / "run")
+    assert "cannot open session" in (tmp_path / "run" / "follower.log").read_text()
+    assert not (tmp_path / "run" / "netem.log").exists() and not (tmp_path / "run" / "leader.log").exists()
 
 
 @pytest.mark.live
