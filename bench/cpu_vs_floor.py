@@ -30,6 +30,11 @@ side sending what one compiled call writes, tagged by the product's sealer, and 
 and reading what they receive (``zenoh_floor.py --variant tick``, ``compiled_tick.py``):
 what a live side would cost if its whole tick were one compiled call, against the floor.
 
+With ``--page``, a headless Chromium page (Debian's ``/usr/bin/chromium``, 1600 × 1000)
+is open on the demo's dashboard, its first tab drawn, for the demo's settle and window:
+the demo as users run it. The floors run without one (they have no page to show), so
+the ratios then include what the page's load on the machine costs the live processes.
+
 With ``--delay-floor S``, a fourth: the clocked floor with its relay holding every message
 ``S`` s before republishing it (``zenoh_floor.py --relay-delay``: a heap and a release
 thread woken per message, as the proxy's), and the proxy's ratio to it beside the ratio to
@@ -37,7 +42,7 @@ the bare relay: what holding messages costs zenoh-python and Python's threads, w
 of the proxy's decisions.
 
     python bench/cpu_vs_floor.py [--seconds 10] [--settle 15] [--rounds 1] [--before DIR] [--instructions]
-                                 [--tick-floor] [--delay-floor S] [-- DEMO ARGS]
+                                 [--tick-floor] [--delay-floor S] [--page] [-- DEMO ARGS]
 """
 
 from __future__ import annotations
@@ -186,10 +191,27 @@ def floor(
 
 
 @contextlib.contextmanager
-def running_demo(extra: Sequence[str] = (), tree: str | None = None) -> Iterator[dict[str, int]]:
+def open_page(url: str) -> Iterator[None]:
+    """A headless Chromium page at 1600 × 1000 on the dashboard at ``url``, its first tab's
+    first plot drawn; closed on exit."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            page.goto(url, timeout=120_000)
+            page.get_by_text("Margins").first.wait_for(timeout=120_000)
+            yield
+        finally:
+            browser.close()
+
+
+@contextlib.contextmanager
+def running_demo(extra: Sequence[str] = (), tree: str | None = None, page: bool = False) -> Iterator[dict[str, int]]:
     """``teleop demo`` with ``extra`` arguments, its package from ``tree`` (a directory
-    it is installed in; None: the one this interpreter imports): its processes' pids by
-    name; stopped on exit."""
+    it is installed in; None: the one this interpreter imports), with ``page`` a browser
+    page open on its dashboard: its processes' pids by name; stopped on exit."""
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = tree
@@ -207,17 +229,23 @@ def running_demo(extra: Sequence[str] = (), tree: str | None = None) -> Iterator
         m = wait_for(log, r"pids (.+)\n", 60.0)
         if m is None:
             raise RuntimeError(f"teleop demo did not start: {log.read_text()[-300:]}")
-        yield {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
+        pids = {k: int(v) for k, v in re.findall(r"(\S+)=(\d+)", m.group(1))}
+        url = re.search(r"dashboard at (\S+)", log.read_text())
+        if page and url is None:
+            raise RuntimeError(f"teleop demo printed no dashboard URL: {log.read_text()[-300:]}")
+        with open_page(url.group(1)) if page and url else contextlib.nullcontext():
+            yield pids
     finally:
         stop_demo(proc, log)
 
 
 def demo(
-    settle: float, window: float, extra: list[str], tree: str | None, count: bool = False
+    settle: float, window: float, extra: list[str], tree: str | None, count: bool = False, page: bool = False
 ) -> dict[str, dict[str, float]]:
     """The demo's processes' CPU by thread group, by name; ``tree``: a directory the
-    package is installed in (None: the one this interpreter imports)."""
-    with running_demo(extra, tree) as pids:
+    package is installed in (None: the one this interpreter imports); ``page``: a browser
+    page open on its dashboard."""
+    with running_demo(extra, tree, page) as pids:
         time.sleep(settle)
         return measure_all(pids, window, count)
 
@@ -269,6 +297,7 @@ def main() -> int:
         metavar="S",
         help="also measure the floor with its relay holding every message S s (the demo's base delay: 0.1)",
     )
+    p.add_argument("--page", action="store_true", help="a headless Chromium page open on the demo's dashboard")
     p.add_argument("demo_args", nargs="*", help="teleop demo arguments (after --)")
     args = p.parse_args()
     if args.instructions and shutil.which("perf") is None:
@@ -288,7 +317,7 @@ def main() -> int:
             hold = args.delay_floor if follower == "delay" else 0.0
             floors[follower].append(floor(args.seconds, side, args.instructions, variant, hold))
         for label, tree in runs if r % 2 == 0 else runs[::-1]:  # ABBA: each tree first in every other round
-            lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree, args.instructions))
+            lives[label].append(demo(args.settle, args.seconds, args.demo_args, tree, args.instructions, args.page))
     print(
         f"Medians of {args.rounds} round(s); ratio: the median of each round's ratio to its clocked floor "
         "(to its echo floor in brackets).\n"
