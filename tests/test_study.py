@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 from pathlib import Path
@@ -29,8 +30,28 @@ events:
 """
 
 
-def teleop(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False)
+def teleop(*args: str, timeout: float = 300, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        command(*args), capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False, env=env
+    )
+
+
+@pytest.mark.live
+def test_on_an_empty_compile_cache_the_leader_runs_through_the_timeline(tmp_path: Path) -> None:
+    """A first study on a machine (no compiled kernels yet): the leader's first tick comes
+    before the first event on the proxy's clock, so the run meets every event (a leader
+    that compiled its kernels after the proxy started began about 12 s late here)."""
+    scn = tmp_path / "faults.yaml"
+    scn.write_text(SCENARIO)
+    out = tmp_path / "out"
+    env = {**os.environ, "TELEOP_CACHE_DIR": str(tmp_path / "cache")}
+    r = teleop("study", "--scenario", str(scn), "--stabilizers", "tbps2", "--out", str(out), env=env)
+    assert r.returncode == 0, r.stderr
+    run = out / "runs" / "tbps2-0"
+    zero = json.loads((run / "netem.jsonl").read_text().splitlines()[0])["start_monotonic"]
+    first_event = load_scenario(scn).events[0]["at"]
+    assert load(run / "leader.rec")["wall"][0] - zero < first_event
+    assert load(run / "follower.rec")["wall"][0] - zero < first_event
 
 
 @pytest.mark.live

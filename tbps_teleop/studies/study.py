@@ -21,11 +21,13 @@ A sweep axis is a key of the file (``duration``, ``config.<key>``, ``netem.<key>
 ``events.<i>.<key>``), or several separated by commas that take each value together,
 with a non-empty list of values; the conditions are every combination, each crossed
 with the stabilizers and repeats. Everything (every condition) is validated before any
-process starts. Each run starts the follower and waits for its control loop (a first
-start compiles its kernels), then the proxy (its clock is the timeline's zero) and the
-leader (``--link proxy``, their own ports on 127.0.0.1 and a session of their own); it
-records both sides, and stops the follower and the proxy ``TAIL`` s after the leader's
-``duration``. The metrics are those of ``teleop sim --json``, computed from the recordings; run ``r`` of
+process starts. Each run first loads (on a cold cache, compiles) both sides' kernels in
+this process (:func:`warm_sides`), so that the processes it starts load them from the
+compile cache at once. It starts the follower and waits for its control loop, then the
+proxy (its clock is the timeline's zero) and the leader (``--link proxy``, their own
+ports on 127.0.0.1 and a session of their own); it records both sides, and stops the
+follower and the proxy ``TAIL`` s after the leader's ``duration``. The metrics are those
+of ``teleop sim --json``, computed from the recordings; run ``r`` of
 every stabilizer uses proxy seed ``seed + r``, so stabilizers meet the same decisions.
 """
 
@@ -225,6 +227,7 @@ def run_one(
         files["log"] = workdir / "netem.jsonl"
     for key in ("leader", "follower"):
         files[key].unlink(missing_ok=True)
+    warm_sides(files["config"])
     pl, pf = free_port(), free_port()
     session = ["--session", f"study-{os.getpid()}-{tag}{stabilizer}-{run}"]
     ep_l = ["--listen", f"tcp/127.0.0.1:{pl}"]
@@ -273,6 +276,23 @@ def run_one(
     finally:
         terminate(procs.values())
     return files
+
+
+def warm_sides(config: Path) -> None:
+    """Build the leader's and the follower's endpoint of the live configuration file
+    ``config`` in this process, and drop them: their kernels are compiled into the compile
+    cache if it does not hold them yet (some 20 s each on a first run) and loaded here
+    (about 0.5 s; nothing after the first time in a process). A run's processes then start
+    in seconds: the leader, started beside the proxy, would otherwise begin its loop only
+    after compiling, while the proxy's timeline was running."""
+    from tbps_teleop.follower.endpoint import FollowerEndpoint
+    from tbps_teleop.leader.endpoint import LeaderEndpoint
+    from tbps_teleop.runtime.auth import Authenticator
+
+    cfg = cfgmod.load_live(config)
+    auth = Authenticator(cfg.live.session)  # keyless: no packet is sealed or opened
+    for side in (LeaderEndpoint, FollowerEndpoint):
+        side(cfg, auth)
 
 
 def _wait_ready(
