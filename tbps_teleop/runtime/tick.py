@@ -35,36 +35,6 @@ HAVE, HELD_RUN, HELD_SEQ, SEQ = range(4)
 def take(
     ints: IntArray,
     sync: Array,
-    have: bool,
-    run: int,
-    seq: int,
-    t: float,
-    echo: bool,
-    et: float,
-    eh: float,
-    arrival: float,
-    now: float,
-    timeout: float,
-) -> tuple[bool, bool, float]:
-    """The held packet at clock ``now`` (s): ``(new, fresh, age)``. ``have``: whether one
-    is held (then its ``run``, ``seq``, stamp ``t`` (s), echo ``(et, eh)`` if ``echo``, and
-    ``arrival`` (s)). A new packet is remembered in ``ints`` and its echo added to ``sync``;
-    fresh: arrived at most ``timeout`` s ago (:func:`tbps_teleop.core.node.is_fresh`);
-    age: ``now − t``, s (NaN: none)."""
-    if not have:
-        return False, False, math.nan
-    new = not (ints[HAVE] == 1 and ints[HELD_RUN] == run and ints[HELD_SEQ] == seq)
-    if new:
-        ints[HAVE], ints[HELD_RUN], ints[HELD_SEQ] = 1, run, seq
-        if echo:
-            add_sample(sync, et, t, eh, arrival)
-    return new, now - arrival <= timeout, now - t
-
-
-@kernel
-def take_checked(
-    ints: IntArray,
-    sync: Array,
     no_msg: Array,
     have: bool,
     run: int,
@@ -78,13 +48,22 @@ def take_checked(
     now: float,
     timeout: float,
 ) -> tuple[bool, bool, bool, float]:
-    """:func:`take` behind the shape check of the held packet's ``values`` against the
-    node's ``no_msg``: ``(ok, new, fresh, age)``, with nothing taken and ``ok`` false if
-    they differ."""
-    if have and (values.shape[0] != no_msg.shape[0] or values.shape[1] != no_msg.shape[1]):
+    """The held packet at clock ``now`` (s): ``(ok, new, fresh, age)``. ``have``: whether
+    one is held (then its ``run``, ``seq``, stamp ``t`` (s), ``values``, echo ``(et, eh)``
+    if ``echo``, and ``arrival`` (s)). ``ok`` is false, with nothing taken, if ``values``
+    is not the shape of the node's ``no_msg``. A new packet is remembered in ``ints`` and
+    its echo added to ``sync``; fresh: arrived at most ``timeout`` s ago
+    (:func:`tbps_teleop.core.node.is_fresh`); age: ``now − t``, s (NaN: none)."""
+    if not have:
+        return True, False, False, math.nan
+    if values.shape[0] != no_msg.shape[0] or values.shape[1] != no_msg.shape[1]:
         return False, False, False, math.nan
-    new, fresh, age = take(ints, sync, have, run, seq, t, echo, et, eh, arrival, now, timeout)
-    return True, new, fresh, age
+    new = not (ints[HAVE] == 1 and ints[HELD_RUN] == run and ints[HELD_SEQ] == seq)
+    if new:
+        ints[HAVE], ints[HELD_RUN], ints[HELD_SEQ] = 1, run, seq
+        if echo:
+            add_sample(sync, et, t, eh, arrival)
+    return True, new, now - arrival <= timeout, now - t
 
 
 @kernel
@@ -170,9 +149,7 @@ def leader_tick(
     ``columns``: :meth:`tbps_teleop.core.node.LeaderNode.step_buffers`) with the exogenous
     force row ``i`` of ``f_star`` (N), then :func:`send` into ``out``. Returns the packet
     body's length, bytes, or −1 with nothing done if ``values`` is not ``no_msg``'s shape."""
-    ok, new, fresh, age = take_checked(
-        ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout
-    )
+    ok, new, fresh, age = take(ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout)
     if not ok:
         return -1
     if fresh and echo:
@@ -266,9 +243,7 @@ def follower_tick(
     (:func:`tbps_teleop.core.node.follower_step_robot`, the node's buffers from ``fp`` to
     ``columns``: :meth:`tbps_teleop.core.node.FollowerNode.step_buffers`), then
     :func:`send` into ``out``; returns as :func:`leader_tick`."""
-    ok, new, fresh, age = take_checked(
-        ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout
-    )
+    ok, new, fresh, age = take(ints, sync, no_msg, have, run, seq, t, values, echo, et, eh, arrival, now, timeout)
     if not ok:
         return -1
     msg = values if new else no_msg

@@ -58,9 +58,9 @@ SCENARIO_KEYS = ("duration", "config", "netem", "events", "seed", "sweep")
 SWEEP_ROOTS = ("duration", "config", "netem", "events")
 #: Seconds the follower and proxy outlive the leader, so its last packets are answered.
 TAIL = 1.0
-#: Seconds a live process may take to start (a first start compiles its kernels).
+#: Seconds a live process may take to start its control loop.
 START_TIMEOUT = 180.0
-#: What the follower prints to stderr as its control loop starts.
+#: What a live process prints to stderr as its control loop starts.
 READY = b"control loop scheduling"
 
 
@@ -252,7 +252,7 @@ def run_one(
 
     try:
         procs["follower"] = spawn(follower, log=logs["follower"])
-        _wait_ready(procs["follower"], logs["follower"], time.monotonic() + START_TIMEOUT, failed)
+        _wait_ready("follower", procs["follower"], logs["follower"], time.monotonic() + START_TIMEOUT, failed)
         procs["netem"] = spawn(netem, log=logs["netem"])
         procs["leader"] = spawn(leader, log=logs["leader"])
         try:
@@ -296,19 +296,19 @@ def warm_sides(config: Path) -> None:
 
 
 def _wait_ready(
-    proc: subprocess.Popen[bytes], log: Path, deadline: float, failed: Callable[[str, str], StudyError]
+    name: str, proc: subprocess.Popen[bytes], log: Path, deadline: float, failed: Callable[[str, str], StudyError]
 ) -> None:
-    """Poll ``log`` until the live process ``proc`` has started its control loop
-    (:data:`READY`), by ``deadline`` (monotonic clock, s).
+    """Poll ``log`` until the live process ``proc`` (role ``name``) has started its control
+    loop (:data:`READY`), by ``deadline`` (monotonic clock, s).
 
     Raises:
         StudyError: it exited or did not start in time (``failed``'s message).
     """
     while READY not in log.read_bytes():
         if proc.poll() is not None:
-            raise failed("follower", f"exited with {proc.returncode} before its control loop started")
+            raise failed(name, f"exited with {proc.returncode} before its control loop started")
         if time.monotonic() > deadline:
-            raise failed("follower", f"did not start its control loop within {START_TIMEOUT:.0f} s")
+            raise failed(name, f"did not start its control loop within {START_TIMEOUT:.0f} s")
         time.sleep(0.05)
 
 
