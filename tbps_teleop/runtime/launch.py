@@ -19,6 +19,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+#: What a live process (``teleop leader`` / ``teleop follower``) prints to stderr, unless
+#: ``--quiet``, as its control loop starts: a launcher waits for it (its first tick follows).
+LOOP_STARTED = "control loop scheduling"
+
 
 def command(*args: str, prefix: Sequence[str] = ()) -> list[str]:
     """The command line of ``teleop ARGS...`` (``prefix``: e.g. ``ip netns exec ns``)."""

@@ -31,6 +31,7 @@ from tbps_teleop.core.node import SCALAR_SERIES, is_fresh
 from tbps_teleop.runtime.args import entry_parser, output_file
 from tbps_teleop.runtime.auth import Authenticator, add_key_args, session_auth
 from tbps_teleop.runtime.device_link import ZenohDevice
+from tbps_teleop.runtime.launch import LOOP_STARTED
 from tbps_teleop.runtime.link import Keys, add_zenoh_args, endpoints, open_session, session_config
 from tbps_teleop.runtime.realtime import Rate, ThreadRaiser, parse_cpus, pin_process, request_realtime
 from tbps_teleop.runtime.recording import Recorder
@@ -646,7 +647,7 @@ def run_process(
             f"publishing {links.out_key}, listening {listen} connecting {connect}"
         )
         cores = f", cores {args.cpus}" if getattr(args, "cpus", None) is not None else ""
-        say(f"control loop scheduling {schedule(cfg, raiser)}{cores}")
+        say(f"{LOOP_STARTED} {schedule(cfg, raiser)}{cores}")
         freeze_heap()
         rate = Rate(endpoint.dt, max_catchup=cfg.live.max_catchup)
         n_ticks = math.inf if args.duration <= 0 else round(args.duration / endpoint.dt)

@@ -37,7 +37,6 @@ import json
 import os
 import subprocess
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,7 +48,7 @@ from tbps_teleop.core.config import ConfigError
 from tbps_teleop.core.metrics import contact_metrics, recording_metrics
 from tbps_teleop.netem import scenario as netem_scenario
 from tbps_teleop.netem import settings as netem_settings
-from tbps_teleop.runtime.launch import free_port, spawn, terminate
+from tbps_teleop.runtime.launch import LOOP_STARTED, free_port, spawn, terminate
 from tbps_teleop.runtime.recording import load as load_recording
 
 #: Keys a study scenario may have.
@@ -61,7 +60,7 @@ TAIL = 1.0
 #: Seconds a live process may take to start its control loop.
 START_TIMEOUT = 180.0
 #: What a live process prints to stderr as its control loop starts.
-READY = b"control loop scheduling"
+READY = LOOP_STARTED.encode()
 
 
 @dataclass(frozen=True)
@@ -252,7 +251,8 @@ def run_one(
 
     try:
         procs["follower"] = spawn(follower, log=logs["follower"])
-        _wait_ready("follower", procs["follower"], logs["follower"], time.monotonic() + START_TIMEOUT, failed)
+        if (why := _wait_ready(procs["follower"], logs["follower"], START_TIMEOUT)) is not None:
+            raise failed("follower", why)
         procs["netem"] = spawn(netem, log=logs["netem"])
         procs["leader"] = spawn(leader, log=logs["leader"])
         try:
@@ -295,21 +295,18 @@ def warm_sides(config: Path) -> None:
         side(cfg, auth)
 
 
-def _wait_ready(
-    name: str, proc: subprocess.Popen[bytes], log: Path, deadline: float, failed: Callable[[str, str], StudyError]
-) -> None:
-    """Poll ``log`` until the live process ``proc`` (role ``name``) has started its control
-    loop (:data:`READY`), by ``deadline`` (monotonic clock, s).
-
-    Raises:
-        StudyError: it exited or did not start in time (``failed``'s message).
-    """
+def _wait_ready(proc: subprocess.Popen[bytes], log: Path, timeout: float) -> str | None:
+    """Poll ``log`` until the live process ``proc`` has started its control loop
+    (:data:`READY`), for at most ``timeout`` s: None once it has, else what went wrong (it
+    exited, or did not start in time)."""
+    deadline = time.monotonic() + timeout
     while READY not in log.read_bytes():
         if proc.poll() is not None:
-            raise failed(name, f"exited with {proc.returncode} before its control loop started")
+            return f"exited with {proc.returncode} before its control loop started"
         if time.monotonic() > deadline:
-            raise failed(name, f"did not start its control loop within {START_TIMEOUT:.0f} s")
+            return f"did not start its control loop within {timeout:.0f} s"
         time.sleep(0.05)
+    return None
 
 
 #: Series of each run kept in memory for the figures (the recordings hold everything).
