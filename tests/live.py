@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import subprocess
@@ -14,16 +15,28 @@ from typing import Any
 import numpy as np
 
 from tbps_teleop.runtime.launch import free_port, spawn
+from tbps_teleop.runtime.process import add_process_args, load_process_config
 from tbps_teleop.runtime.recording import load
+from tbps_teleop.studies.study import warm_sides
 
 from .conftest import ROOT
 
-__all__ = ["finish", "free_port", "json_lines", "poll", "rows", "start", "stop"]
+__all__ = ["finish", "free_port", "json_lines", "poll", "rows", "start", "stop", "warm"]
 
 
 def start(role: str, *args: str, prefix: Sequence[str] = ()) -> subprocess.Popen[str]:
     """Start ``teleop <role> ...`` as a process (``prefix``: e.g. ``ip netns exec ns``)."""
     return spawn([role, "--quiet", *args], cwd=ROOT, stdout=subprocess.PIPE, prefix=prefix, text=True)
+
+
+def warm(*args: str) -> None:
+    """Load in this process (on an empty compile cache, compile) the kernels that ``teleop
+    leader`` and ``teleop follower`` with the options ``args`` will run
+    (:func:`tbps_teleop.studies.study.warm_sides`), so that in a run of a few seconds
+    neither side spends its time compiling while the other ticks."""
+    p = argparse.ArgumentParser()
+    add_process_args(p, "leader")
+    warm_sides(load_process_config(p.parse_args(list(args))))
 
 
 def finish(proc: subprocess.Popen[str], timeout: float = 60.0) -> tuple[int, str]:

@@ -22,7 +22,7 @@ from tbps_teleop.runtime.auth import session_key_path
 from tbps_teleop.runtime.launch import command
 from tbps_teleop.tools.demo import pin_plan
 
-from .live import finish, free_port, last_before, poll, rows, start, stop
+from .live import finish, free_port, last_before, poll, rows, start, stop, warm
 
 pytestmark = pytest.mark.live  # real processes: run serially (see README)
 
@@ -31,6 +31,7 @@ def pair(tmp: Path, seconds: float, *extra: str, session: str = "t") -> tuple[di
     port = free_port()
     lrec, frec = tmp / "leader.rec", tmp / "follower.rec"
     common = ["--session", session, "--duration", str(seconds), *extra]
+    warm(*common)  # neither side spends the short run compiling while the other ticks
     fol = start("follower", "--listen", f"tcp/127.0.0.1:{port}", "--record", str(frec), *common)
     lead = start("leader", "--connect", f"tcp/127.0.0.1:{port}", "--record", str(lrec), *common)
     for p in (lead, fol):

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from tbps_teleop.core import config as cfgmod
-from tbps_teleop.core.config import ConfigError
+from tbps_teleop.core.config import Config, ConfigError
 from tbps_teleop.core.metrics import contact_metrics, recording_metrics
 from tbps_teleop.netem import scenario as netem_scenario
 from tbps_teleop.netem import settings as netem_settings
@@ -226,7 +226,7 @@ def run_one(
         files["log"] = workdir / "netem.jsonl"
     for key in ("leader", "follower"):
         files[key].unlink(missing_ok=True)
-    warm_sides(files["config"])
+    warm_sides(cfgmod.load_live(files["config"]))
     pl, pf = free_port(), free_port()
     session = ["--session", f"study-{os.getpid()}-{tag}{stabilizer}-{run}"]
     ep_l = ["--listen", f"tcp/127.0.0.1:{pl}"]
@@ -278,18 +278,18 @@ def run_one(
     return files
 
 
-def warm_sides(config: Path) -> None:
-    """Build the leader's and the follower's endpoint of the live configuration file
-    ``config`` in this process, and drop them: their kernels are compiled into the compile
-    cache if it does not hold them yet (some 20 s each on a first run) and loaded here
-    (about 0.5 s; nothing after the first time in a process). A run's processes then start
-    in seconds: the leader, started beside the proxy, would otherwise begin its loop only
-    after compiling, while the proxy's timeline was running."""
+def warm_sides(cfg: Config) -> None:
+    """Build the leader's and the follower's endpoint of the live configuration ``cfg`` in
+    this process, and drop them: their kernels are compiled into the compile cache if it
+    does not hold them yet (some 20 s each on a first run) and loaded here (about 0.5 s;
+    nothing after the first time in a process). Processes started after it begin their
+    loops in seconds: a leader started beside the proxy, or beside a follower with other
+    kernels to compile, would otherwise begin its loop only after compiling, while the
+    other ran."""
     from tbps_teleop.follower.endpoint import FollowerEndpoint
     from tbps_teleop.leader.endpoint import LeaderEndpoint
     from tbps_teleop.runtime.auth import Authenticator
 
-    cfg = cfgmod.load_live(config)
     auth = Authenticator(cfg.live.session)  # keyless: no packet is sealed or opened
     for side in (LeaderEndpoint, FollowerEndpoint):
         side(cfg, auth)
